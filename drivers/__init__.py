@@ -1,0 +1,1 @@
+"""Backend plugins (installed as ieap_rt.drivers): sim, and the rig drivers."""

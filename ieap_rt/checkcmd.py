@@ -1,0 +1,47 @@
+"""``ieap-rt check CONFIG``: validate any config file ieap-rt reads and say what it holds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .config import read_yaml
+
+__all__ = ["check", "describe"]
+
+
+def describe(path: str | Path) -> str:
+    """Load ``path`` as the kind of config it is and return a one- or two-line summary.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file, the key path and what was expected.
+    """
+    data = read_yaml(path)
+    if "controller" in data or "feedback" in data or "reference" in data:
+        from .experiment import load_experiment
+
+        cfg = load_experiment(path)
+        ctl = cfg.controller.type if cfg.controller.type != "file" else f"file {cfg.controller.path}"
+        ref = cfg.reference
+        ref_text = f"{ref.kind} {ref.amplitude_mm:g} mm" + (
+            f" at {ref.frequency_hz:g} Hz" if ref.frequency_hz else ""
+        )
+        return (
+            f"{path}: experiment {cfg.name!r}: material {Path(cfg.material).stem}, controller {ctl}, "
+            f"{cfg.feedback} feedback, {ref_text}, {cfg.duration_s:g} s\n"
+            f"  loop {cfg.rate_hz:g} Hz, |u| <= {cfg.u_max_v:g} V, backend {cfg.backend.driver} (or --sim)"
+        )
+    from .materials import load
+
+    m = load(Path(path))
+    return (
+        f"{path}: material {m.name!r} ({m.description or 'no description'}): 2h = {m.thickness_m * 1e6:g} um, "
+        f"Y = {m.youngs_modulus_pa / 1e6:g} MPa, f0 = {m.natural_frequency_hz:g} Hz, xi = {m.damping_ratio:g}"
+    )
+
+
+def check(path: str) -> int:
+    """Print the summary and return 0; a ConfigError propagates to the CLI (exit 2, one line)."""
+    print(describe(path))
+    return 0

@@ -1,0 +1,118 @@
+"""The ``ieap-rt`` command: argument parsing only; the work is done in the rest of the package.
+
+Exit codes: 0 success; 2 a user error (bad config, design failure, missing driver, unwritable
+output) with one line on stderr; the run's own codes for ``run`` (see :mod:`ieap_rt.rt.exitcodes`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+
+from . import __version__
+from .errors import IeapError
+
+__all__ = ["main", "build_parser"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every sub-command."""
+    ap = argparse.ArgumentParser(prog="ieap-rt", description="Closed-loop IEAP sensor-actuator experiments.")
+    ap.add_argument("--version", action="version", version=f"ieap-rt {__version__}")
+    ap.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("check", help="validate a config file (material or experiment)")
+    p.add_argument("config", help="YAML file")
+
+    p = sub.add_parser("model", help="key figures of a material's actuation and sensing models")
+    p.add_argument("material", help="shipped material name (cpc1, ipmc2, ipmc3) or a YAML path")
+    p.add_argument("--leak-hz", type=float, default=None, help="estimator's leaky-integrator corner")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the Bode plots of G, H and F*H")
+
+    p = sub.add_parser("design", help="design and discretize the controller of an experiment config")
+    p.add_argument("config", help="experiment YAML")
+    p.add_argument("--out", metavar="FILE", help="controller artifact (.npz) to write")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+    p = sub.add_parser("run", help="run an experiment (on the rig, or simulated with --sim)")
+    p.add_argument("config", help="experiment YAML")
+    p.add_argument("--sim", action="store_true", help="use the simulated plant instead of the rig")
+    p.add_argument("--duration", type=float, metavar="S", help="override duration_s")
+    rt = p.add_mutually_exclusive_group()
+    rt.add_argument("--realtime", dest="realtime", action="store_true", default=None, help="pace at the loop rate")
+    rt.add_argument("--no-realtime", dest="realtime", action="store_false", help="run as fast as possible")
+    p.add_argument("--out", metavar="DIR", help="directory of the run file (default: record.out_dir)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the simulated noise and drift")
+    p.add_argument("--no-record", action="store_true", help="do not write a run file")
+
+    p = sub.add_parser("bench", help="per-sample compute time of the full closed loop (simulated plant)")
+    p.add_argument("--config", default=None, help="experiment YAML (default: the shipped hinf_ipmc2)")
+    p.add_argument("--steps", type=int, default=200_000)
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("info", help="one-screen summary of a run file")
+    p.add_argument("run", help="run file (.h5)")
+    return ap
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "check":
+        from .checkcmd import check
+
+        return check(args.config)
+    if args.command == "model":
+        from .modelinfo import model_command
+
+        return model_command(args.material, leak_hz=args.leak_hz, plot=args.plot)
+    if args.command == "design":
+        from .design.command import design_command
+
+        return design_command(args.config, out=args.out, as_json=args.json)
+    if args.command == "run":
+        from .rt.command import run_command
+
+        return run_command(
+            args.config,
+            sim=args.sim,
+            duration_s=args.duration,
+            realtime=args.realtime,
+            out_dir=args.out,
+            seed=args.seed,
+            record=not args.no_record,
+        )
+    if args.command == "bench":
+        from .rt.bench import bench_command
+
+        return bench_command(args.config, steps=args.steps, as_json=args.json)
+    if args.command == "info":
+        from .datalog.info import info_command
+
+        return info_command(args.run)
+    raise AssertionError(args.command)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except IeapError as exc:
+        print(f"ieap-rt: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ieap-rt: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:  # a bug in ieap-rt: one line, the traceback on request
+        if args.debug or os.environ.get("IEAP_RT_DEBUG"):
+            traceback.print_exc()
+        print(f"ieap-rt: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,357 @@
+"""Typed, validated configuration: one loader for every YAML file ieap-rt reads.
+
+A config schema is a frozen dataclass whose fields are declared with :func:`param`. :func:`parse`
+turns a mapping (from ``yaml.safe_load``) into an instance, checking every value at load: missing
+keys, unknown keys (typos, with a suggestion), wrong types, NaN/inf, bounds, choices, and nested
+sections. Every failure raises :class:`~ieap_rt.errors.ConfigError` with one line naming the file,
+the key path and what was expected::
+
+    configs/x.yaml: controller.hinf.we.m: must be > 1, got 0.5
+
+Supported field types: ``float``, ``int``, ``bool``, ``str``, ``Literal[...]``, ``X | None``,
+``tuple[X, ...]`` and fixed ``tuple[X, Y]``, nested dataclasses, and ``dict`` (a raw mapping handed to
+a plugin that validates it with its own schema through :func:`parse`).
+
+A schema may define ``validate(self)`` for checks across fields; it raises :class:`FieldError` with
+the key it blames, and the loader adds the file and the section's path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal, TypeVar, get_args, get_origin
+
+import yaml
+
+from .errors import ConfigError
+
+__all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump_yaml"]
+
+T = TypeVar("T")
+_MISSING = dataclasses.MISSING
+
+
+class FieldError(Exception):
+    """Raised by a schema's ``validate`` to blame one key (relative to the schema's section)."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key}: {message}")
+        self.key = key
+        self.message = message
+
+
+def param(
+    default: Any = _MISSING,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    nonzero: bool = False,
+    unit: str = "",
+    doc: str = "",
+    default_factory: Any = _MISSING,
+) -> Any:
+    """Declare a config field with its bounds, unit and description.
+
+    Parameters
+    ----------
+    default, default_factory
+        As for :func:`dataclasses.field`; without either the key is required.
+    gt, ge, lt, le
+        Bounds on a number (or on each number of a tuple).
+    nonzero
+        The number must not be 0 (a signed physical constant).
+    unit, doc
+        Shown in error messages and in generated docs.
+    """
+    meta = {"gt": gt, "ge": ge, "lt": lt, "le": le, "nonzero": nonzero, "unit": unit, "doc": doc}
+    if default_factory is not _MISSING:
+        return dataclasses.field(default_factory=default_factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+# --------------------------------------------------------------------------------------------------
+# YAML reading
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that reads ``1e-6`` as a float (YAML 1.1 wants ``1.0e-6``) and refuses duplicate keys."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: dict[Any, Any] = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark
+            )
+        seen[key] = loader.construct_object(value_node, deep=deep)
+    return seen
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Read a YAML file that must hold a mapping; every failure is a one-line ConfigError."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, expected a YAML file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read: {exc}") from None
+    try:
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader derives from SafeLoader
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{p}: not valid YAML{where}: {problem}") from None
+    if data is None:
+        raise ConfigError(f"{p}: file is empty, expected a YAML mapping")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a YAML mapping of keys, got {type(data).__name__}")
+    return data
+
+
+# --------------------------------------------------------------------------------------------------
+# parsing
+
+
+def _describe(tp: Any) -> str:
+    origin = get_origin(tp)
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true or false"
+    if tp is str:
+        return "a string"
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        parts = [_describe(a) for a in get_args(tp) if a is not type(None)]
+        return " or ".join(parts) + " or null"
+    if origin is tuple:
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_describe(args[0]).removeprefix('a ').removeprefix('an ')}s"
+        return f"a list of {len(args)} values"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping (section)"
+    if tp is dict or origin is dict:
+        return "a mapping"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _bounds_text(meta: Mapping) -> str:
+    parts = []
+    for key, sym in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+        if meta.get(key) is not None:
+            parts.append(f"{sym} {meta[key]:g}")
+    if meta.get("nonzero"):
+        parts.append("!= 0")
+    return " and ".join(parts)
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_number(value: float, meta: Mapping, where: str) -> None:
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}: must be a finite number, got {value}")
+    for key, ok, sym in (
+        ("gt", lambda v, b: v > b, ">"),
+        ("ge", lambda v, b: v >= b, ">="),
+        ("lt", lambda v, b: v < b, "<"),
+        ("le", lambda v, b: v <= b, "<="),
+    ):
+        bound = meta.get(key)
+        if bound is not None and not ok(value, bound):
+            unit = f" {meta['unit']}" if meta.get("unit") else ""
+            raise ConfigError(f"{where}: must be {sym} {bound:g}{unit}, got {value:g}")
+    if meta.get("nonzero") and value == 0:
+        raise ConfigError(f"{where}: must not be 0")
+
+
+def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypath: str) -> Any:
+    origin = get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if value is None and type(None) in get_args(tp):
+            return None
+        if len(args) == 1:
+            return _convert(args[0], value, meta, where, source, keypath)
+        errors = []
+        for arg in args:
+            try:
+                return _convert(arg, value, meta, where, source, keypath)
+            except ConfigError as exc:
+                errors.append(exc)
+        raise ConfigError(f"{where}: expected {_describe(tp)}, got {_show(value)}")
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {_show(value)}")
+        value = float(value)
+        _check_number(value, meta, where)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+            isinstance(value, float) and not value.is_integer()
+        ):
+            raise ConfigError(f"{where}: expected an integer, got {_show(value)}")
+        value = int(value)
+        _check_number(float(value), meta, where)
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {_show(value)}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {_show(value)}")
+        return value
+    if origin is Literal:
+        choices = get_args(tp)
+        if value not in choices or isinstance(value, bool) != any(isinstance(c, bool) for c in choices):
+            near = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise ConfigError(
+                f"{where}: expected one of {', '.join(repr(c) for c in choices)}, got {_show(value)}{hint}"
+            )
+        return value
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected {_describe(tp)}, got {_show(value)}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            item_types = [args[0]] * len(value)
+        else:
+            item_types = list(args)
+            if len(value) != len(args):
+                raise ConfigError(f"{where}: expected a list of {len(args)} values, got {len(value)}")
+        return tuple(
+            _convert(t, v, meta, f"{where}[{i}]", source, f"{keypath}[{i}]")
+            for i, (t, v) in enumerate(zip(item_types, value))
+        )
+    if dataclasses.is_dataclass(tp):
+        return parse(tp, value, source=source, path=keypath)
+    if tp is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {_show(value)}")
+        return dict(value)
+    if tp is Any:
+        return value
+    raise TypeError(f"config schema uses an unsupported type {tp!r}")  # a bug in ieap-rt, not user error
+
+
+_HINTS_CACHE: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    if cls not in _HINTS_CACHE:
+        _HINTS_CACHE[cls] = typing.get_type_hints(cls)
+    return _HINTS_CACHE[cls]
+
+
+def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") -> T:
+    """Build and validate an instance of the dataclass ``cls`` from a mapping.
+
+    Parameters
+    ----------
+    cls
+        A (frozen) dataclass whose fields are declared with :func:`param`.
+    data
+        The mapping, as ``yaml.safe_load`` gives it.
+    source
+        The file name (or another label) put at the start of every error message.
+    path
+        The key path of this section inside the file (``"controller.hinf"``), for messages.
+
+    Raises
+    ------
+    ConfigError
+        One line: ``SOURCE: key.path: what was expected, got what``.
+    """
+    where = f"{source}: {path}" if path else source
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected a mapping (section), got {_show(data)}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    hints = _hints(cls)
+    for key in data:
+        if key not in fields:
+            near = difflib.get_close_matches(str(key), list(fields), n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else f"; known keys: {', '.join(fields)}"
+            kp = f"{path}.{key}" if path else str(key)
+            raise ConfigError(f"{source}: {kp}: unknown key{hint}")
+    kwargs = {}
+    for name, f in fields.items():
+        kp = f"{path}.{name}" if path else name
+        if name not in data:
+            if f.default is _MISSING and f.default_factory is _MISSING:
+                what = _describe(hints[name])
+                bounds = _bounds_text(f.metadata)
+                unit = f.metadata.get("unit", "")
+                extra = ", ".join(x for x in (bounds, unit) if x)
+                raise ConfigError(f"{source}: {kp}: missing (expected {what}{', ' + extra if extra else ''})")
+            continue
+        kwargs[name] = _convert(hints[name], data[name], f.metadata, f"{source}: {kp}", source, kp)
+    obj = cls(**kwargs)
+    validate = getattr(obj, "validate", None)
+    if validate is not None:
+        try:
+            validate()
+        except FieldError as exc:
+            kp = f"{path}.{exc.key}" if path else exc.key
+            raise ConfigError(f"{source}: {kp}: {exc.message}") from None
+    return obj
+
+
+def load(cls: type[T], path: str | Path) -> T:
+    """Read ``path`` and parse it as ``cls`` (see :func:`parse`)."""
+    return parse(cls, read_yaml(path), source=str(path))
+
+
+def to_dict(obj: Any) -> Any:
+    """A dataclass config as plain YAML-able data (tuples become lists)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+def dump_yaml(obj: Any) -> str:
+    """The fully resolved config as YAML text (for run files and reports)."""
+    return yaml.safe_dump(to_dict(obj), sort_keys=False, default_flow_style=None)

@@ -1,0 +1,84 @@
+"""The one exception tree of ieap-rt.
+
+::
+
+    IeapError                          base of everything raised on purpose
+    ├── ConfigError(ValueError)        a config file or value is wrong (names file, key path, expectation)
+    ├── ModelError(ValueError)         a model cannot be built from these parameters
+    ├── DesignError(ValueError)        synthesis, reduction or discretization failed or is unsafe
+    │   └── ArtifactError              a controller file is missing, unreadable or of the wrong shape
+    ├── DriverError(OSError)           a backend failed to load, configure, read or write
+    │   └── DriverNotFound             no plugin of that name is installed
+    ├── RecorderError(OSError)         the run file cannot be written or read
+    └── RunAborted(RuntimeError)       the loop stopped early; ``reason`` is the run file's end_reason
+
+Every user-facing error is one of these; the CLI prints ``str(exc)`` on one line and exits 2
+(config/design/driver/recorder errors) or with the code of the run's end reason.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "IeapError",
+    "ConfigError",
+    "ModelError",
+    "DesignError",
+    "ArtifactError",
+    "DriverError",
+    "DriverNotFound",
+    "RecorderError",
+    "RunAborted",
+]
+
+
+class IeapError(Exception):
+    """Base class of every error ieap-rt raises on purpose."""
+
+
+class ConfigError(IeapError, ValueError):
+    """A configuration file or value is invalid.
+
+    The message has the form ``FILE: key.path: what was expected, got what``.
+    """
+
+
+class ModelError(IeapError, ValueError):
+    """A physics model cannot be built from the given parameters."""
+
+
+class DesignError(IeapError, ValueError):
+    """Controller synthesis, reduction or discretization failed, or gave an unsafe controller."""
+
+
+class ArtifactError(DesignError):
+    """A saved controller (or estimator) file is missing, unreadable or of the wrong shape."""
+
+
+class DriverError(IeapError, OSError):
+    """A backend failed to load, configure, read or write.
+
+    ``error_code`` keeps the vendor's error code (for example NI-DAQmx's) when there is one.
+    """
+
+    def __init__(self, message: str, error_code: int | None = None) -> None:
+        super().__init__(message)
+        self.error_code = error_code
+
+
+class DriverNotFound(DriverError):
+    """No backend plugin of the requested name is installed."""
+
+
+class RecorderError(IeapError, OSError):
+    """The run file cannot be written (disk full, unwritable directory) or read."""
+
+
+class RunAborted(IeapError, RuntimeError):
+    """The loop stopped before the experiment completed.
+
+    ``reason`` is the run file's ``end_reason`` (``watchdog:saturation``, ``interrupted``, ...).
+    """
+
+    def __init__(self, reason: str, message: str = "") -> None:
+        super().__init__(message or reason)
+        self.reason = reason

@@ -1,0 +1,186 @@
+"""The experiment config: what ``ieap-rt run``, ``design`` and ``check`` read.
+
+::
+
+    name: hinf_ipmc2          # optional; default: the file's stem
+    material: ipmc2           # a shipped material, or a path (relative to this file)
+    feedback: laser           # laser | ieap
+    rate_hz: 10000
+    u_max_v: 3.5              # actuator voltage limit (paper: 3.5 V)
+    duration_s: 15
+    controller: {type: hinf}                     # see ieap_rt.design.config
+    estimator: {leak_hz: 0.02}                   # inverse sensing model (IEAP feedback)
+    reference: {kind: step, amplitude_mm: 1}     # see ieap_rt.experiments.references
+    backend: {driver: nidaq, options: {}}        # the rig; `--sim` picks the `sim` driver
+    sim: {}                                      # options of the simulated plant (sim driver)
+    lab: {}                                      # scaling of the rig's channels (defaults below)
+    watchdog: {}
+    realtime: {}
+    record: {}
+
+Values the paper or the data sheets leave uncertain are marked *unverified* in :class:`LabConfig`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from .config import FieldError, param, parse, read_yaml
+from .design.config import ControllerConfig
+from .errors import ConfigError
+from .experiments.references import ReferenceConfig
+
+__all__ = [
+    "ExperimentConfig",
+    "EstimatorConfig",
+    "BackendConfig",
+    "LabConfig",
+    "WatchdogConfig",
+    "RealtimeConfig",
+    "RecordConfig",
+    "load_experiment",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EstimatorConfig:
+    """The inverse sensing model used for IEAP feedback (see models.inverse_sensing_ss)."""
+
+    leak_hz: float = param(0.02, gt=0, le=1.0, unit="Hz", doc="leaky-integrator corner, below the band")
+    discretization: Literal["tustin", "zoh", "foh", "matched"] = param("tustin")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BackendConfig:
+    """Which backend plugin drives the rig, and its own options (validated by the plugin)."""
+
+    driver: str = param("nidaq", doc="entry-point name in group ieap_rt.drivers")
+    options: dict = param(default_factory=dict, doc="the driver's options")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LabConfig:
+    """How the rig's physical quantities map to the DAQ's volts. The loop scales with these; the
+    simulated plant models the world with the same numbers, so both share one scaling path."""
+
+    dac_range_v: float = param(10.0, gt=0, unit="V", doc="AO range, +-")
+    dac_bits: int = param(16, ge=8, le=24)
+    adc_range_v: float = param(10.0, gt=0, unit="V", doc="AI range, +- (PCIe-6343: 10, 5, 1, 0.2)")
+    adc_bits: int = param(16, ge=8, le=24)
+    amplifier_gain_v_per_v: float = param(
+        2.0, gt=0, doc="Kepco BOP 20-10MC: +-10 V program -> +-20 V out (unverified for the 20-10MC)"
+    )
+    amplifier_limit_v: float = param(20.0, gt=0, unit="V", doc="amplifier output limit")
+    current_monitor_v_per_a: float = param(1.0, gt=0, doc="amplifier current monitor (unverified)")
+    laser_v_per_m: float = param(
+        400.0, gt=0, doc="Omron Z4M: +-4 V over +-10 mm (sibling Z4M-W40's figures; unverified for the S40)"
+    )
+    laser_offset_v: float = param(0.0, doc="laser output at the rest position [V]")
+    laser_range_m: float = param(10e-3, gt=0, unit="m", doc="measuring range, +- about the rest position")
+    laser_resolution_m: float = param(40e-6, gt=0, unit="m")
+    sensor_amp_gain_v_per_a: float = param(
+        2e10, gt=0, doc="current-to-voltage amplifier; the paper's '100 000' is ambiguous: set per rig"
+    )
+
+    def validate(self) -> None:
+        if self.laser_v_per_m * self.laser_range_m + abs(self.laser_offset_v) > self.adc_range_v:
+            raise FieldError("laser_v_per_m", "laser range does not fit the ADC range")
+
+
+@dataclass(frozen=True, kw_only=True)
+class WatchdogConfig:
+    """Conditions that stop the loop and ramp the actuator to 0 V."""
+
+    saturation_window_s: float | None = param(
+        None, gt=0, unit="s", doc="|u| at the limit this long trips; null: one reference period, else 1 s"
+    )
+    late_max: int = param(10, ge=1, doc="this many late samples in a row trip (paced runs)")
+    ramp_s: float = param(0.01, ge=0, unit="s", doc="ramp time of the command to 0 V after a trip")
+    laser_range: bool = param(True, doc="trip when the laser reads at or beyond its range")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RealtimeConfig:
+    """Pacing and OS real-time options (each warns and goes on where not permitted)."""
+
+    spin_us: float = param(60.0, ge=0, unit="us", doc="sleep until this long before a deadline, then spin")
+    priority: int | None = param(None, ge=1, le=99, doc="SCHED_FIFO priority; null: normal scheduling")
+    cpu: int | None = param(None, ge=0, doc="pin the loop process to this CPU")
+    mlockall: bool = param(False, doc="lock the loop's memory (needs CAP_IPC_LOCK or root)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecordConfig:
+    """The run file."""
+
+    enabled: bool = param(True)
+    out_dir: str = param("runs", doc="directory of run files (--out overrides)")
+    flush_s: float = param(0.5, gt=0, le=1.0, unit="s", doc="flush to disk at least this often")
+    ring_s: float = param(20.0, ge=1.0, unit="s", doc="ring buffer length between loop and writer")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExperimentConfig:
+    """One experiment: material, controller, feedback, reference, backend and the safety limits."""
+
+    name: str = param("", doc="default: the config file's stem")
+    material: str = param(doc="shipped material name or a path")
+    feedback: Literal["laser", "ieap"] = param("laser")
+    rate_hz: float = param(10_000.0, gt=0, le=100_000, unit="Hz")
+    u_max_v: float = param(3.5, gt=0, le=20.0, unit="V", doc="actuator voltage limit")
+    duration_s: float = param(15.0, gt=0, unit="s")
+    controller: ControllerConfig = param(doc="see ieap_rt.design.config")
+    estimator: EstimatorConfig = param(default_factory=EstimatorConfig)
+    reference: ReferenceConfig = param(default_factory=ReferenceConfig)
+    backend: BackendConfig = param(default_factory=BackendConfig)
+    sim: dict = param(default_factory=dict, doc="options of the simulated plant (sim driver)")
+    lab: LabConfig = param(default_factory=LabConfig)
+    watchdog: WatchdogConfig = param(default_factory=WatchdogConfig)
+    realtime: RealtimeConfig = param(default_factory=RealtimeConfig)
+    record: RecordConfig = param(default_factory=RecordConfig)
+    source: str = param("", doc="set by the loader: the file this came from")
+
+    @property
+    def dt_s(self) -> float:
+        """Loop period [s]."""
+        return 1.0 / self.rate_hz
+
+    def validate(self) -> None:
+        if self.u_max_v > self.lab.amplifier_limit_v:
+            raise FieldError("u_max_v", f"must be <= lab.amplifier_limit_v ({self.lab.amplifier_limit_v:g} V)")
+        if self.u_max_v > self.lab.dac_range_v * self.lab.amplifier_gain_v_per_v:
+            raise FieldError("u_max_v", "is beyond what the DAC range times the amplifier gain can reach")
+
+    def with_changes(self, **changes: object) -> "ExperimentConfig":
+        """A copy with top-level fields replaced (CLI overrides such as --duration)."""
+        return dataclasses.replace(self, **changes)
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    """Load and validate an experiment config; the material path is resolved against the file.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file, the key path and what was expected.
+    """
+    p = Path(path)
+    data = read_yaml(p)
+    if "source" in data:
+        raise ConfigError(f"{p}: source: unknown key (set by the loader)")
+    cfg = parse(ExperimentConfig, data, source=str(p))
+    material = cfg.material
+    if ("/" in material or material.endswith((".yaml", ".yml"))) and not Path(material).is_absolute():
+        material = str((p.parent / material))
+    controller = cfg.controller
+    if controller.path and not Path(controller.path).is_absolute() and not Path(controller.path).exists():
+        controller = dataclasses.replace(controller, path=str(p.parent / controller.path))
+    cfg = dataclasses.replace(cfg, name=cfg.name or p.stem, material=material, controller=controller, source=str(p))
+    # the material must load too: check validates the whole experiment
+    from .materials import load as load_material
+
+    load_material(cfg.material)
+    return cfg

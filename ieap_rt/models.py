@@ -1,0 +1,309 @@
+"""Physics-based, control-oriented models of IEAP actuation and sensing (paper, section 2.3).
+
+All functions take a :class:`~ieap_rt.materials.Material` and return python-control systems in SI
+units: volts, metres, amperes, seconds.
+
+Actuation (after Chen et al.), voltage V [V] -> tip position X [m]::
+
+    G(s) = p(s) q(s)
+    p(s) = a0 ke K Wa h (1 - gamma) / (gamma ke r2' s^2 + gamma (h + ke K r2') s + K h)   [N m / V]
+    q(s) = (Le / Ixx) / (s^2 + 2 xi wn s + wn^2)                                           [m / (N m)]
+    K = F^2 d C- / (ke R T),   gamma = h sqrt(K / d),   wn = 2 pi f0
+
+with the actuator's permittivity ke = ke_a and coupling a0 = a0_a. ``Le`` (clamp to the laser's
+measuring height, paper section 2.5) converts the joint's rotation into the tip displacement; the
+factor (1 - C- dV) of the original model is dropped, as in the paper.
+
+Sensing (after Chen & Tan), tip position x [m] -> short-circuit current i [A]::
+
+    H(s) = C f(s) g(s),   C = L / (1.3765 Le + L)
+    f(s) = (l1 s^3 + l2 s^2 + l3 s) / (s + K)
+    l1 = -3 Y Ws h sqrt(K d) / (8 a0 L^3 K^2),  l2 = -4 K l1,  l3 = 8 K^2 (sqrt(d / (h^2 K)) - 1) l1
+    g(s) = (m1 s^2 + m2 s + m3) / (s^2 + m4 s + m5)
+    m1 = L^2/6, m2 = 3h/(ke r0), m3 = 12h^2/(ke^2 r0^2 L^2), m4 = 12h/(ke r0 L^2), m5 = 24h^2/(ke^2 r0^2 L^4)
+
+with the sensor's ke = ke_s and a0 = a0_s (K is recomputed with ke_s). H is improper (numerator
+degree 5, denominator 3) with zeros at 0, about -1.46 K and a right-half-plane zero about +5.46 K.
+
+Interpretations the paper leaves open (see also :mod:`ieap_rt.materials`): the paper's kappa_0 is
+each model's own permittivity; r0 and r2' are used in the units Table 1 gives (Ohm, Ohm m); signs are
+the paper's, which make G(0) > 0 and H's low-frequency gain negative for the shipped materials.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from .errors import ModelError
+from .materials import Material
+
+__all__ = [
+    "FARADAY_C_MOL",
+    "GAS_J_MOL_K",
+    "actuation_constants",
+    "sensing_constants",
+    "actuation_p",
+    "actuation_q",
+    "actuation_tf",
+    "sensing_tf",
+    "sensor_actuation_ss",
+    "inverse_sensing_ss",
+    "inverse_error",
+    "ActuationConstants",
+    "SensingConstants",
+]
+
+FARADAY_C_MOL = 96485.33212
+GAS_J_MOL_K = 8.314462618
+
+_s = ct.tf("s")
+
+
+def _K(m: Material, permittivity: float) -> float:
+    return FARADAY_C_MOL**2 * m.diffusivity_m2_s * m.anion_concentration_mol_m3 / (
+        permittivity * GAS_J_MOL_K * m.temperature_k
+    )
+
+
+@dataclass(frozen=True)
+class ActuationConstants:
+    """Derived constants of the actuation model."""
+
+    K_1_s: float
+    gamma: float
+    p0_nm_v: float
+    slow_pole_rad_s: float
+    fast_pole_rad_s: float
+
+
+@dataclass(frozen=True)
+class SensingConstants:
+    """Derived constants of the sensing model."""
+
+    K_1_s: float
+    C: float
+    lambdas: tuple[float, float, float]
+    mus: tuple[float, float, float, float, float]
+
+
+def _quadratic_roots(a2: float, a1: float, a0: float) -> tuple[float, float]:
+    """Real roots of a2 s^2 + a1 s + a0 without cancellation (they differ by ~7 decades here)."""
+    disc = a1 * a1 - 4.0 * a2 * a0
+    if disc < 0:
+        raise ModelError("actuation model p(s): complex poles; check the material parameters")
+    q = -0.5 * (a1 + math.copysign(math.sqrt(disc), a1))
+    r1, r2 = q / a2, a0 / q
+    return (r1, r2) if abs(r1) > abs(r2) else (r2, r1)  # (fast, slow)
+
+
+def actuation_constants(m: Material) -> ActuationConstants:
+    """K, gamma, p(0) and the two poles of p(s) (actuator permittivity ke_a, coupling a0_a)."""
+    ke = m.permittivity_actuator_f_m
+    h = m.half_thickness_m
+    K = _K(m, ke)
+    gamma = h * math.sqrt(K / m.diffusivity_m2_s)
+    r2 = m.through_resistance_ohm_m
+    a2, a1, a0 = gamma * ke * r2, gamma * (h + ke * K * r2), K * h
+    fast, slow = _quadratic_roots(a2, a1, a0)
+    p0 = m.coupling_actuator_j_c * ke * m.actuator_width_m * (1.0 - gamma)
+    return ActuationConstants(K, gamma, p0, slow, fast)
+
+
+def actuation_p(m: Material, reduced: bool = False) -> ct.TransferFunction:
+    """p(s): actuator voltage [V] -> bending moment [N m].
+
+    With ``reduced=True`` the very fast electrical pole (~1e7-1e8 rad/s, far above anything the
+    10 kHz loop can see) is dropped and the DC gain p(0) kept: p_r(s) = p(0) |s_slow| / (s + |s_slow|).
+    """
+    c = actuation_constants(m)
+    if reduced:
+        return ct.tf([c.p0_nm_v * -c.slow_pole_rad_s], [1.0, -c.slow_pole_rad_s])
+    ke = m.permittivity_actuator_f_m
+    h = m.half_thickness_m
+    r2 = m.through_resistance_ohm_m
+    num = m.coupling_actuator_j_c * ke * c.K_1_s * m.actuator_width_m * h * (1.0 - c.gamma)
+    den = [c.gamma * ke * r2, c.gamma * (h + ke * c.K_1_s * r2), c.K_1_s * h]
+    # normalise to a monic denominator: coefficients spanning 1e-17..1e3 are poor for later algebra
+    return ct.tf([num / den[0]], [1.0, den[1] / den[0], den[2] / den[0]])
+
+
+def actuation_q(m: Material) -> ct.TransferFunction:
+    """q(s): bending moment [N m] -> tip position [m], the rigid link's passive dynamics."""
+    wn = 2.0 * math.pi * m.natural_frequency_hz
+    return ct.tf([m.elongation_length_m / m.inertia_kg_m2], [1.0, 2.0 * m.damping_ratio * wn, wn * wn])
+
+
+def actuation_tf(m: Material, reduced: bool = False) -> ct.TransferFunction:
+    """G(s) = p(s) q(s): actuator voltage [V] -> tip position [m] (paper eqs. 4, 7-10).
+
+    Parameters
+    ----------
+    m
+        The material.
+    reduced
+        Drop p(s)'s fast electrical pole, keeping the DC gain (order 3 instead of 4); use this model
+        for controller design and discretization.
+    """
+    return actuation_p(m, reduced) * actuation_q(m)
+
+
+def sensing_constants(m: Material) -> SensingConstants:
+    """K, C, lambda1..3 and mu1..5 of the sensing model (sensor permittivity ke_s, coupling a0_s)."""
+    ke = m.permittivity_sensor_f_m
+    h = m.half_thickness_m
+    d = m.diffusivity_m2_s
+    L = m.operational_length_m
+    r0 = m.surface_resistance_ohm
+    K = _K(m, ke)
+    C = L / (1.3765 * m.elongation_length_m + L)
+    l1 = -3.0 * m.youngs_modulus_pa * m.sensor_width_m * h * math.sqrt(K * d) / (
+        8.0 * m.coupling_sensor_j_c * L**3 * K**2
+    )
+    l2 = -4.0 * K * l1
+    l3 = 8.0 * K**2 * (math.sqrt(d / (h * h * K)) - 1.0) * l1
+    m1 = L * L / 6.0
+    m2 = 3.0 * h / (ke * r0)
+    m3 = 12.0 * h * h / (ke * ke * r0 * r0 * L * L)
+    m4 = 12.0 * h / (ke * r0 * L * L)
+    m5 = 24.0 * h * h / (ke * ke * r0 * r0 * L**4)
+    return SensingConstants(K, C, (l1, l2, l3), (m1, m2, m3, m4, m5))
+
+
+def _sensing_factors(m: Material) -> tuple[float, np.ndarray, float, np.ndarray, np.ndarray]:
+    """H = gain * s (s - z_rhp)(s - z_lhp) * g_num / ((s + K) g_den), factored."""
+    c = sensing_constants(m)
+    l1, l2, l3 = c.lambdas
+    zeros_f = np.roots([l1, l2, l3])  # roots of l1 s^2 + l2 s + l3
+    m1, m2, m3, m4, m5 = c.mus
+    return c.C * l1, zeros_f, c.K_1_s, np.array([m1, m2, m3]), np.array([1.0, m4, m5])
+
+
+def sensing_tf(m: Material) -> ct.TransferFunction:
+    """H(s) = C f(s) g(s): tip position [m] -> sensor short-circuit current [A] (paper eqs. 1-6).
+
+    Improper (numerator degree 5, denominator 3): evaluate it in frequency or multiply it by a
+    strictly proper system; it has no state-space form. For simulation use
+    :func:`sensor_actuation_ss`, for estimation :func:`inverse_sensing_ss`.
+    """
+    c = sensing_constants(m)
+    l1, l2, l3 = c.lambdas
+    f = ct.tf([l1, l2, l3, 0.0], [1.0, c.K_1_s])
+    m1, m2, m3, m4, m5 = c.mus
+    g = ct.tf([m1, m2, m3], [1.0, m4, m5])
+    return c.C * f * g
+
+
+def _ss_scaled(tf: ct.TransferFunction) -> ct.StateSpace:
+    """A balanced-ish state-space realization of a SISO TF (diagonal similarity scaling)."""
+    sys = ct.ss(tf)
+    import scipy.linalg
+
+    A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
+    if A.size:
+        _, (scale, _perm) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+        T = np.diag(scale)
+        Ti = np.diag(1.0 / scale)
+        A, B, C = Ti @ A @ T, Ti @ B, C @ T
+    return ct.ss(A, B, C, D)
+
+
+def sensor_actuation_ss(m: Material) -> ct.StateSpace:
+    """The plant as the rig sees it: actuator voltage [V] -> [tip position [m], sensor current [A]].
+
+    One proper state-space realization of [G(s); H(s) G(s)] that shares G's states, so the sensor
+    current is that of the simulated motion (the full G, fast pole included: it is discretized
+    exactly, where it vanishes). Order 7: G's 4 states plus the sensing model's 3 poles.
+    """
+    G = actuation_tf(m, reduced=False)
+    Gss = _ss_scaled(G)
+    A1, B1, C1 = (np.asarray(x, float) for x in (Gss.A, Gss.B, Gss.C))
+    # i = H x with x = C1 z, H improper of relative degree -2: write H = h2 s^2 + h1 s + h0 + Hsp(s)
+    # (polynomial part plus a strictly proper remainder), and use s z = A1 z + B1 v: s^k x = C1 A1^k z
+    # for k <= 2 because G has relative degree 4 (C1 B1 = C1 A1 B1 = 0).
+    gain, _zf, K, gnum, gden = _sensing_factors(m)
+    c = sensing_constants(m)
+    l1, l2, l3 = c.lambdas
+    num = np.polymul(np.array([l1, l2, l3, 0.0]) * c.C, gnum)  # degree 5
+    den = np.polymul([1.0, K], gden)  # degree 3, monic
+    quot, rem = np.polydiv(num, den)  # quot degree 2, rem degree <= 2
+    if abs(float((C1 @ B1).item())) > 1e-12 * np.linalg.norm(C1) * np.linalg.norm(B1) or abs(
+        float((C1 @ A1 @ B1).item())
+    ) > 1e-9 * np.linalg.norm(C1 @ A1) * np.linalg.norm(B1):
+        raise ModelError("actuation model is expected to have relative degree >= 3")
+    Cx = C1
+    polypart = quot[-1] * Cx + quot[-2] * (Cx @ A1) + quot[-3] * (Cx @ A1 @ A1)  # h0 x + h1 x' + h2 x''
+    # strictly proper remainder rem/den driven by x = C1 z: controllable canonical form (3 states)
+    rem = np.concatenate([np.zeros(3 - len(rem)), rem]) if len(rem) < 3 else rem[-3:]
+    Ar = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-den[3], -den[2], -den[1]]])
+    Br = np.array([[0.0], [0.0], [1.0]])
+    Cr = np.array([[rem[2], rem[1], rem[0]]])
+    # scale the remainder's states: K ~ 1e2..1e6 makes canonical-form states wildly different in size
+    sc = np.array([1.0, max(K, 1.0), max(K, 1.0) ** 2])
+    Ar = Ar * sc[None, :] / sc[:, None]
+    Br = Br / sc[:, None]
+    Cr = Cr * sc[None, :]
+    n1 = A1.shape[0]
+    A = np.block([[A1, np.zeros((n1, 3))], [Br @ C1, Ar]])
+    B = np.vstack([B1, np.zeros((3, 1))])
+    C = np.vstack([np.hstack([C1, np.zeros((1, 3))]), np.hstack([polypart, Cr])])
+    D = np.zeros((2, 1))
+    return ct.ss(A, B, C, D, inputs=["u_v"], outputs=["x_m", "i_a"])
+
+
+def inverse_sensing_ss(m: Material, leak_hz: float = 0.02) -> ct.StateSpace:
+    """A stable, proper position estimator F(s): sensor current [A] -> tip position estimate [m].
+
+    H = k s (s - z_r)(s - z_l) g_n(s) / ((s + K) g_d(s)) has a zero at the origin and a
+    right-half-plane zero z_r ~ +5.46 K, so 1/H has an integrator and an unstable pole. This F is the
+    inverse of H's minimum-phase counterpart, made stable:
+
+    - the RHP zero is mirrored: (s - z_r) -> -(s + z_r). |F H| is then exact at every frequency and
+      F H = -(s - z_r)/(s + z_r) s/(s + eps) is an all-pass of unit DC gain whose phase lag,
+      -2 atan(w / z_r), is the price of causality (about -14 deg at 10 Hz for ipmc2, large for cpc1,
+      whose z_r is only ~20 rad/s);
+    - the integrator 1/s becomes the leaky 1/(s + eps), eps = 2 pi leak_hz, below the working band:
+      a constant bias current then gives a bounded offset instead of a ramp (drift), at the cost of
+      -20 log10(sqrt(1 + (eps/w)^2)) dB at w (-0.17 dB at 0.1 Hz for the default 0.02 Hz);
+    - F = (s + K) g_d / (k (s+eps) (-(s+z_r)) (s - z_l) g_n) has 3 zeros and 5 poles, all in the
+      left half-plane: strictly proper, so no far poles are needed.
+
+    Parameters
+    ----------
+    m
+        The material (sensing parameters).
+    leak_hz
+        Corner of the leaky integrator [Hz], > 0; keep it well below the lowest working frequency.
+    """
+    if not (leak_hz > 0 and math.isfinite(leak_hz)):
+        raise ModelError(f"inverse sensing model: leak_hz must be > 0, got {leak_hz}")
+    gain, zf, K, gnum, gden = _sensing_factors(m)
+    if np.iscomplexobj(zf) and np.any(np.abs(zf.imag) > 0):
+        raise ModelError("sensing model: complex zeros of f(s); check the sensing parameters")
+    zf = np.real(zf)
+    z_r, z_l = max(zf), min(zf)
+    if not (z_r > 0 > z_l):
+        raise ModelError(f"sensing model: expected one RHP and one LHP zero of f(s), got {zf}")
+    eps = 2.0 * math.pi * leak_hz
+    num = np.polymul([1.0, K], gden)  # (s + K) g_d
+    den = gain * np.polymul(np.polymul([1.0, eps], [-1.0, -z_r]), np.polymul([1.0, -z_l], gnum))
+    # normalise to monic denominator for a well-scaled realization
+    num, den = num / den[0], den / den[0]
+    F = _ss_scaled(ct.tf(num, den))
+    if np.any(np.real(F.poles()) >= 0):
+        raise ModelError("inverse sensing model is not stable")  # cannot happen with LHP factors
+    return ct.ss(F.A, F.B, F.C, F.D, inputs=["i_a"], outputs=["x_est_m"])
+
+
+def inverse_error(
+    m: Material, F: ct.StateSpace, f_lo_hz: float = 0.1, f_hi_hz: float = 10.0, n: int = 400
+) -> tuple[float, float]:
+    """Worst |F H| deviation from 1 in dB and worst phase error in degrees over [f_lo, f_hi]."""
+    w = 2.0 * math.pi * np.logspace(math.log10(f_lo_hz), math.log10(f_hi_hz), n)
+    FH = np.asarray(F(1j * w)).ravel() * np.asarray(sensing_tf(m)(1j * w)).ravel()
+    mag_db = 20.0 * np.log10(np.abs(FH))
+    phase_deg = np.degrees(np.angle(FH))
+    return float(np.max(np.abs(mag_db))), float(phase_deg[np.argmax(np.abs(phase_deg))])

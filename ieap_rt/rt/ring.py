@@ -1,0 +1,187 @@
+"""The loop's ring buffer: one record per sample, shared with the recorder and the display.
+
+The ring lives in an anonymous shared memory map created before the run's processes are forked, so
+the loop (producer) and the writer (consumer) see the same pages without pickling or a file. Layout::
+
+    header   HEADER_SLOTS int64 slots (see the ``H_*`` indices), then a 256-byte end-reason text,
+             then STAT_SLOTS float64 statistics that the writer publishes for the display
+    data     capacity x len(CHANNELS) float64, row k % capacity holds sample k
+
+Protocol (single producer, single consumer; x86-64 stores are not reordered with other stores):
+
+- the loop writes row k, then stores ``write_count = k + 1``;
+- the writer copies rows [read_count, write_count) out, then stores ``read_count``;
+- before writing row k the loop checks ``k - read_count < capacity``; otherwise it stops with
+  ``error:recorder-overrun`` rather than overwrite samples that were never written to disk.
+
+Integer channels (``flags``, ``compute_ns``, ``lateness_ns``) are stored as float64 in the ring
+(exact below 2**53) and converted by the writer.
+"""
+
+from __future__ import annotations
+
+import mmap
+import struct
+
+import numpy as np
+
+__all__ = [
+    "CHANNELS",
+    "CH",
+    "FLAG_SATURATED",
+    "FLAG_LATE",
+    "FLAG_WATCHDOG",
+    "FLAG_LASER_RANGE",
+    "FLAG_NONFINITE",
+    "FLAG_STOPPING",
+    "FLAG_NAMES",
+    "Ring",
+    "STATE_INIT",
+    "STATE_RUNNING",
+    "STATE_DONE",
+]
+
+#: Per-sample record, in order. Units in the names; flags is a bit field (FLAG_*).
+CHANNELS: tuple[str, ...] = (
+    "t_s",
+    "ref_m",
+    "laser_m",
+    "sensor_a",
+    "est_m",
+    "fb_m",
+    "u_v",
+    "i_act_a",
+    "flags",
+    "compute_ns",
+    "lateness_ns",
+)
+CH = {name: i for i, name in enumerate(CHANNELS)}
+
+FLAG_SATURATED = 1  # the command was at the +-u_max limit
+FLAG_LATE = 2  # the sample started after its deadline (paced runs)
+FLAG_WATCHDOG = 4  # a watchdog has tripped: the command is ramping to 0 V
+FLAG_LASER_RANGE = 8  # the laser reading was at or beyond its range
+FLAG_NONFINITE = 16  # NaN or inf in an input or a state
+FLAG_STOPPING = 32  # safe stop requested (SIGINT/SIGTERM, supervisor): ramping to 0 V
+FLAG_NAMES = {
+    FLAG_SATURATED: "saturated",
+    FLAG_LATE: "late",
+    FLAG_WATCHDOG: "watchdog",
+    FLAG_LASER_RANGE: "laser_range",
+    FLAG_NONFINITE: "nonfinite",
+    FLAG_STOPPING: "stopping",
+}
+
+# header slot indices (int64)
+H_WRITE = 0  # samples written by the loop
+H_READ = 1  # samples consumed by the writer
+H_LOOP_STATE = 2  # STATE_*
+H_WRITER_STATE = 3  # STATE_*
+H_STOP = 4  # != 0: the supervisor asks the loop for a safe stop
+H_LATE = 5  # late samples so far
+H_EXIT_CODE = 6  # the loop's exit code once done
+H_TRIP_SAMPLE = 7  # sample index of the watchdog trip, -1 if none
+H_WRITER_ERROR = 8  # != 0: the writer failed (its message is in the reason text)
+H_SAT_RUN = 9  # current run of saturated samples
+HEADER_SLOTS = 16
+REASON_BYTES = 256
+STAT_SLOTS = 8  # float64: set by the writer for the display
+S_RMS_ERR_M = 0
+S_PEAK_U_V = 1
+S_T_S = 2
+
+STATE_INIT = 0
+STATE_RUNNING = 1
+STATE_DONE = 2
+
+_ROW = struct.Struct("<" + "d" * len(CHANNELS))
+
+
+class Ring:
+    """A shared-memory ring of per-sample records.
+
+    Create it in the parent before forking; every process then uses the same object.
+
+    Parameters
+    ----------
+    capacity
+        Number of records; a power of two is not required.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 16:
+            raise ValueError("ring capacity must be >= 16")
+        self.capacity = int(capacity)
+        self.nchan = len(CHANNELS)
+        self.row_bytes = _ROW.size
+        self._hdr_bytes = HEADER_SLOTS * 8 + REASON_BYTES + STAT_SLOTS * 8
+        self._data_off = (self._hdr_bytes + 63) // 64 * 64
+        size = self._data_off + self.capacity * self.row_bytes
+        self.buf = mmap.mmap(-1, size)  # anonymous, MAP_SHARED: inherited across fork
+        self.header = np.frombuffer(self.buf, dtype=np.int64, count=HEADER_SLOTS, offset=0)
+        self.stats = np.frombuffer(
+            self.buf, dtype=np.float64, count=STAT_SLOTS, offset=HEADER_SLOTS * 8 + REASON_BYTES
+        )
+        self.data = np.frombuffer(
+            self.buf, dtype=np.float64, count=self.capacity * self.nchan, offset=self._data_off
+        ).reshape(self.capacity, self.nchan)
+        self.header[:] = 0
+        self.header[H_TRIP_SAMPLE] = -1
+        # fast scalar access for the loop (memoryview item access returns Python ints/floats)
+        self.hdr_view = memoryview(self.buf)[: HEADER_SLOTS * 8].cast("q")
+        self.row_struct = _ROW
+        self.data_offset = self._data_off
+
+    # ---------------------------------------------------------------- producer (loop) side
+    def pack_row(self, k: int, *values: float) -> None:
+        """Write sample k's record (realtime when bound: ``ring.row_struct.pack_into``)."""
+        _ROW.pack_into(self.buf, self._data_off + (k % self.capacity) * self.row_bytes, *values)
+
+    # ---------------------------------------------------------------- consumer side
+    def available(self) -> int:
+        """Records written but not yet consumed."""
+        return int(self.header[H_WRITE] - self.header[H_READ])
+
+    def peek(self, start: int, stop: int) -> np.ndarray:
+        """A copy of records [start, stop) (absolute sample indices), unwrapping the ring."""
+        n = stop - start
+        if n <= 0:
+            return np.empty((0, self.nchan))
+        if n > self.capacity:
+            raise ValueError("requested more records than the ring holds")
+        i0 = start % self.capacity
+        i1 = i0 + n
+        if i1 <= self.capacity:
+            return self.data[i0:i1].copy()
+        return np.concatenate([self.data[i0:], self.data[: i1 - self.capacity]])
+
+    def consume(self, max_rows: int | None = None) -> np.ndarray:
+        """Copy out the next block of unconsumed records and mark them consumed."""
+        start = int(self.header[H_READ])
+        stop = int(self.header[H_WRITE])
+        if max_rows is not None:
+            stop = min(stop, start + max_rows)
+        block = self.peek(start, stop)
+        self.header[H_READ] = stop
+        return block
+
+    # ---------------------------------------------------------------- shared fields
+    def set_reason(self, reason: str) -> None:
+        """Store the end reason (``completed``, ``watchdog:...``, ``error:...``); setup/teardown only."""
+        raw = reason.encode("utf-8", "replace")[: REASON_BYTES - 1]
+        off = HEADER_SLOTS * 8
+        self.buf[off : off + REASON_BYTES] = raw + b"\0" * (REASON_BYTES - len(raw))
+
+    def reason(self) -> str:
+        """The end reason stored so far ('' if none)."""
+        off = HEADER_SLOTS * 8
+        return bytes(self.buf[off : off + REASON_BYTES]).split(b"\0", 1)[0].decode("utf-8", "replace")
+
+    def close(self) -> None:
+        """Release the mapping (after all processes are done with it)."""
+        self.hdr_view.release()
+        del self.header, self.stats, self.data
+        try:
+            self.buf.close()
+        except BufferError:  # a numpy view still alive somewhere: the OS frees it at exit
+            pass
