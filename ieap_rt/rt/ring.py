@@ -3,7 +3,8 @@
 The ring lives in an anonymous shared memory map created before the run's processes are forked, so
 the loop (producer) and the writer (consumer) see the same pages without pickling or a file. Layout::
 
-    header   HEADER_SLOTS int64 slots (see the ``H_*`` indices), then a 256-byte end-reason text,
+    header   HEADER_SLOTS int64 slots (see the ``H_*`` indices), then a 256-byte end-reason text
+             (set by the loop or the supervisor), a 256-byte writer-error text (set by the writer),
              then STAT_SLOTS float64 statistics that the writer publishes for the display
     data     capacity x len(CHANNELS) float64, row k % capacity holds sample k
 
@@ -114,13 +115,13 @@ class Ring:
         self.capacity = int(capacity)
         self.nchan = len(CHANNELS)
         self.row_bytes = _ROW.size
-        self._hdr_bytes = HEADER_SLOTS * 8 + REASON_BYTES + STAT_SLOTS * 8
+        self._hdr_bytes = HEADER_SLOTS * 8 + 2 * REASON_BYTES + STAT_SLOTS * 8
         self._data_off = (self._hdr_bytes + 63) // 64 * 64
         size = self._data_off + self.capacity * self.row_bytes
         self.buf = mmap.mmap(-1, size)  # anonymous, MAP_SHARED: inherited across fork
         self.header = np.frombuffer(self.buf, dtype=np.int64, count=HEADER_SLOTS, offset=0)
         self.stats = np.frombuffer(
-            self.buf, dtype=np.float64, count=STAT_SLOTS, offset=HEADER_SLOTS * 8 + REASON_BYTES
+            self.buf, dtype=np.float64, count=STAT_SLOTS, offset=HEADER_SLOTS * 8 + 2 * REASON_BYTES
         )
         self.data = np.frombuffer(
             self.buf, dtype=np.float64, count=self.capacity * self.nchan, offset=self._data_off
@@ -166,16 +167,29 @@ class Ring:
         return block
 
     # ---------------------------------------------------------------- shared fields
-    def set_reason(self, reason: str) -> None:
-        """Store the end reason (``completed``, ``watchdog:...``, ``error:...``); setup/teardown only."""
-        raw = reason.encode("utf-8", "replace")[: REASON_BYTES - 1]
-        off = HEADER_SLOTS * 8
+    def _set_text(self, off: int, text: str) -> None:
+        raw = text.encode("utf-8", "replace")[: REASON_BYTES - 1]
         self.buf[off : off + REASON_BYTES] = raw + b"\0" * (REASON_BYTES - len(raw))
+
+    def _text(self, off: int) -> str:
+        return bytes(self.buf[off : off + REASON_BYTES]).split(b"\0", 1)[0].decode("utf-8", "replace")
+
+    def set_reason(self, reason: str) -> None:
+        """Store the end reason (``completed``, ``watchdog:...``, ``error:...``); not realtime."""
+        self._set_text(HEADER_SLOTS * 8, reason)
 
     def reason(self) -> str:
         """The end reason stored so far ('' if none)."""
-        off = HEADER_SLOTS * 8
-        return bytes(self.buf[off : off + REASON_BYTES]).split(b"\0", 1)[0].decode("utf-8", "replace")
+        return self._text(HEADER_SLOTS * 8)
+
+    def set_writer_error(self, message: str) -> None:
+        """The writer's one-line error (disk full, unwritable file); also sets H_WRITER_ERROR."""
+        self._set_text(HEADER_SLOTS * 8 + REASON_BYTES, message)
+        self.header[H_WRITER_ERROR] = 1
+
+    def writer_error(self) -> str:
+        """The writer's error message ('' if none)."""
+        return self._text(HEADER_SLOTS * 8 + REASON_BYTES)
 
     def close(self) -> None:
         """Release the mapping (after all processes are done with it)."""
