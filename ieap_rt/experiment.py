@@ -50,7 +50,9 @@ class EstimatorConfig:
     """The inverse sensing model used for IEAP feedback (see models.inverse_sensing_ss)."""
 
     leak_hz: float = param(0.02, gt=0, le=1.0, unit="Hz", doc="leaky-integrator corner, below the band")
-    discretization: Literal["tustin", "zoh", "foh", "matched"] = param("tustin")
+    discretization: Literal["tustin", "zoh", "foh", "matched"] = param(
+        "zoh", doc="zoh: F's far poles map to z ~ 0 (Tustin would put them near z = -1)"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -97,7 +99,9 @@ class WatchdogConfig:
     saturation_window_s: float | None = param(
         None, gt=0, unit="s", doc="|u| at the limit this long trips; null: one reference period, else 1 s"
     )
-    late_max: int = param(10, ge=1, doc="this many late samples in a row trip (paced runs)")
+    late_max: int = param(
+        50, ge=1, doc="this many late samples in a row trip (paced runs): 5 ms at 10 kHz rides out a scheduler hiccup"
+    )
     ramp_s: float = param(0.01, ge=0, unit="s", doc="ramp time of the command to 0 V after a trip")
     laser_range: bool = param(True, doc="trip when the laser reads at or beyond its range")
 

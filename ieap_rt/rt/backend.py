@@ -1,0 +1,157 @@
+"""The backend interface: what the loop needs from the rig (or from the simulated plant).
+
+A backend is the DAQ's terminals seen from the loop: it reads raw volts and writes the amplifier's
+program voltage. The core scales volts to SI with the experiment's :class:`~ieap_rt.experiment.LabConfig`,
+so the simulated plant and the rig go through the same scaling code.
+
+Lifecycle (every method says whether it is *setup* or *realtime*)::
+
+    backend = cls(BackendSetup(...), options)   setup: parse options, nothing opened yet
+    backend.configure()                          setup: open devices, create tasks, check channels
+    backend.arm()                                setup: start tasks; the output is 0 V
+    loop:  [backend.wait()]  backend.read()  ...  backend.write(ao_v)     realtime
+    backend.safe_stop()                          any time, any process state: output to 0 V, amplifier off
+    backend.close()                              release everything (idempotent)
+
+Plugins register in the entry-point group ``ieap_rt.drivers``; :func:`load_backend` finds them by
+name. The core never imports a particular driver.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any, ClassVar
+
+from ..errors import DriverError, DriverNotFound
+
+__all__ = ["Backend", "BackendSetup", "load_backend", "available_backends", "ENTRY_POINT_GROUP"]
+
+ENTRY_POINT_GROUP = "ieap_rt.drivers"
+
+
+@dataclass(frozen=True)
+class BackendSetup:
+    """What every backend is told at construction (setup).
+
+    Attributes
+    ----------
+    rate_hz
+        Loop rate [Hz]; hardware backends clock their tasks at this rate.
+    lab
+        The experiment's LabConfig (channel scaling, ranges, resolution).
+    material
+        The Material (only the simulated plant uses it).
+    seed
+        Seed of any randomness (simulated noise and drift).
+    source
+        The config file, for error messages.
+    """
+
+    rate_hz: float
+    lab: Any
+    material: Any
+    seed: int | None = None
+    source: str = "<config>"
+
+
+class Backend(abc.ABC):
+    """Base class of every backend plugin.
+
+    Class attributes
+    ----------------
+    name
+        The plugin's name (its entry-point name).
+    hardware_clock
+        True if :meth:`wait` blocks on a hardware sample clock; the loop then paces on it. False: the
+        loop paces on a monotonic clock (``--realtime``) or runs free (``--no-realtime``).
+    options_schema
+        A config dataclass (see :mod:`ieap_rt.config`) for the backend's options, or None.
+    """
+
+    name: ClassVar[str] = "?"
+    hardware_clock: ClassVar[bool] = False
+    options_schema: ClassVar[type | None] = None
+
+    def __init__(self, setup: BackendSetup, options: Any) -> None:
+        """Setup: keep the setup and the parsed options; open nothing yet."""
+        self.setup = setup
+        self.options = options
+
+    # ------------------------------------------------------------------ setup
+    @abc.abstractmethod
+    def configure(self) -> None:
+        """Setup: open devices, create and configure tasks, preallocate every buffer."""
+
+    @abc.abstractmethod
+    def arm(self) -> None:
+        """Setup: start acquisition with the output at 0 V; read/write are realtime from here."""
+
+    # ------------------------------------------------------------------ realtime
+    def wait(self) -> bool:
+        """Realtime, allocation-free: block until the next sample clock; return True if late.
+
+        Only called when ``hardware_clock`` is True.
+        """
+        return False
+
+    @abc.abstractmethod
+    def read(self) -> list[float]:
+        """Realtime, allocation-free: sample the inputs.
+
+        Returns the backend's own preallocated list ``[laser_v, sensor_v, i_mon_v]`` (volts at the
+        DAQ's terminals), valid until the next :meth:`write`.
+        """
+
+    @abc.abstractmethod
+    def write(self, ao_v: float) -> None:
+        """Realtime, allocation-free: set the amplifier's program voltage [V at the DAQ's AO]."""
+
+    # ------------------------------------------------------------------ teardown
+    @abc.abstractmethod
+    def safe_stop(self) -> None:
+        """Setup/teardown, idempotent, never raises: output to 0 V and the amplifier disabled."""
+
+    def close(self) -> None:
+        """Teardown, idempotent: release devices and tasks (after :meth:`safe_stop`)."""
+
+    def describe(self) -> str:
+        """One line for the run file and the terminal (setup)."""
+        return self.name
+
+    @classmethod
+    def emergency_stop(cls, setup: BackendSetup, options: Any) -> None:
+        """Teardown, from the supervisor process, never raises: force 0 V after the loop process died.
+
+        A hardware driver opens its output anew here and writes 0 V (the dead process's tasks are
+        gone but an AO keeps its last value). The simulated plant has nothing to do.
+        """
+
+
+def available_backends() -> list[str]:
+    """Names of the installed backend plugins."""
+    return sorted({ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
+
+
+def load_backend(name: str) -> type[Backend]:
+    """The backend class registered under ``name``.
+
+    Raises
+    ------
+    DriverNotFound
+        No plugin of that name is installed (the message lists the installed ones).
+    DriverError
+        The plugin is installed but fails to import (the message names it and the cause).
+    """
+    eps = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
+    if not eps:
+        known = ", ".join(available_backends()) or "none"
+        raise DriverNotFound(f"backend {name!r} is not installed (installed: {known})")
+    try:
+        cls = eps[0].load()
+    except Exception as exc:  # a broken plugin: say which and why, never 'not found'
+        raise DriverError(f"backend {name!r} ({eps[0].value}) failed to load: {type(exc).__name__}: {exc}") from exc
+    if not (isinstance(cls, type) and issubclass(cls, Backend)):
+        raise DriverError(f"backend {name!r} ({eps[0].value}) is not an ieap_rt Backend subclass")
+    return cls

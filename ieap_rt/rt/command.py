@@ -1,0 +1,262 @@
+"""``ieap-rt run``: the supervisor process of a run.
+
+Processes of a run (all forked from this one after setup, so nothing is pickled)::
+
+    supervisor (this)   setup, live view, signals, watches the others; never touches the rig
+     ├── writer         drains the ring into the run file (ieap_rt.datalog.writer)
+     └── loop           the 10 kHz loop (ieap_rt.rt.process); owns the backend
+
+They share one :class:`~ieap_rt.rt.ring.Ring`. SIGINT/SIGTERM here set the ring's stop word; the loop
+ramps to 0 V and ends with ``interrupted``; the writer then closes the file. If the loop process
+dies, the supervisor records ``error:loop-died`` so the writer can finish; if the writer dies, the
+loop is told to stop; if the supervisor dies, both children notice within 1 s (parent pid check).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import socket
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from .. import __version__
+from ..config import dump_yaml
+from ..errors import RecorderError
+from ..experiment import load_experiment
+from . import ring as R
+from .exitcodes import exit_code_for
+from .loop import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER
+from .process import fork_child, loop_main
+from .setup import Prepared, prepare
+from .stats import RunStats
+
+__all__ = ["run_command", "run_experiment", "RunResult"]
+
+
+@dataclasses.dataclass
+class RunResult:
+    """What a run ended with."""
+
+    reason: str
+    exit_code: int
+    samples: int
+    late_samples: int
+    rms_err_m: float
+    peak_u_v: float
+    path: Path | None
+
+
+class _Signals:
+    """SIGINT/SIGTERM -> the ring's stop word (a safe stop); remembers which signal came."""
+
+    def __init__(self, ring: R.Ring) -> None:
+        self.ring = ring
+        self.name = ""
+        self._old = {}
+
+    def __enter__(self) -> "_Signals":
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if not self.ring.header[R.H_STOP]:
+            self.ring.header[R.H_STOP] = STOP_INTERRUPT if signum == signal.SIGINT else STOP_TERMINATE
+            self.name = signal.Signals(signum).name
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _reap(pid: int | None) -> tuple[bool, int]:
+    """(exited, status) of a child without blocking."""
+    if pid is None:
+        return True, 0
+    try:
+        got, status = os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:
+        return True, 0
+    if got == 0:
+        return False, 0
+    return True, status
+
+
+def _status_text(status: int) -> str:
+    if os.WIFSIGNALED(status):
+        return f"killed by {signal.Signals(os.WTERMSIG(status)).name}"
+    return f"exit {os.WEXITSTATUS(status)}"
+
+
+def _live_line(ring: R.Ring, total_s: float, stats: RunStats | None) -> str:
+    if stats is not None:
+        rms, peak, t = stats.rms_err_m, stats.peak_u_v, stats.t_s
+    else:
+        rms, peak, t = (float(ring.stats[i]) for i in (R.S_RMS_ERR_M, R.S_PEAK_U_V, R.S_T_S))
+    stop = int(ring.header[R.H_STOP])
+    wd = "stopping" if stop else "ok"
+    return (
+        f"\r  t {t:7.2f} / {total_s:.2f} s | rms error {rms * 1e3:7.4f} mm | peak |u| {peak:5.2f} V | "
+        f"late {int(ring.header[R.H_LATE])} | watchdog {wd}   "
+    )
+
+
+def _meta(prep: Prepared, backend_desc: str, start: datetime) -> dict:
+    cfg = prep.cfg
+    return {
+        "config_name": cfg.name,
+        "config_yaml": dump_yaml(cfg),
+        "material": prep.material.name,
+        "controller": str(prep.controller.kind),
+        "feedback": cfg.feedback,
+        "rate_hz": float(cfg.rate_hz),
+        "backend": backend_desc,
+        "ieap_rt_version": __version__,
+        "host": socket.gethostname(),
+        "start_utc": start.strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
+    }
+
+
+def run_experiment(
+    prep: Prepared,
+    *,
+    out_dir: Path | None,
+    live: bool,
+    poll_s: float = 0.1,
+) -> RunResult:
+    """Run a prepared experiment in its processes; returns when all of them are done.
+
+    ``out_dir`` None: no run file (the supervisor drains the ring itself).
+    """
+    cfg = prep.cfg
+    plan = prep.plan
+    capacity = max(1024, int(cfg.record.ring_s * cfg.rate_hz))
+    ring = R.Ring(capacity)
+    start = datetime.now(timezone.utc)
+    me = os.getpid()
+    writer_pid = None
+    path = None
+    backend_desc = prep.backend_cls(prep.backend_setup, prep.backend_options).describe()
+    stats = None
+    if out_dir is not None:
+        from ..datalog.runfile import run_file_path
+        from ..datalog.writer import writer_main
+
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RecorderError(f"{out_dir}: cannot create the output directory: {exc.strerror or exc}") from None
+        path = run_file_path(out_dir, cfg.name, start)
+        ctrl = {"A": prep.controller.A, "B": prep.controller.B, "C": prep.controller.C, "D": prep.controller.D,
+                "L": prep.controller.L, "dt_s": float(prep.controller.dt_s)}
+        est = dict(zip("ABCD", prep.estimator))
+        est["dt_s"] = cfg.dt_s
+        writer_pid = fork_child(writer_main, ring, path, _meta(prep, backend_desc, start), ctrl, est,
+                                cfg.record.flush_s, me)
+        t0 = time.monotonic()
+        while ring.header[R.H_WRITER_STATE] == R.STATE_INIT:
+            exited, status = _reap(writer_pid)
+            if exited or time.monotonic() - t0 > 30:
+                break
+            time.sleep(0.005)
+        if ring.header[R.H_WRITER_STATE] != R.STATE_RUNNING:
+            _reap(writer_pid)
+            msg = ring.writer_error() or "the writer process did not start"
+            raise RecorderError(f"{path}: {msg}")
+    else:
+        stats = RunStats()
+    with _Signals(ring) as sigs:
+        loop_pid = fork_child(loop_main, prep, ring, me)
+        loop_done = writer_done = False
+        writer_status = 0
+        tty = live and sys.stdout.isatty()
+        while True:
+            time.sleep(poll_s)
+            if stats is not None:
+                stats.add(ring.consume())
+            if not loop_done:
+                exited, status = _reap(loop_pid)
+                if exited:
+                    loop_done = True
+                    if ring.header[R.H_LOOP_STATE] != R.STATE_DONE:
+                        ring.set_reason(f"error:loop-died ({_status_text(status)})")
+                        ring.header[R.H_LOOP_STATE] = R.STATE_DONE
+                        prep.backend_cls.emergency_stop(prep.backend_setup, prep.backend_options)
+            if writer_pid is not None and not writer_done:
+                exited, writer_status = _reap(writer_pid)
+                if exited:
+                    writer_done = True
+                    if ring.header[R.H_WRITER_STATE] != R.STATE_DONE or ring.header[R.H_WRITER_ERROR]:
+                        if not ring.writer_error():
+                            ring.set_writer_error(f"writer process {_status_text(writer_status)}")
+                        if not ring.header[R.H_STOP]:
+                            ring.header[R.H_STOP] = STOP_WRITER
+            if tty:
+                sys.stdout.write(_live_line(ring, cfg.duration_s, stats))
+                sys.stdout.flush()
+            if loop_done and (writer_pid is None or writer_done):
+                break
+        if tty:
+            sys.stdout.write(_live_line(ring, cfg.duration_s, stats) + "\n")
+    if stats is not None:
+        stats.add(ring.consume())
+        rms, peak = stats.rms_err_m, stats.peak_u_v
+    else:
+        rms, peak = float(ring.stats[R.S_RMS_ERR_M]), float(ring.stats[R.S_PEAK_U_V])
+    reason = ring.reason() or "error:unknown"
+    if writer_pid is not None and ring.header[R.H_WRITER_ERROR] and not reason.startswith("error:recorder"):
+        reason = f"error:recorder: {ring.writer_error()}"
+    result = RunResult(
+        reason=reason,
+        exit_code=exit_code_for(reason, sigs.name),
+        samples=int(ring.header[R.H_WRITE]),
+        late_samples=int(ring.header[R.H_LATE]),
+        rms_err_m=rms,
+        peak_u_v=peak,
+        path=path,
+    )
+    return result
+
+
+def run_command(
+    config: str,
+    *,
+    sim: bool,
+    duration_s: float | None,
+    realtime: bool | None,
+    out_dir: str | None,
+    seed: int | None,
+    record: bool,
+) -> int:
+    """The ``run`` sub-command: load, set up, run, summarize; returns the exit code."""
+    cfg = load_experiment(config)
+    if duration_s is not None:
+        if not duration_s > 0:
+            from ..errors import ConfigError
+
+            raise ConfigError(f"--duration: must be > 0 s, got {duration_s:g}")
+        cfg = cfg.with_changes(duration_s=float(duration_s))
+    if realtime is None:
+        realtime = not sim
+    prep = prepare(cfg, sim=sim, pacing=("hardware" if not sim else "clock") if realtime else "free", seed=seed)
+    out = None
+    if record and cfg.record.enabled:
+        out = Path(out_dir) if out_dir else Path(cfg.record.out_dir)
+    print(
+        f"ieap-rt run {cfg.name}: {prep.material.name}, {prep.controller.kind} controller, {cfg.feedback} feedback, "
+        f"{cfg.duration_s:g} s at {cfg.rate_hz:g} Hz, {'paced' if realtime else 'free-running'}, backend "
+        f"{'sim' if sim else cfg.backend.driver}"
+    )
+    res = run_experiment(prep, out_dir=out, live=True)
+    where = f"; run file {res.path}" if res.path else ""
+    line = (
+        f"{res.reason} after {res.samples / cfg.rate_hz:.3f} s ({res.samples} samples): rms error "
+        f"{res.rms_err_m * 1e3:.4f} mm, peak |u| {res.peak_u_v:.3f} V, late samples {res.late_samples}{where}"
+    )
+    print(line if res.exit_code == 0 else f"ieap-rt: run stopped: {line}", file=sys.stdout if res.exit_code == 0 else sys.stderr)
+    return res.exit_code
+

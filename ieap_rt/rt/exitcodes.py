@@ -1,0 +1,25 @@
+"""Exit codes of ``ieap-rt`` and the end reason each one stands for."""
+
+from __future__ import annotations
+
+__all__ = ["EXIT_OK", "EXIT_ERROR", "EXIT_USAGE", "EXIT_INTERNAL", "EXIT_WATCHDOG", "EXIT_SIGINT",
+           "EXIT_SIGTERM", "exit_code_for"]
+
+EXIT_OK = 0  # completed
+EXIT_ERROR = 1  # error:... (driver, recorder, a process died)
+EXIT_USAGE = 2  # a user error found at setup (config, design, missing driver)
+EXIT_INTERNAL = 3  # a bug in ieap-rt
+EXIT_WATCHDOG = 4  # watchdog:... tripped
+EXIT_SIGINT = 130  # interrupted by SIGINT (a safe stop, not an error)
+EXIT_SIGTERM = 143  # interrupted by SIGTERM
+
+
+def exit_code_for(reason: str, signal_name: str = "") -> int:
+    """The exit code of a run that ended with ``reason``."""
+    if reason == "completed":
+        return EXIT_OK
+    if reason == "interrupted":
+        return EXIT_SIGTERM if signal_name == "SIGTERM" else EXIT_SIGINT
+    if reason.startswith("watchdog:"):
+        return EXIT_WATCHDOG
+    return EXIT_ERROR

@@ -1,0 +1,135 @@
+"""State-space updates as straight-line scalar Python, generated at setup.
+
+At 10 kHz a numpy ``A @ x`` costs ~2.7 us per 5-state update on this machine, straight-line scalar
+code ~0.8 us (DOMAIN.md section 6). This module turns a discrete state-space system into source
+lines that keep the states in local variables and the coefficients as literal constants (exact:
+``repr`` of a float round-trips), skipping exact zeros. A real modal (block-diagonal) similarity
+transform first makes most coefficients zero when it is well conditioned.
+
+The generated code is compiled once, before the loop starts; the loop then does no numpy, no
+attribute look-ups and no allocation beyond CPython's float free list.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Fragments", "sparse_realization", "ss_fragments", "compile_source", "linear_expr"]
+
+
+@dataclass
+class Fragments:
+    """Source lines of one state-space system (no indentation; the caller indents)."""
+
+    states: list[str]
+    init: list[str] = field(default_factory=list)
+    output: list[str] = field(default_factory=list)
+    update: list[str] = field(default_factory=list)
+
+
+def sparse_realization(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, condmax: float = 1e4
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A similar realization with a block-diagonal (real modal) A where that is well conditioned.
+
+    Returns (A, B, C, D, T) with x_original = T x_new. Falls back to the identity when the modal
+    transform's condition number exceeds ``condmax`` (near-repeated eigenvalues), so that rounding
+    stays at the level of a few ulps times ``condmax``.
+    """
+    A = np.atleast_2d(np.asarray(A, float))
+    n = A.shape[0]
+    eye = np.eye(n)
+    if n <= 1:
+        return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
+    try:
+        from control import bdschur
+
+        Ab, T, _blocks = bdschur(A, condmax=condmax)
+    except Exception:  # slycot missing or the reduction failed: keep the dense form
+        return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
+    T = np.asarray(T, float)
+    if not np.all(np.isfinite(T)) or np.linalg.cond(T) > condmax:
+        return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
+    Ti = np.linalg.inv(T)
+    Ab = Ti @ A @ T
+    # drop rounding residue outside the blocks: bdschur's A is exactly block diagonal in theory
+    tiny = 1e-15 * max(1.0, float(np.max(np.abs(Ab))))
+    Ab[np.abs(Ab) < tiny] = 0.0
+    return Ab, Ti @ np.asarray(B, float), np.asarray(C, float) @ T, np.asarray(D, float), T
+
+
+def _lit(v: float) -> str:
+    return repr(float(v))
+
+
+def linear_expr(terms: list[tuple[float, str]]) -> str:
+    """``c1*v1 + c2*v2 ...`` skipping zero coefficients; ``0.0`` if nothing is left."""
+    parts = []
+    for c, name in terms:
+        c = float(c)
+        if c == 0.0:
+            continue
+        if c == 1.0:
+            parts.append(name)
+        elif c == -1.0:
+            parts.append(f"-{name}")
+        else:
+            parts.append(f"{_lit(c)}*{name}")
+    if not parts:
+        return "0.0"
+    text = parts[0]
+    for p in parts[1:]:
+        text += f" - {p[1:]}" if p.startswith("-") else f" + {p}"
+    return text
+
+
+def ss_fragments(
+    prefix: str,
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    D: np.ndarray,
+    inputs: list[str],
+    outputs: list[str],
+    x0: np.ndarray | None = None,
+) -> Fragments:
+    """Source lines for y = C x + D u (``output``) and x <- A x + B u (``update``).
+
+    Parameters
+    ----------
+    prefix
+        Prefix of the state variables' names (``{prefix}0``, ``{prefix}1``...).
+    A, B, C, D
+        The discrete system (n x n, n x m, p x n, p x m).
+    inputs, outputs
+        Names (or expressions, for inputs) of u's and y's components.
+    x0
+        Initial state (default 0).
+    """
+    A = np.atleast_2d(np.asarray(A, float))
+    n = A.shape[0] if A.size else 0
+    B = np.asarray(B, float).reshape(n, len(inputs)) if n else np.zeros((0, len(inputs)))
+    C = np.asarray(C, float).reshape(len(outputs), n)
+    D = np.asarray(D, float).reshape(len(outputs), len(inputs))
+    x = [f"{prefix}{i}" for i in range(n)]
+    init = [f"{x[i]} = {_lit(0.0 if x0 is None else x0[i])}" for i in range(n)]
+    out = []
+    for j, y in enumerate(outputs):
+        terms = [(C[j, i], x[i]) for i in range(n)] + [(D[j, i], f"({u})") for i, u in enumerate(inputs)]
+        out.append(f"{y} = {linear_expr(terms)}")
+    upd = []
+    tmp = [f"{prefix}n{i}" for i in range(n)]
+    for i in range(n):
+        terms = [(A[i, j], x[j]) for j in range(n)] + [(B[i, j], f"({u})") for j, u in enumerate(inputs)]
+        upd.append(f"{tmp[i]} = {linear_expr(terms)}")
+    upd.extend(f"{x[i]} = {tmp[i]}" for i in range(n))  # no tuple packing: nothing allocated
+    return Fragments(states=x, init=init, output=out, update=upd)
+
+
+def compile_source(source: str, name: str, namespace: dict, filename: str) -> object:
+    """Compile generated source and return the object it defines under ``name`` (setup)."""
+    code = compile(source, filename, "exec")
+    exec(code, namespace)  # noqa: S102 - source generated by ieap-rt from numeric matrices only
+    return namespace[name]

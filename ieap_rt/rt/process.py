@@ -1,0 +1,100 @@
+"""The loop process: configure the backend, run the compiled loop, and always end at 0 V.
+
+Forked by the supervisor (:mod:`ieap_rt.rt.command`) after setup, so it inherits the compiled loop,
+the plan and the shared ring without pickling. SIGINT is ignored here (the supervisor turns a
+Ctrl-C into the ring's stop word, so all processes stop in order); SIGTERM sets the stop word
+directly. Every way out — completion, a watchdog, a stop, an exception — passes through
+``backend.safe_stop()``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import traceback
+
+from . import ring as R
+from .loop import END_REASONS, END_STOPPED, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan
+from .realtime import enter_realtime, leave_realtime
+
+__all__ = ["loop_main", "reason_for"]
+
+
+def reason_for(end_code: int, stopword: int, ring: R.Ring) -> str:
+    """The run file's end_reason for the loop's return values."""
+    if end_code == END_STOPPED and stopword == STOP_WRITER:
+        msg = ring.writer_error() or "writer failed"
+        return f"error:recorder: {msg}"
+    return END_REASONS.get(end_code, f"error:unknown-end-{end_code}")
+
+
+def loop_main(prep, ring: R.Ring, parent_pid: int) -> int:
+    """Body of the loop process; returns its exit status (the reason is in the ring)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def _term(signum, frame):  # async-signal context: only touch shared memory
+        if not ring.header[R.H_STOP]:
+            ring.header[R.H_STOP] = STOP_TERMINATE
+
+    signal.signal(signal.SIGTERM, _term)
+    backend = None
+    status = 1
+    try:
+        fn, _src = build_loop(prep.plan)
+        backend = prep.backend_cls(prep.backend_setup, prep.backend_options)
+        backend.configure()
+        backend.arm()
+        rt = prep.cfg.realtime
+        paced = prep.plan.pacing != "free"
+        enter_realtime(rt.priority if paced else None, rt.cpu, rt.mlockall and paced, paced)
+        ring.header[R.H_LOOP_STATE] = R.STATE_RUNNING
+        try:
+            end_code, samples, trip_k, late_total, stopword = run_plan(fn, prep.plan, backend, ring, ppid=parent_pid)
+        finally:
+            backend.safe_stop()
+            leave_realtime()
+        ring.header[R.H_LATE] = late_total
+        ring.header[R.H_TRIP_SAMPLE] = trip_k
+        ring.set_reason(reason_for(end_code, stopword, ring))
+        status = 0
+    except BaseException as exc:  # any exception: 0 V first, then say why in one line
+        if backend is not None:
+            backend.safe_stop()
+        name = type(exc).__name__
+        from ..errors import IeapError
+
+        if not isinstance(exc, IeapError):
+            traceback.print_exc(file=sys.stderr)
+        ring.set_reason(f"error:{name}: {exc}".replace("\n", " ")[:250])
+        status = 1
+    finally:
+        if backend is not None:
+            try:
+                backend.close()
+            except Exception:
+                pass
+        ring.header[R.H_EXIT_CODE] = status
+        ring.header[R.H_LOOP_STATE] = R.STATE_DONE
+    return status
+
+
+def fork_child(target, *args) -> int:
+    """Fork a child that runs ``target(*args)`` and exits with its status (never returns in the child)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:  # child
+        code = 1
+        try:
+            code = int(target(*args) or 0)
+        except BaseException:
+            traceback.print_exc()
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+    return pid
+
+
+__all__ += ["fork_child"]

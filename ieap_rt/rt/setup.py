@@ -1,0 +1,133 @@
+"""Setup: from an experiment config to everything the loop needs, built before it starts.
+
+:func:`prepare` loads the material, obtains the controller (designed or loaded through
+:mod:`ieap_rt.design`, the same artifact ``ieap-rt design`` writes), discretizes the position
+estimator, samples the reference, resolves the backend plugin and fills a
+:class:`~ieap_rt.rt.loop.LoopPlan`. Nothing here runs per sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from ..config import parse
+from ..errors import ConfigError, DesignError
+from ..experiment import ExperimentConfig
+from ..experiments.references import Reference, build_reference
+from ..materials import Material
+from ..materials import load as load_material
+from ..models import inverse_sensing_ss
+from .backend import Backend, BackendSetup, load_backend
+from .loop import LoopPlan
+
+__all__ = ["Prepared", "prepare", "discretize_estimator", "resolve_backend"]
+
+
+@dataclass
+class Prepared:
+    """The loop's plan and the objects it was made from (for the run file and the report)."""
+
+    cfg: ExperimentConfig
+    material: Material
+    controller: Any  # ieap_rt.design.ControllerArtifact
+    estimator: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    reference: Reference
+    backend_cls: type[Backend]
+    backend_setup: BackendSetup
+    backend_options: Any
+    plan: LoopPlan
+
+
+def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, ...]:
+    """The inverse sensing model F(s) discretized at the loop rate, as (A, B, C, D).
+
+    ZOH is the default: F's far poles (up to ~1e6 rad/s, e.g. ipmc3) would land near z = -1 with
+    Tustin and ring at the Nyquist frequency; ZOH maps them to z ~ 0.
+    """
+    F = inverse_sensing_ss(material, leak_hz=cfg.estimator.leak_hz)
+    Fd = ct.sample_system(F, cfg.dt_s, method=cfg.estimator.discretization)
+    A, B, C, D = (np.asarray(x, float) for x in (Fd.A, Fd.B, Fd.C, Fd.D))
+    if np.max(np.abs(np.linalg.eigvals(A))) >= 1.0:
+        raise DesignError("estimator: the discretized inverse sensing model is not stable")
+    return A, B, C, D
+
+
+def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: int | None):
+    """The backend class, its setup and its parsed options (setup; raises DriverError/ConfigError)."""
+    name = "sim" if sim else cfg.backend.driver
+    cls = load_backend(name)
+    raw_opts, where = (cfg.sim, "sim") if name == "sim" else (cfg.backend.options, "backend.options")
+    opts = parse(cls.options_schema, raw_opts, source=cfg.source or "<config>", path=where) if cls.options_schema else raw_opts
+    setup = BackendSetup(rate_hz=cfg.rate_hz, lab=cfg.lab, material=material, seed=seed, source=cfg.source)
+    return cls, setup, opts
+
+
+def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None = None) -> Prepared:
+    """Build everything the loop needs (setup).
+
+    Parameters
+    ----------
+    cfg
+        The validated experiment config (overrides already applied).
+    sim
+        Use the ``sim`` backend instead of ``cfg.backend.driver``.
+    pacing
+        ``"free"``, ``"clock"`` or ``"hardware"``.
+    seed
+        Seed of the simulated noise and drift.
+    """
+    from ..design import build_controller  # the same path `ieap-rt design` uses
+
+    material = load_material(cfg.material)
+    cls, bsetup, bopts = resolve_backend(cfg, material, sim, seed)
+    if pacing == "hardware" and not cls.hardware_clock:
+        pacing = "clock"
+    art = build_controller(cfg)
+    if abs(float(art.dt_s) - cfg.dt_s) > 1e-12 * cfg.dt_s:
+        raise ConfigError(
+            f"{cfg.source}: controller: artifact is for dt = {art.dt_s:g} s, the loop runs at {cfg.dt_s:g} s"
+        )
+    est = discretize_estimator(material, cfg)
+    ref = build_reference(cfg.reference, cfg.rate_hz)
+    wd = cfg.watchdog
+    period = ref.period_s
+    sat_window_s = wd.saturation_window_s if wd.saturation_window_s is not None else (period or 1.0)
+    lab = cfg.lab
+    plan = LoopPlan(
+        dt_s=cfg.dt_s,
+        n_samples=int(round(cfg.duration_s * cfg.rate_hz)),
+        feedback=cfg.feedback,
+        u_max_v=cfg.u_max_v,
+        ctrl=(np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D)),
+        ctrl_L=np.asarray(art.L, float).reshape(-1, 1),
+        est=est,
+        ref_head=list(ref.head),
+        ref_cycle=list(ref.cycle),
+        laser_offset_v=lab.laser_offset_v,
+        laser_v_per_m=lab.laser_v_per_m,
+        sensor_v_per_a=lab.sensor_amp_gain_v_per_a,
+        imon_v_per_a=lab.current_monitor_v_per_a,
+        amp_v_per_v=lab.amplifier_gain_v_per_v,
+        sat_window=max(1, int(math.ceil(sat_window_s * cfg.rate_hz))),
+        late_max=wd.late_max,
+        ramp_n=max(1, int(round(wd.ramp_s * cfg.rate_hz))),
+        laser_range_m=lab.laser_range_m if wd.laser_range else None,
+        pacing=pacing,
+        spin_ns=int(cfg.realtime.spin_us * 1000),
+        late_ns=int(0.5 * cfg.dt_s * 1e9),
+    )
+    return Prepared(cfg, material, art, est, ref, cls, bsetup, bopts, plan)
+
+
+def replace_plan(prep: Prepared, **changes: Any) -> Prepared:
+    """A copy of ``prep`` with some LoopPlan fields changed (tests, bench)."""
+    return dataclasses.replace(prep, plan=dataclasses.replace(prep.plan, **changes))
+
+
+__all__ += ["replace_plan"]
