@@ -258,7 +258,7 @@ def _generate(plan: LoopPlan) -> str:
         a("            d = us - u")
         for i in range(nc):
             if float(Lc[i, 0]) != 0.0:
-                a(f"            c{i} += {float(Lc[i, 0])!r} * d")
+                a(f"            xc{i} += {float(Lc[i, 0])!r} * d")
     # ---- record
     a("        t_end = clock()")
     a(f"        pack(buf, off, k * {plan.dt_s!r}, r, laser_m, sensor_a, est, fb, us, i_act, flags, t_end - t_start, lat)")

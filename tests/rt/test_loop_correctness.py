@@ -1,0 +1,106 @@
+"""The generated loop against an independent simulation of the same discrete interconnection.
+
+With noise, drift and quantization off and no saturation, the sample-by-sample loop (generated
+straight-line code, modal realizations, the sim plugin's plant generator) must agree with
+scipy.signal.dlsim of the closed loop assembled here by block algebra, to 1e-9 relative.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import dlsim
+
+from ieap_rt.experiments.references import ReferenceConfig
+from ieap_rt.rt.loop import END_COMPLETED, build_loop, run_plan
+from ieap_rt.rt.ring import CH, Ring
+
+from ._plans import DT, IDEAL, make_plan, make_sim
+
+
+def closed_loop(plant, ctrl, est, feedback):
+    """x = [xp; xc; xe]; input r; outputs [x_m, est_m, u_v]. The plant's input is the command u."""
+    Ap, Bp, Cp, _Dp = plant
+    Ac, Bc, Cc, Dc = ctrl
+    Ae, Be, Ce, De = est
+    cx, cs = Cp[0:1], Cp[1:2]  # tip position, sensor current (both without feedthrough)
+    np_, nc, ne = Ap.shape[0], Ac.shape[0], Ae.shape[0]
+    # position used for feedback, as a function of the state
+    if feedback == "laser":
+        Fx = np.hstack([cx, np.zeros((1, nc)), np.zeros((1, ne))])
+    else:
+        Fx = np.hstack([De @ cs, np.zeros((1, nc)), Ce])
+    # e = r - Fx x ; u = Cc xc + Dc e
+    Cu = np.hstack([np.zeros((1, np_)), Cc, np.zeros((1, ne))]) - Dc @ Fx
+    Du = Dc
+    A = np.zeros((np_ + nc + ne,) * 2)
+    B = np.zeros((np_ + nc + ne, 1))
+    A[:np_] = np.hstack([Ap, np.zeros((np_, nc + ne))]) + Bp @ Cu
+    B[:np_] = Bp @ Du
+    A[np_:np_ + nc] = np.hstack([np.zeros((nc, np_)), Ac, np.zeros((nc, ne))]) - Bc @ Fx
+    B[np_:np_ + nc] = Bc
+    A[np_ + nc:] = np.hstack([Be @ cs, np.zeros((ne, nc)), Ae])
+    C = np.vstack([np.hstack([cx, np.zeros((1, nc + ne))]),
+                   np.hstack([De @ cs, np.zeros((1, nc)), Ce]),
+                   Cu])
+    D = np.vstack([[[0.0]], [[0.0]], Du])
+    return A, B, C, D, DT
+
+
+@pytest.mark.parametrize("material", ["cpc1", "ipmc2", "ipmc3"])
+@pytest.mark.parametrize("feedback", ["laser", "ieap"])
+def test_loop_matches_dlsim(material, feedback):
+    n = 4000
+    ref = ReferenceConfig(kind="sine", amplitude_mm=0.3, frequency_hz=2.0, start_s=0.0)
+    m, lab, plan = make_plan(material, feedback=feedback, n=n, ref=ref, laser_range_m=None)
+    be = make_sim(m, lab, **IDEAL)
+    ring = Ring(n + 16)
+    fn, _ = build_loop(plan)
+    end, k, *_ = run_plan(fn, plan, be, ring)
+    assert end == END_COMPLETED and k == n
+    rec = ring.data[:n]
+    assert np.max(np.abs(rec[:, CH["u_v"]])) < 3.5, "test must stay out of saturation"
+
+    sys = closed_loop(be.discrete_plant(), plan.ctrl, plan.est, feedback)
+    r = np.array([plan.ref_head[i] if i < len(plan.ref_head) else plan.ref_cycle[(i - len(plan.ref_head)) % len(plan.ref_cycle)] for i in range(n)])
+    _, y, _ = dlsim(sys, r.reshape(-1, 1))
+    for j, ch in enumerate(("laser_m", "est_m", "u_v")):
+        got, want = rec[:, CH[ch]], y[:, j]
+        scale = np.max(np.abs(want))
+        assert scale > 0
+        assert np.max(np.abs(got - want)) <= 1e-9 * scale, ch
+    assert np.allclose(rec[:, CH["ref_m"]], r, rtol=0, atol=0)
+    fb = rec[:, CH["laser_m"]] if feedback == "laser" else rec[:, CH["est_m"]]
+    assert np.array_equal(rec[:, CH["fb_m"]], fb)
+    assert np.allclose(rec[:, CH["t_s"]], np.arange(n) * DT, rtol=0, atol=1e-12)
+
+
+def test_anti_windup_term_matches_reference_implementation():
+    """Saturated PI: the loop's x <- A x + B e + L (u_sat - u) against a plain numpy loop."""
+    from ._plans import pi_controller
+
+    n = 3000
+    ctrl = pi_controller()
+    L = np.array([[0.05 / ctrl[2].item()]])  # back-calculation: A - L C = 0.95, Schur-stable
+    m, lab, plan = make_plan("ipmc2", n=n, ref=ReferenceConfig(kind="step", amplitude_mm=3.0, start_s=0.0),
+                             ctrl=ctrl, L=L, laser_range_m=None)
+    be = make_sim(m, lab, **IDEAL)
+    ring = Ring(n + 16)
+    fn, _ = build_loop(plan)
+    run_plan(fn, plan, be, ring)
+    rec = ring.data[:n]
+    assert np.any(rec[:, CH["flags"]].astype(int) & 1), "must saturate"
+    Ap, Bp, Cp, _ = be.discrete_plant()
+    Ac, Bc, Cc, Dc = ctrl
+    xp = np.zeros((Ap.shape[0], 1))
+    xc = np.zeros((1, 1))
+    us_all = []
+    for k in range(n):
+        x = (Cp[0:1] @ xp).item()
+        e = 3e-3 - x
+        u = (Cc @ xc).item() + Dc.item() * e
+        us = min(max(u, -3.5), 3.5)
+        xc = Ac @ xc + Bc * e + L * (us - u)
+        xp = Ap @ xp + Bp * us
+        us_all.append(us)
+    assert np.max(np.abs(rec[:, CH["u_v"]] - np.array(us_all))) < 1e-9 * 3.5
