@@ -1,0 +1,52 @@
+"""Shared test data: the paper's Table 1, typed in by hand from ../shared/DOMAIN.md section 2.
+
+Kept in the paper's units (um, MPa, mm, ...) so it can be read against the table; ``table1_si``
+converts it, by hand, to the SI keys of :class:`ieap_rt.materials.Material`. Tests compare the
+shipped YAML files and the models against these numbers, never against the YAML itself.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+# name: (2h um, Y MPa, r0 Ohm, Wa mm, Ws mm, L mm, Le mm, Ixx kg m2, rho kg/m2, f0 Hz, xi, t degC,
+#        d m2/s, C- mol/m3, r2' Ohm m, ke_s F/m, ke_a F/m, a0_s J/C, a0_a J/C)
+_TABLE1_PAPER_UNITS = {
+    "cpc1": (277, 140, 0.543, 18.9, 1.95, 3.03, 61.0, 1.79e-7, 0.460, 15.9, 0.0611, 22.4,
+             3.44e-12, 1064, 9.98e-6, 3.76e-3, 2.99e-6, 1.39e5, -0.213),
+    "ipmc2": (353, 154, 64.0, 20.8, 3.72, 2.53, 59.64, 1.71e-7, 0.650, 8.70, 0.100, 22.9,
+              3.48e-11, 1068, 9.99e-6, 1.52e-3, 5.07e-7, 3.35e5, -0.0220),
+    "ipmc3": (282, 658, 0.144, 20.8, 2.96, 2.22, 58.60, 1.66e-7, 0.570, 10.0, 0.135, 21.6,
+              3.32e-11, 1089, 1.00e-5, 1.38e-3, 1.41e-7, 3.18e5, -0.0828),
+}
+
+
+def _to_si(row: tuple) -> dict[str, float]:
+    (th_um, y_mpa, r0, wa_mm, ws_mm, l_mm, le_mm, ixx, rho, f0, xi, t_c, d, c, r2, kes, kea, a0s, a0a) = row
+    return {
+        "thickness_m": th_um * 1e-6,
+        "youngs_modulus_pa": y_mpa * 1e6,
+        "surface_resistance_ohm": r0,
+        "actuator_width_m": wa_mm * 1e-3,
+        "sensor_width_m": ws_mm * 1e-3,
+        "operational_length_m": l_mm * 1e-3,
+        "elongation_length_m": le_mm * 1e-3,
+        "inertia_kg_m2": ixx,
+        "surface_density_kg_m2": rho,
+        "natural_frequency_hz": f0,
+        "damping_ratio": xi,
+        "room_temperature_c": t_c,
+        "diffusivity_m2_s": d,
+        "anion_concentration_mol_m3": c,
+        "through_resistance_ohm_m": r2,
+        "permittivity_sensor_f_m": kes,
+        "permittivity_actuator_f_m": kea,
+        "coupling_sensor_j_c": a0s,
+        "coupling_actuator_j_c": a0a,
+    }
+
+
+@pytest.fixture(scope="session")
+def table1_si() -> dict[str, dict[str, float]]:
+    """Table 1 in SI units, by material name, keyed like the Material fields."""
+    return {name: _to_si(row) for name, row in _TABLE1_PAPER_UNITS.items()}

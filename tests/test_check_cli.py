@@ -1,0 +1,86 @@
+"""``ieap-rt check``: exit 0 with a 1-2 line summary, or exit 2 with one line on stderr."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from ieap_rt import cli
+
+REPO = Path(__file__).resolve().parents[1]
+MATERIALS = ("cpc1", "ipmc2", "ipmc3")
+GOOD = (REPO / "configs" / "materials" / "ipmc2.yaml").read_text()
+
+
+@pytest.mark.parametrize("name", MATERIALS)
+def test_check_shipped_material(name, capsys):
+    path = REPO / "configs" / "materials" / f"{name}.yaml"
+    assert cli.main(["check", str(path)]) == 0
+    out, err = capsys.readouterr()
+    lines = out.strip().splitlines()
+    assert 1 <= len(lines) <= 2
+    assert f"material '{name}'" in out and str(path) in out
+    assert err == ""
+
+
+BAD = {
+    "missing key": GOOD.replace("damping_ratio:", "# damping_ratio:"),
+    "unknown key": GOOD.replace("damping_ratio:", "dampng_ratio:"),
+    "wrong type": GOOD.replace("thickness_m:                353e-6", 'thickness_m: "thin"'),
+    "nan": GOOD.replace("natural_frequency_hz:       8.7", "natural_frequency_hz: .nan"),
+    "non-positive": GOOD.replace("inertia_kg_m2:              1.71e-07", "inertia_kg_m2: -1.71e-07"),
+    "empty": "",
+    "list": "- 1\n- 2\n",
+    "tab": "a:\n\t- 1\n",
+    "duplicate": GOOD + "name: again\n",
+    "unhashable key": "? [a, b]\n: 1\n",
+    "binary": b"\x00\x01\x02\xff\xfe\xfd" * 50,
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_check_bad_config_is_one_stderr_line_exit_2(tmp_path, capsys, case):
+    content = BAD[case]
+    path = tmp_path / "bad.yaml"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        assert content != GOOD
+        path.write_text(content)
+    assert cli.main(["check", str(path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"ieap-rt: error: {path}: ")
+    assert "Traceback" not in err
+
+
+def test_check_missing_file(tmp_path, capsys):
+    assert cli.main(["check", str(tmp_path / "nope.yaml")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "no such file" in err
+
+
+def _console_script() -> str:
+    exe = shutil.which("ieap-rt")
+    assert exe, "the ieap-rt console script is not on PATH: install the project (pip install -e .)"
+    return exe
+
+
+def test_console_script_check_good_and_bad(tmp_path):
+    exe = _console_script()
+    good = subprocess.run([exe, "check", str(REPO / "configs" / "materials" / "ipmc2.yaml")],
+                          capture_output=True, text=True, timeout=120)
+    assert good.returncode == 0, good.stderr
+    assert 1 <= len(good.stdout.strip().splitlines()) <= 2 and "ipmc2" in good.stdout
+    bad_path = tmp_path / "bad.yaml"
+    bad_path.write_text(GOOD.replace("damping_ratio:", "dampng_ratio:"))
+    bad = subprocess.run([exe, "check", str(bad_path)], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
+    assert bad.stdout == ""
+    assert len(bad.stderr.splitlines()) == 1 and "Traceback" not in bad.stderr
+    assert "dampng_ratio: unknown key (did you mean 'damping_ratio'?)" in bad.stderr
