@@ -27,7 +27,9 @@ degree 5, denominator 3) with zeros at 0, about -1.46 K and a right-half-plane z
 
 Interpretations the paper leaves open (see also :mod:`ieap_rt.materials`): the paper's kappa_0 is
 each model's own permittivity; r0 and r2' are used in the units Table 1 gives (Ohm, Ohm m); signs are
-the paper's, which make G(0) > 0 and H's low-frequency gain negative for the shipped materials.
+the paper's (alpha0_a < 0 < alpha0_s for the shipped materials). They make G(0) > 0 and, at low
+frequency, H(s) ~ +C (l3 / K) (L^2 / 2) s with a positive coefficient (l1 < 0 and l3 > 0): the current
+leads the position by +90 deg.
 """
 
 from __future__ import annotations
@@ -90,14 +92,23 @@ class SensingConstants:
     mus: tuple[float, float, float, float, float]
 
 
-def _quadratic_roots(a2: float, a1: float, a0: float) -> tuple[float, float]:
-    """Real roots of a2 s^2 + a1 s + a0 without cancellation (they differ by ~7 decades here)."""
+def _real_roots2(a2: float, a1: float, a0: float, what: str) -> tuple[float, float]:
+    """Real roots of a2 s^2 + a1 s + a0, (larger, smaller) in magnitude, without cancellation.
+
+    The textbook formula loses the small root when the two differ by many decades (p(s)'s poles
+    differ by ~7), so the small one is taken from the product of the roots instead.
+    """
     disc = a1 * a1 - 4.0 * a2 * a0
     if disc < 0:
-        raise ModelError("actuation model p(s): complex poles; check the material parameters")
+        raise ModelError(f"{what}: complex roots; check the material parameters")
     q = -0.5 * (a1 + math.copysign(math.sqrt(disc), a1))
     r1, r2 = q / a2, a0 / q
-    return (r1, r2) if abs(r1) > abs(r2) else (r2, r1)  # (fast, slow)
+    return (r1, r2) if abs(r1) >= abs(r2) else (r2, r1)
+
+
+def _quadratic_roots(a2: float, a1: float, a0: float) -> tuple[float, float]:
+    """(fast, slow) poles of p(s)'s denominator a2 s^2 + a1 s + a0."""
+    return _real_roots2(a2, a1, a0, "actuation model p(s)")
 
 
 def actuation_constants(m: Material) -> ActuationConstants:
@@ -174,10 +185,14 @@ def sensing_constants(m: Material) -> SensingConstants:
 
 
 def _sensing_factors(m: Material) -> tuple[float, np.ndarray, float, np.ndarray, np.ndarray]:
-    """H = gain * s (s - z_rhp)(s - z_lhp) * g_num / ((s + K) g_den), factored."""
+    """H = gain * s (s - z_r)(s - z_l) * g_num / ((s + K) g_den), factored.
+
+    Returns ``(gain, zeros_f, K, g_num, g_den)`` with ``gain = C l1``, ``zeros_f = (z_r, z_l)`` the
+    roots of l1 s^2 + l2 s + l3 (computed without cancellation), and g's polynomials.
+    """
     c = sensing_constants(m)
     l1, l2, l3 = c.lambdas
-    zeros_f = np.roots([l1, l2, l3])  # roots of l1 s^2 + l2 s + l3
+    zeros_f = np.array(_real_roots2(l1, l2, l3, "sensing model f(s) zeros"))
     m1, m2, m3, m4, m5 = c.mus
     return c.C * l1, zeros_f, c.K_1_s, np.array([m1, m2, m3]), np.array([1.0, m4, m5])
 
@@ -197,18 +212,49 @@ def sensing_tf(m: Material) -> ct.TransferFunction:
     return c.C * f * g
 
 
-def _ss_scaled(tf: ct.TransferFunction) -> ct.StateSpace:
-    """A balanced-ish state-space realization of a SISO TF (diagonal similarity scaling)."""
-    sys = ct.ss(tf)
-    import scipy.linalg
+def _real_cascade(
+    dc_gain: float, zeros: list[float], poles: list[float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C, D) of dc_gain * prod (s - z)/(s - p) * prod 1/(s - p), every section of unit DC gain.
 
-    A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
-    if A.size:
-        _, (scale, _perm) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
-        T = np.diag(scale)
-        Ti = np.diag(1.0 / scale)
-        A, B, C = Ti @ A @ T, Ti @ B, C @ T
-    return ct.ss(A, B, C, D)
+    All zeros and poles must be real and non-zero, with no more zeros than poles. Each zero is paired
+    with the pole nearest to it in magnitude; each section is realized on a state that is a unit-DC-gain
+    lag of the section's input, x' = p x - p u, so every state has the size of the signal it follows and
+    no coefficient mixes decades (unlike a companion form of the expanded polynomials, which loses
+    ~4-6 digits for these models).
+    """
+    zs = sorted(zeros, key=abs)
+    ps = sorted(poles, key=abs)
+    if len(zs) > len(ps) or any(v == 0 for v in zs + ps):
+        raise ModelError("internal: a real cascade needs non-zero roots and no more zeros than poles")
+    # pair each zero with the nearest pole (by log-magnitude); the rest are pure lags
+    pairs: list[tuple[float | None, float]] = []
+    free = list(ps)
+    for z in zs:
+        p = min(free, key=lambda p: abs(math.log(abs(p) / abs(z))))
+        free.remove(p)
+        pairs.append((z, p))
+    pairs += [(None, p) for p in free]
+    n = len(pairs)
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    # the input of section k is a linear combination (row u_row, feed-through u_d) of states and input
+    u_row = np.zeros((1, n))
+    u_d = 1.0
+    for k, (z, p) in enumerate(pairs):
+        A[k, :] += -p * u_row[0]
+        A[k, k] += p
+        B[k, 0] += -p * u_d
+        if z is None:  # y = x_k
+            y_row = np.zeros((1, n))
+            y_row[0, k] = 1.0
+            y_d = 0.0
+        else:  # y = (p/z) u + ((z - p)/z) x_k
+            y_row = (p / z) * u_row
+            y_row[0, k] += (z - p) / z
+            y_d = (p / z) * u_d
+        u_row, u_d = y_row, y_d
+    return A, B, dc_gain * u_row, np.array([[dc_gain * u_d]])
 
 
 def sensor_actuation_ss(m: Material) -> ct.StateSpace:
@@ -216,42 +262,60 @@ def sensor_actuation_ss(m: Material) -> ct.StateSpace:
 
     One proper state-space realization of [G(s); H(s) G(s)] that shares G's states, so the sensor
     current is that of the simulated motion (the full G, fast pole included: it is discretized
-    exactly, where it vanishes). Order 7: G's 4 states plus the sensing model's 3 poles.
+    exactly, where it vanishes). Order 7, states in physical units:
+
+    ====  ===========  ==============================================================
+    0     ``u_f`` [V]  the voltage through p(s)'s fast electrical pole (unit DC gain)
+    1     ``M`` [N m]  the bending moment p(s) V (through the slow pole)
+    2     ``x`` [m]    tip position (output ``x_m``)
+    3     ``v`` [m/s]  tip velocity
+    4     ``e`` [m]    v / (s + K), K of the sensing model: f(s)'s pole
+    5, 6  [m^3]        g(s)'s two real poles (a unit-DC-gain cascade of its dynamic part)
+    ====  ===========  ==============================================================
+
+    How H (improper, relative degree -2) is applied without differentiating anything: with
+    e = s x / (s + K), f(s) x = (l1 s^2 + l2 s + l3) e = (l1 K^2 - l2 K + l3) e + (l2 - l1 K) v + l1 a,
+    where a = x'' = -wn^2 x - 2 xi wn v + (Le / Ixx) M is a combination of states (G has relative
+    degree 4). Then i = C g(s) f(s) x with g biproper, realized as a cascade of its real poles and
+    zeros. Writing f as s/(s + K) acting on the velocity keeps the low-frequency current exact: the
+    equivalent split x - K x/(s + K) cancels ~7 digits at 0.01 Hz for ipmc3. Measured against G(jw)
+    and H(jw) G(jw) in 40-digit arithmetic over 0.01-1000 Hz: C (jwI - A)^-1 B by a direct solve agrees
+    to ~1e-12 relative for every shipped material (the earlier companion-form realization: ~1e-6).
+    python-control's own evaluator, ``sys(1j*w)`` (slycot's tb05ad), adds up to ~3e-9 of its own
+    on this realization; that is the evaluator, not the model. The states are kept in physical units,
+    unscaled: a diagonal balancing did not improve the direct solve and made ``sys(1j*w)`` worse.
     """
-    G = actuation_tf(m, reduced=False)
-    Gss = _ss_scaled(G)
-    A1, B1, C1 = (np.asarray(x, float) for x in (Gss.A, Gss.B, Gss.C))
-    # i = H x with x = C1 z, H improper of relative degree -2: write H = h2 s^2 + h1 s + h0 + Hsp(s)
-    # (polynomial part plus a strictly proper remainder), and use s z = A1 z + B1 v: s^k x = C1 A1^k z
-    # for k <= 2 because G has relative degree 4 (C1 B1 = C1 A1 B1 = 0).
-    gain, _zf, K, gnum, gden = _sensing_factors(m)
+    a = actuation_constants(m)
     c = sensing_constants(m)
+    wf, ws = -a.fast_pole_rad_s, -a.slow_pole_rad_s
+    wn = 2.0 * math.pi * m.natural_frequency_hz
+    xi = m.damping_ratio
+    b = m.elongation_length_m / m.inertia_kg_m2
+    K = c.K_1_s
     l1, l2, l3 = c.lambdas
-    num = np.polymul(np.array([l1, l2, l3, 0.0]) * c.C, gnum)  # degree 5
-    den = np.polymul([1.0, K], gden)  # degree 3, monic
-    quot, rem = np.polydiv(num, den)  # quot degree 2, rem degree <= 2
-    if abs(float((C1 @ B1).item())) > 1e-12 * np.linalg.norm(C1) * np.linalg.norm(B1) or abs(
-        float((C1 @ A1 @ B1).item())
-    ) > 1e-9 * np.linalg.norm(C1 @ A1) * np.linalg.norm(B1):
-        raise ModelError("actuation model is expected to have relative degree >= 3")
-    Cx = C1
-    polypart = quot[-1] * Cx + quot[-2] * (Cx @ A1) + quot[-3] * (Cx @ A1 @ A1)  # h0 x + h1 x' + h2 x''
-    # strictly proper remainder rem/den driven by x = C1 z: controllable canonical form (3 states)
-    rem = np.concatenate([np.zeros(3 - len(rem)), rem]) if len(rem) < 3 else rem[-3:]
-    Ar = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-den[3], -den[2], -den[1]]])
-    Br = np.array([[0.0], [0.0], [1.0]])
-    Cr = np.array([[rem[2], rem[1], rem[0]]])
-    # scale the remainder's states: K ~ 1e2..1e6 makes canonical-form states wildly different in size
-    sc = np.array([1.0, max(K, 1.0), max(K, 1.0) ** 2])
-    Ar = Ar * sc[None, :] / sc[:, None]
-    Br = Br / sc[:, None]
-    Cr = Cr * sc[None, :]
-    n1 = A1.shape[0]
-    A = np.block([[A1, np.zeros((n1, 3))], [Br @ C1, Ar]])
-    B = np.vstack([B1, np.zeros((3, 1))])
-    C = np.vstack([np.hstack([C1, np.zeros((1, 3))]), np.hstack([polypart, Cr])])
-    D = np.zeros((2, 1))
-    return ct.ss(A, B, C, D, inputs=["u_v"], outputs=["x_m", "i_a"])
+    A = np.zeros((7, 7))
+    B = np.zeros((7, 1))
+    A[0, 0], B[0, 0] = -wf, wf  # u_f' = wf (V - u_f)
+    A[1, 1], A[1, 0] = -ws, ws * a.p0_nm_v  # M' = ws (p0 u_f - M)
+    A[2, 3] = 1.0  # x' = v
+    A[3, 1], A[3, 2], A[3, 3] = b, -wn * wn, -2.0 * xi * wn  # v' = a
+    A[4, 3], A[4, 4] = 1.0, -K  # e' = v - K e
+    # y = f(s) x as a row over the states
+    y_row = l1 * A[3, :].copy()
+    y_row[3] += l2 - l1 * K
+    y_row[4] += l1 * K * K - l2 * K + l3
+    # g(s) = g(0) (s - n1)(s - n2) / ((s - q1)(s - q2))
+    m1, m2, m3, m4, m5 = c.mus
+    zeros_g = list(_real_roots2(m1, m2, m3, "sensing model g(s) zeros"))
+    poles_g = list(_real_roots2(1.0, m4, m5, "sensing model g(s) poles"))
+    Ag, Bg, Cg, Dg = _real_cascade(m3 / m5, zeros_g, poles_g)
+    A[5:, 5:] = Ag
+    A[5:, :5] = Bg @ y_row[None, :5]
+    C = np.zeros((2, 7))
+    C[0, 2] = 1.0
+    C[1, :5] = c.C * Dg[0, 0] * y_row[:5]
+    C[1, 5:] = c.C * Cg[0]
+    return ct.ss(A, B, C, np.zeros((2, 1)), inputs=["u_v"], outputs=["x_m", "i_a"])
 
 
 def inverse_sensing_ss(m: Material, leak_hz: float = 0.02) -> ct.StateSpace:
@@ -267,9 +331,14 @@ def inverse_sensing_ss(m: Material, leak_hz: float = 0.02) -> ct.StateSpace:
       whose z_r is only ~20 rad/s);
     - the integrator 1/s becomes the leaky 1/(s + eps), eps = 2 pi leak_hz, below the working band:
       a constant bias current then gives a bounded offset instead of a ramp (drift), at the cost of
-      -20 log10(sqrt(1 + (eps/w)^2)) dB at w (-0.17 dB at 0.1 Hz for the default 0.02 Hz);
-    - F = (s + K) g_d / (k (s+eps) (-(s+z_r)) (s - z_l) g_n) has 3 zeros and 5 poles, all in the
-      left half-plane: strictly proper, so no far poles are needed.
+      -20 log10(sqrt(1 + (eps/w)^2)) dB and +atan(eps/w) of phase at w (-0.17 dB and +11 deg at
+      0.1 Hz for the default 0.02 Hz);
+    - F = (s + K) g_d / (k (s+eps) (-(s+z_r)) (s - z_l) g_n) has 3 zeros and 5 poles, all real and
+      in the left half-plane: strictly proper, so no far poles are needed.
+
+    So F H = -(s - z_r)/(s + z_r) * s/(s + eps) exactly. The realization is a cascade of
+    unit-DC-gain first-order sections (every root of H is real), which matches this formula to ~1e-13
+    relative; a companion form of the expanded 5th-order polynomials lost 4-5 digits (cpc1, ipmc3).
 
     Parameters
     ----------
@@ -281,21 +350,18 @@ def inverse_sensing_ss(m: Material, leak_hz: float = 0.02) -> ct.StateSpace:
     if not (leak_hz > 0 and math.isfinite(leak_hz)):
         raise ModelError(f"inverse sensing model: leak_hz must be > 0, got {leak_hz}")
     gain, zf, K, gnum, gden = _sensing_factors(m)
-    if np.iscomplexobj(zf) and np.any(np.abs(zf.imag) > 0):
-        raise ModelError("sensing model: complex zeros of f(s); check the sensing parameters")
-    zf = np.real(zf)
     z_r, z_l = max(zf), min(zf)
     if not (z_r > 0 > z_l):
         raise ModelError(f"sensing model: expected one RHP and one LHP zero of f(s), got {zf}")
     eps = 2.0 * math.pi * leak_hz
-    num = np.polymul([1.0, K], gden)  # (s + K) g_d
-    den = gain * np.polymul(np.polymul([1.0, eps], [-1.0, -z_r]), np.polymul([1.0, -z_l], gnum))
-    # normalise to monic denominator for a well-scaled realization
-    num, den = num / den[0], den / den[0]
-    F = _ss_scaled(ct.tf(num, den))
-    if np.any(np.real(F.poles()) >= 0):
+    zeros = [-K, *_real_roots2(*gden, "sensing model g(s) poles")]
+    poles = [-eps, -z_r, z_l, *_real_roots2(*gnum, "sensing model g(s) zeros")]
+    # F(0) = K g_d(0) / (k eps (-z_r) (-z_l) g_n(0))
+    dc = K * gden[2] / (gain * eps * (-z_r) * (-z_l) * gnum[2])
+    A, B, C, D = _real_cascade(dc, zeros, poles)
+    if np.any(np.linalg.eigvals(A).real >= 0):
         raise ModelError("inverse sensing model is not stable")  # cannot happen with LHP factors
-    return ct.ss(F.A, F.B, F.C, F.D, inputs=["i_a"], outputs=["x_est_m"])
+    return ct.ss(A, B, C, D, inputs=["i_a"], outputs=["x_est_m"])
 
 
 def inverse_error(
