@@ -1,0 +1,106 @@
+"""``ieap-rt info RUN.h5``: a one-screen summary of a run file."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from typing import Any, TextIO
+
+import numpy as np
+
+from ..rt.ring import FLAG_LATE, FLAG_NAMES
+from .reader import Run, open_run
+
+__all__ = ["info_command", "summarize", "format_summary"]
+
+
+def summarize(run: Run, block_rows: int = 1 << 20) -> dict[str, Any]:
+    """Figures of a run, computed block by block (memory stays small for a 2 h run).
+
+    The RMS tracking error is over the samples where ``ref_m - laser_m`` is finite; the peak
+    ``|u_v|`` likewise.
+    """
+    m = run.meta
+    n = run.n_samples
+    s = run.samples
+    sum_sq, n_err, peak_u, flag_counts = 0.0, 0, 0.0, {bit: 0 for bit in FLAG_NAMES}
+    for k in range(0, n, block_rows):
+        sl = slice(k, min(k + block_rows, n))
+        e = s["ref_m"][sl] - s["laser_m"][sl]
+        e = e[np.isfinite(e)]
+        sum_sq += float(np.dot(e, e))
+        n_err += e.size
+        u = np.abs(s["u_v"][sl])
+        u = u[np.isfinite(u)]
+        if u.size:
+            peak_u = max(peak_u, float(u.max()))
+        if "flags" in s:
+            flags = s["flags"][sl]
+            for bit in flag_counts:
+                flag_counts[bit] += int(np.count_nonzero(flags & bit))
+    return {
+        "path": str(run.path),
+        "size_bytes": os.path.getsize(run.path),
+        "config_name": m.get("config_name", "?"),
+        "material": m.get("material", "?"),
+        "controller": m.get("controller", "?"),
+        "feedback": m.get("feedback", "?"),
+        "backend": m.get("backend", "?"),
+        "rate_hz": float(m["rate_hz"]),
+        "start_utc": m.get("start_utc", "?"),
+        "host": m.get("host", "?"),
+        "ieap_rt_version": m.get("ieap_rt_version", "?"),
+        "samples": n,
+        "duration_s": n / float(m["rate_hz"]),
+        "end_reason": run.end_reason,
+        "end_t_s": m.get("end_t_s"),
+        "late_samples": m.get("late_samples"),
+        "late_flagged": flag_counts[FLAG_LATE],
+        "rms_err_m": math.sqrt(sum_sq / n_err) if n_err else math.nan,
+        "peak_u_v": peak_u if n else math.nan,
+        "flag_counts": {FLAG_NAMES[b]: c for b, c in flag_counts.items()},
+    }
+
+
+def format_summary(d: dict[str, Any]) -> str:
+    """The summary as text lines (at most ~15)."""
+    end = d["end_reason"] if d["end_reason"] is not None else "absent: the run did not finish"
+    if d["end_reason"] is not None and d["end_t_s"] is not None and math.isfinite(d["end_t_s"]):
+        end += f" (at t = {d['end_t_s']:.4f} s)"
+    if d["late_samples"] is not None:
+        late = f"{d['late_samples']}"
+    else:
+        late = f"absent ({d['late_flagged']} samples flagged late)"
+    flags = ", ".join(f"{k} {v}" for k, v in d["flag_counts"].items() if v) or "none"
+    rows = [
+        ("run file", f"{d['path']} ({d['size_bytes'] / 1e6:.1f} MB)"),
+        ("config", d["config_name"]),
+        ("material", d["material"]),
+        ("controller", d["controller"]),
+        ("feedback", d["feedback"]),
+        ("backend", f"{d['backend']} at {d['rate_hz']:g} Hz"),
+        ("started", f"{d['start_utc']} on {d['host']} (ieap-rt {d['ieap_rt_version']})"),
+        ("duration", f"{d['duration_s']:.3f} s"),
+        ("samples", f"{d['samples']}"),
+        ("end reason", end),
+        ("late samples", late),
+        ("RMS error", f"{d['rms_err_m'] * 1e3:.4f} mm (ref - laser)"),
+        ("peak |u|", f"{d['peak_u_v']:.3f} V"),
+        ("flags", flags),
+    ]
+    return "\n".join(f"{k:<13}{v}" for k, v in rows)
+
+
+def info_command(path: str, out: TextIO | None = None) -> int:
+    """Print the summary of a run file; returns 0.
+
+    Raises
+    ------
+    RecorderError
+        The path does not exist, is not HDF5, or is not a run file (the CLI prints it, exit 2).
+    """
+    with open_run(path) as run:
+        text = format_summary(summarize(run))
+    print(text, file=out or sys.stdout)
+    return 0

@@ -1,0 +1,224 @@
+"""Reading run files back: :func:`open_run` returns the samples (read on demand) and the metadata.
+
+Works on finished files and on files left by a ``kill -9`` or a full disk (opened with
+``swmr=True``, never modified). A file whose ``end_reason`` is absent did not finish:
+:attr:`Run.finished` is False and :attr:`Run.end_reason` is None.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..errors import RecorderError
+from ..rt.ring import CHANNELS
+from .runfile import FILLS, REQUIRED_META, is_fill, one_line
+
+__all__ = ["open_run", "Run", "Column"]
+
+
+def _py(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode("utf-8", "replace")
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray) and value.dtype.kind in "OSU":
+        return [_py(v) for v in value.tolist()]
+    return value
+
+
+class Column:
+    """One ``/samples`` channel: sliced on demand from the file, clipped to the run's length.
+
+    ``col[a:b]`` (or any h5py-style index) returns a numpy array; ``np.asarray(col)`` reads it
+    all; :meth:`blocks` iterates over it without holding it in memory.
+    """
+
+    def __init__(self, ds: h5py.Dataset, n: int) -> None:
+        self._ds = ds
+        self.name = ds.name.rsplit("/", 1)[-1]
+        self.dtype = ds.dtype
+        self.unit = _py(ds.attrs.get("unit", ""))
+        self.shape = (n,)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, index: Any) -> np.ndarray:
+        n = self.shape[0]
+        if isinstance(index, slice):
+            return self._ds[slice(*index.indices(n))]
+        if isinstance(index, (int, np.integer)):
+            i = int(index) + (n if index < 0 else 0)
+            if not 0 <= i < n:
+                raise IndexError(f"{self.name}: index {index} out of range for {n} samples")
+            return self._ds[i]
+        if index is Ellipsis:
+            return self._ds[:n]
+        arr = np.asarray(index)
+        if arr.dtype == bool:
+            return self._ds[:n][arr]
+        if arr.size and (arr.max() >= n or arr.min() < -n):
+            raise IndexError(f"{self.name}: index out of range for {n} samples")
+        return self._ds[:n][arr]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        out = self._ds[: self.shape[0]]
+        return out if dtype is None else out.astype(dtype)
+
+    def blocks(self, rows: int = 1 << 20) -> Iterator[np.ndarray]:
+        """Consecutive slices of at most ``rows`` samples."""
+        for k in range(0, self.shape[0], rows):
+            yield self._ds[k : min(k + rows, self.shape[0])]
+
+    def __repr__(self) -> str:
+        return f"<Column {self.name} [{self.unit}] {self.shape[0]} x {self.dtype}>"
+
+
+class Run:
+    """An open run file (use as a context manager, or call :meth:`close`).
+
+    Attributes
+    ----------
+    path
+        The file.
+    meta
+        Every root attribute as plain Python values (str, int, float), end attributes included
+        when present.
+    samples
+        ``{channel: Column}`` in ring order; every column has :attr:`n_samples` rows.
+    controller, estimator
+        ``{"A", "B", "C", "D": ndarray, "dt_s": float, ...}`` or None when the run had none.
+    n_samples
+        Samples in the file (for an unfinished file: up to the last completed flush).
+    end_reason
+        ``completed``, ``interrupted``, ``watchdog:...``, ``error:...``; None if the run did not
+        finish (killed, disk full).
+    """
+
+    def __init__(self, path: Path, f: h5py.File) -> None:
+        self.path = path
+        self._f = f
+        self.meta: dict[str, Any] = {k: _py(v) for k, v in f.attrs.items()}
+        self.end_reason: str | None = self.meta.get("end_reason")
+        grp = f["samples"]
+        names = [c for c in CHANNELS if c in grp] + sorted(c for c in grp if c not in CHANNELS)
+        n = min((grp[c].shape[0] for c in names), default=0)
+        if not self.finished:
+            n = _trim_unwritten(grp, names, n)
+        self.n_samples = n
+        self.samples: dict[str, Column] = {c: Column(grp[c], n) for c in names}
+        self.controller = _read_group(f, "controller")
+        self.estimator = _read_group(f, "estimator")
+
+    @property
+    def finished(self) -> bool:
+        """True if the writer finished the file (``end_reason`` present)."""
+        return self.end_reason is not None
+
+    @property
+    def rate_hz(self) -> float:
+        return float(self.meta["rate_hz"])
+
+    @property
+    def duration_s(self) -> float:
+        """Recorded time: samples / rate."""
+        return self.n_samples / self.rate_hz
+
+    def __getitem__(self, channel: str) -> Column:
+        return self.samples[channel]
+
+    def array(self, channel: str) -> np.ndarray:
+        """A whole channel as one numpy array (reads it all into memory)."""
+        return np.asarray(self.samples[channel])
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<Run {self.path.name}: {self.n_samples} samples, end_reason={self.end_reason!r}>"
+
+
+#: rows at the end of an unfinished file that are checked for unwritten data: far more than can
+#: be unflushed (one flush interval plus the chunk cache, ~1 s at 10 kHz)
+TAIL_CHECK_ROWS = 1 << 17
+
+
+def _trim_unwritten(grp: h5py.Group, names: list[str], n: int) -> int:
+    """Cut an unfinished file before its first unwritten row (fill value) near the end.
+
+    After a write that failed half-way (disk error), a dataset's extent can be on disk while some
+    of its rows are not; they read as the fill value, which no sample can equal.
+    """
+    k0 = max(0, n - TAIL_CHECK_ROWS)
+    for name in names:
+        if name not in FILLS:
+            continue
+        holes = np.flatnonzero(is_fill(name, grp[name][k0:n]))
+        if holes.size:
+            n = k0 + int(holes[0])
+    return n
+
+
+def _read_group(f: h5py.File, name: str) -> dict[str, Any] | None:
+    if name not in f:
+        return None
+    g = f[name]
+    out: dict[str, Any] = {k: _py(v) for k, v in g.attrs.items()}
+    for k in g:
+        out[k] = g[k][()]
+    return out
+
+
+def _open_h5(path: Path) -> h5py.File:
+    if not path.exists():
+        raise RecorderError(f"{path}: no such file")
+    if path.is_dir():
+        raise RecorderError(f"{path}: is a directory, not a run file")
+    if not os.access(path, os.R_OK):
+        raise RecorderError(f"{path}: permission denied")
+    if not h5py.is_hdf5(path):
+        raise RecorderError(f"{path}: not an HDF5 file")
+    try:
+        return h5py.File(path, "r", swmr=True)
+    except (OSError, RuntimeError, ValueError):
+        pass  # not a SWMR-capable (libver latest) file: try a plain open, for the message at least
+    try:
+        return h5py.File(path, "r")
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise RecorderError(f"{path}: cannot open: {one_line(exc)}") from exc
+
+
+def open_run(path: str | os.PathLike) -> Run:
+    """Open a run file for reading, without modifying it.
+
+    Raises
+    ------
+    RecorderError
+        No such file, not HDF5, or not an ieap-rt run file (no ``/samples`` or no run metadata).
+    """
+    p = Path(path)
+    f = _open_h5(p)
+    try:
+        missing = [k for k in REQUIRED_META if k not in f.attrs]
+        if "samples" not in f or not isinstance(f["samples"], h5py.Group) or missing:
+            what = "no /samples group" if "samples" not in f else f"no {', '.join(missing)} attribute"
+            raise RecorderError(f"{p}: not an ieap-rt run file ({what})")
+        return Run(p, f)
+    except RecorderError:
+        f.close()
+        raise
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        f.close()
+        raise RecorderError(f"{p}: unreadable run file: {one_line(exc)}") from exc

@@ -1,0 +1,429 @@
+"""The run file: one HDF5 file per run, written crash-safely while the run goes, self-describing.
+
+Layout (the full description, with the crash-safety scheme, is docs/runfile.md)::
+
+    /                     attrs: config_yaml, config_name, material, controller, feedback, rate_hz,
+                                 backend, ieap_rt_version, host, start_utc (+ any extra run metadata);
+                                 at the end only: end_reason, end_t_s, late_samples
+    /samples/<channel>    one 1-D chunked dataset per ring channel, all the same length;
+                          float64, except flags (uint32), compute_ns and lateness_ns (int64);
+                          attr ``unit``
+    /controller/          A, B, C, D (float64), attr dt_s   (absent if the run had none)
+    /estimator/           A, B, C, D (float64), attr dt_s   (absent if the run had none)
+
+Crash safety: every dataset is created before the file switches to SWMR mode; from then on the
+writer only extends and fills them, and each :meth:`RunFileWriter.flush` (at least every
+``flush_s`` <= 0.5 s) is followed by ``os.fsync``. After a ``kill -9`` the file opens with
+``h5py.File(path, "r", swmr=True)`` (which :func:`ieap_rt.datalog.reader.open_run` uses) and holds
+everything up to the last completed flush. Attributes cannot be added safely under SWMR, so
+:meth:`RunFileWriter.finish` closes the SWMR writer (the samples are then complete and closed),
+reopens the file with the SWMR-write flag set, adds the three end attributes, flushes and closes.
+A kill inside that short window leaves a file that still opens with ``swmr=True`` and has either
+all three end attributes or none (measured: HDF5 writes the root object header in one piece).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import re
+import socket
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from .. import __version__
+from ..errors import RecorderError
+from ..rt.ring import CHANNELS, FLAG_NAMES
+
+__all__ = [
+    "RunFileWriter",
+    "run_file_path",
+    "DTYPES",
+    "UNITS",
+    "REQUIRED_META",
+    "END_ATTRS",
+    "MAX_FLUSH_S",
+    "one_line",
+    "FILLS",
+    "is_fill",
+]
+
+#: dtype of each /samples dataset (float64 for every channel not listed)
+DTYPES: dict[str, np.dtype] = {
+    **{name: np.dtype(np.float64) for name in CHANNELS},
+    "flags": np.dtype(np.uint32),
+    "compute_ns": np.dtype(np.int64),
+    "lateness_ns": np.dtype(np.int64),
+}
+#: unit attribute of each /samples dataset, from the name's suffix
+UNITS: dict[str, str] = {
+    name: {"s": "s", "m": "m", "a": "A", "v": "V", "ns": "ns"}.get(name.rsplit("_", 1)[-1], "")
+    for name in CHANNELS
+}
+#: root attributes the caller must give (the rest have defaults)
+REQUIRED_META = ("config_yaml", "material", "controller", "feedback", "rate_hz", "backend")
+#: root attributes written by :meth:`RunFileWriter.finish` only
+END_ATTRS = ("end_reason", "end_t_s", "late_samples")
+#: the longest interval between flushes; with the writer's polling this keeps a kill's loss < 1 s
+MAX_FLUSH_S = 0.5
+
+#: Fill value of each /samples dataset: what HDF5 returns for rows whose extent reached the disk
+#: but whose data did not (a write that failed half-way). Values the loop never produces: a NaN
+#: with a payload (arithmetic makes only the canonical NaN), all 32 flag bits, INT64_MIN.
+FILL_F64_BITS = 0x7FF80000DEADBEEF
+FILLS: dict[str, Any] = {
+    name: (
+        np.array([FILL_F64_BITS], dtype=np.uint64).view(np.float64)[0]
+        if DTYPES[name].kind == "f"
+        else (np.iinfo(DTYPES[name]).max if DTYPES[name].kind == "u" else np.iinfo(DTYPES[name]).min)
+    )
+    for name in CHANNELS
+}
+
+
+def is_fill(name: str, values: np.ndarray) -> np.ndarray:
+    """Which of ``values`` (of channel ``name``) are the fill value, bit for bit."""
+    if values.dtype.kind == "f":
+        return values.view(np.uint64) == FILL_F64_BITS
+    return values == FILLS[name]
+
+
+#: HDF5 objects of files whose writes failed: never closed or freed (see RunFileWriter._fail)
+_ABANDONED: list[object] = []
+_SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (HDF5's messages contain newlines)."""
+    text = " ".join(str(exc).split())
+    m = re.search(r"error message = '([^']*)'", text)  # HDF5's wrapping of the OS error
+    if m:
+        errno_m = re.search(r"errno = (\d+)", text)
+        return m.group(1) + (f" (errno {errno_m.group(1)})" if errno_m else "")
+    return text or type(exc).__name__
+
+
+def run_file_path(out_dir: str | os.PathLike, config_name: str, start_utc: _dt.datetime) -> Path:
+    """The path of a new run file: ``OUT_DIR/YYYYmmddTHHMMSSZ_CONFIG.h5``, never an existing file.
+
+    Creates ``out_dir`` (and its parents) if needed. If the name is taken (two runs started in
+    the same second), ``-2``, ``-3``, ... is appended to the stem. ``start_utc`` may be naive
+    (taken as UTC) or aware (converted to UTC).
+
+    Raises
+    ------
+    RecorderError
+        The directory cannot be created or is not a directory.
+
+    Examples
+    --------
+    >>> import datetime as dt, tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> run_file_path(d, "hinf_ipmc2", dt.datetime(2026, 12, 13, 17, 15)).name
+    '20261213T171500Z_hinf_ipmc2.h5'
+    """
+    if start_utc.tzinfo is not None:
+        start_utc = start_utc.astimezone(_dt.timezone.utc)
+    stem = f"{start_utc:%Y%m%dT%H%M%SZ}_{_SAFE_NAME.sub('_', config_name).strip('_') or 'run'}"
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not out.is_dir():
+            raise NotADirectoryError(f"not a directory: {out}")
+    except OSError as exc:
+        raise RecorderError(f"{out}: cannot create the run directory: {one_line(exc)}") from exc
+    path = out / f"{stem}.h5"
+    n = 2
+    while path.exists():
+        path = out / f"{stem}-{n}.h5"
+        n += 1
+    return path
+
+
+def _attr_value(key: str, value: Any) -> Any:
+    if isinstance(value, _dt.datetime):
+        if value.tzinfo is not None:
+            value = value.astimezone(_dt.timezone.utc).replace(tzinfo=None)
+        return value.isoformat() + "Z"
+    if isinstance(value, (str, bool, int, float, np.generic)):
+        return value
+    if isinstance(value, (list, tuple, np.ndarray)):
+        arr = np.asarray(value)
+        if arr.dtype.kind in "biuf" or (arr.dtype.kind == "U" and arr.ndim == 1):
+            return arr if arr.dtype.kind != "U" else [str(v) for v in arr]
+    raise TypeError(f"run metadata {key!r}: cannot store a {type(value).__name__} as an HDF5 attribute")
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class RunFileWriter:
+    """Writes one run file: create everything, then append sample blocks under SWMR.
+
+    Not for the loop's process: HDF5 calls block on the disk. The writer process
+    (:func:`ieap_rt.datalog.writer.writer_main`) owns one of these.
+
+    Parameters
+    ----------
+    path
+        The file to create; it must not exist (see :func:`run_file_path`).
+    meta
+        Root attributes. Required: ``config_yaml`` (the fully resolved config), ``material``,
+        ``controller``, ``feedback``, ``rate_hz``, ``backend``. Defaulted: ``ieap_rt_version``,
+        ``host``, ``start_utc`` (now; a datetime is stored as ISO 8601 text with ``Z``),
+        ``config_name`` (from the file name). Any other str/number/bool/1-D array key is stored
+        as given; ``None`` values are skipped. ``end_*``/``late_samples`` are reserved.
+    controller, estimator
+        ``{"A", "B", "C", "D": 2-D arrays, "dt_s": float}`` of the discrete realization used, or
+        ``None`` (the group is then absent). Other keys: arrays become datasets of the group,
+        scalars and text its attributes.
+    flush_s
+        Flush and fsync at least this often (in s) while appending; capped at
+        :data:`MAX_FLUSH_S`.
+    chunk_rows
+        Rows per HDF5 chunk; default: the power of two nearest one flush interval of samples
+        (4096 at 10 kHz and 0.5 s), within [1024, 65536].
+
+    Raises
+    ------
+    RecorderError
+        The file cannot be created (unwritable or missing directory, disk full, exists already).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        meta: Mapping[str, Any],
+        controller: Mapping[str, Any] | None = None,
+        estimator: Mapping[str, Any] | None = None,
+        *,
+        flush_s: float = MAX_FLUSH_S,
+        chunk_rows: int | None = None,
+    ) -> None:
+        if not flush_s > 0:
+            raise ValueError(f"flush_s must be > 0, got {flush_s}")
+        missing = [k for k in REQUIRED_META if meta.get(k) is None]
+        if missing:
+            raise ValueError(f"run metadata: missing {', '.join(missing)}")
+        reserved = [k for k in END_ATTRS if k in meta]
+        if reserved:
+            raise ValueError(f"run metadata: {', '.join(reserved)} are written by finish() only")
+        self.path = Path(path)
+        self.flush_s = min(float(flush_s), MAX_FLUSH_S)
+        rate_hz = float(meta["rate_hz"])
+        if chunk_rows is None:
+            target = max(rate_hz * self.flush_s, 1.0)
+            chunk_rows = int(min(max(2 ** round(math.log2(target)), 1024), 65536))
+        self.chunk_rows = int(chunk_rows)
+        self.n_samples = 0
+        self.last_t_s = math.nan
+        self.closed = False
+        self.finished = False
+        self._failed = False
+        attrs = {
+            "ieap_rt_version": __version__,
+            "host": socket.gethostname(),
+            "start_utc": _dt.datetime.now(_dt.timezone.utc),
+            "config_name": self.path.stem.split("_", 1)[-1],
+            **meta,
+        }
+        attrs = {k: _attr_value(k, v) for k, v in attrs.items() if v is not None}
+        groups = {name: g for name, g in (("controller", controller), ("estimator", estimator)) if g is not None}
+        for name, g in groups.items():
+            absent = [k for k in ("A", "B", "C", "D", "dt_s") if k not in g]
+            if absent:
+                raise ValueError(f"{name}: missing {', '.join(absent)}")
+        chunk_bytes = self.chunk_rows * 8
+        try:
+            # rdcc_* is per dataset: room for a few chunks each, so appends never evict a partial chunk
+            self._f = h5py.File(
+                self.path, "w-", libver="latest", rdcc_nbytes=4 * chunk_bytes, rdcc_nslots=521, rdcc_w0=1.0
+            )
+        except (OSError, RuntimeError, ValueError) as exc:
+            raise RecorderError(f"{self.path}: cannot create the run file: {one_line(exc)}") from exc
+        try:
+            self._create(attrs, groups)
+            self._f.swmr_mode = True
+            self._fsync()
+            _fsync_dir(self.path)
+        except (OSError, RuntimeError, ValueError) as exc:
+            self._fail()
+            raise RecorderError(f"{self.path}: cannot create the run file: {one_line(exc)}") from exc
+        self._last_flush = time.monotonic()
+
+    # ------------------------------------------------------------------ creation
+    def _create(self, attrs: dict[str, Any], groups: dict[str, Mapping[str, Any]]) -> None:
+        f = self._f
+        for k, v in attrs.items():
+            f.attrs[k] = v
+        s = f.create_group("samples")
+        s.attrs["channels"] = list(CHANNELS)
+        s.attrs["flag_bits"] = ", ".join(f"{bit}={name}" for bit, name in sorted(FLAG_NAMES.items()))
+        self._ds = []
+        for name in CHANNELS:
+            dt = DTYPES[name]
+            ds = s.create_dataset(
+                name,
+                shape=(0,),
+                maxshape=(None,),
+                chunks=(self.chunk_rows,),
+                dtype=dt,
+                fillvalue=FILLS[name],
+            )
+            ds.attrs["unit"] = UNITS[name]
+            self._ds.append(ds)
+        for gname, g in groups.items():
+            grp = f.create_group(gname)
+            for k, v in g.items():
+                if k == "dt_s" or np.ndim(v) == 0:
+                    grp.attrs[k] = _attr_value(f"{gname}.{k}", v)
+                else:
+                    grp.create_dataset(k, data=np.asarray(v, dtype=np.float64))
+
+    # ------------------------------------------------------------------ writing
+    def _fsync(self) -> None:
+        os.fsync(self._f.id.get_vfd_handle())
+
+    def _fail(self) -> None:
+        """After an HDF5 write error: abandon the handles, without closing them.
+
+        Measured with h5py 3.16 / HDF5 2.0 on a full disk: closing (or garbage-collecting) the
+        objects of a file whose write failed retries the writes and can segfault, and HDF5's own
+        exit handler crashes likewise. So the objects are kept alive in :data:`_ABANDONED` until
+        the process ends with ``os._exit`` (as multiprocessing's children do). The file on disk
+        keeps what the last completed flush wrote.
+        """
+        self._failed = True
+        self.closed = True
+        _ABANDONED.append((self._f, getattr(self, "_ds", None)))
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise RecorderError(f"{self.path}: the run file is closed" + (" after an error" if self._failed else ""))
+
+    def append(self, block: np.ndarray) -> None:
+        """Append a block of records (``n x len(CHANNELS)`` float64, ring order); flush if due.
+
+        Raises
+        ------
+        RecorderError
+            A write failed (disk full, I/O error); the file is then closed, and what was flushed
+            before stays readable.
+        """
+        self._check_open()
+        block = np.asarray(block)
+        if block.ndim != 2 or block.shape[1] != len(CHANNELS):
+            raise ValueError(f"block must be n x {len(CHANNELS)}, got {block.shape}")
+        n = block.shape[0]
+        if n:
+            k0, k1 = self.n_samples, self.n_samples + n
+            cols = np.array(block.T, dtype=np.float64, order="C")  # a copy: the fill guard edits it
+            mspace = h5py.h5s.create_simple((n,))
+            try:
+                # h5py's low-level calls: a third of the cost of ds.resize + ds[k0:k1] = col
+                for j, ds in enumerate(self._ds):
+                    col = cols[j]
+                    if DTYPES[CHANNELS[j]].kind != "f":
+                        col = np.nan_to_num(col, nan=0.0, posinf=0.0, neginf=0.0).astype(ds.dtype)
+                    else:  # never store the fill pattern as data (a NaN that kept a payload)
+                        col[col.view(np.uint64) == FILL_F64_BITS] = np.nan
+                    ds.id.set_extent((k1,))
+                    fspace = ds.id.get_space()
+                    fspace.select_hyperslab((k0,), (n,))
+                    ds.id.write(mspace, fspace, col)
+            except (OSError, RuntimeError, ValueError) as exc:
+                self._fail()
+                raise RecorderError(f"{self.path}: write failed after {k0} samples: {one_line(exc)}") from exc
+            self.n_samples = k1
+            self.last_t_s = float(block[-1, 0])
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Flush HDF5's buffers and ``fsync`` the file: everything appended so far is on disk.
+
+        Raises
+        ------
+        RecorderError
+            As for :meth:`append`.
+        """
+        self._check_open()
+        try:
+            self._f.flush()
+            self._fsync()
+        except (OSError, RuntimeError, ValueError) as exc:
+            self._fail()
+            raise RecorderError(f"{self.path}: flush failed after {self.n_samples} samples: {one_line(exc)}") from exc
+        self._last_flush = time.monotonic()
+
+    def flush_due(self) -> bool:
+        """True when the last flush is ``flush_s`` or more ago."""
+        return time.monotonic() - self._last_flush >= self.flush_s
+
+    def finish(self, end_reason: str, end_t_s: float, late_samples: int) -> None:
+        """Write the end attributes and close the file (the only place they are written).
+
+        Raises
+        ------
+        RecorderError
+            As for :meth:`append`; the samples flushed before stay readable.
+        """
+        self._check_open()
+        self.flush()
+        try:
+            self._f.close()
+        except (OSError, RuntimeError, ValueError) as exc:
+            self._fail()
+            raise RecorderError(f"{self.path}: close failed after {self.n_samples} samples: {one_line(exc)}") from exc
+        self.closed = True
+        # Reopen with the SWMR-write flag set from the first moment, so that a kill from here on
+        # leaves a file that still opens with swmr=True (a plain r+ reopen would not).
+        f = None
+        try:
+            fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+            fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
+            fid = h5py.h5f.open(os.fsencode(self.path), h5py.h5f.ACC_RDWR | h5py.h5f.ACC_SWMR_WRITE, fapl)
+            f = h5py.File(fid)
+            f.attrs["end_t_s"] = float(end_t_s)
+            f.attrs["late_samples"] = int(late_samples)
+            f.attrs["end_reason"] = str(end_reason)
+            f.flush()
+            os.fsync(f.id.get_vfd_handle())
+            f.close()
+        except (OSError, RuntimeError, ValueError) as exc:
+            self._failed = True
+            _ABANDONED.append(f)
+            raise RecorderError(f"{self.path}: cannot write the end attributes: {one_line(exc)}") from exc
+        self.finished = True
+
+    def close(self) -> None:
+        """Flush and close without end attributes (the file then reads as unfinished). Idempotent."""
+        if self.closed:
+            return
+        try:
+            self.flush()
+        finally:
+            if not self.closed:
+                self.closed = True
+                try:
+                    self._f.close()
+                except (OSError, RuntimeError, ValueError) as exc:
+                    self._failed = True
+                    raise RecorderError(f"{self.path}: close failed: {one_line(exc)}") from exc
+
+    def __enter__(self) -> RunFileWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()

@@ -1,0 +1,243 @@
+"""The writer process: drains the loop's ring into the run file, never blocking the loop.
+
+The supervisor forks this process (multiprocessing's ``fork`` context) before the loop starts and
+runs :func:`writer_main` in it. The loop only ever writes to shared memory; this process does all
+the disk work. Protocol, through the ring's header (see :mod:`ieap_rt.rt.ring`):
+
+- create the run file; on failure set the writer error and ``H_WRITER_STATE = DONE``, return 2;
+- ``H_WRITER_STATE = RUNNING`` (the supervisor should start the loop only after this);
+- every :data:`POLL_S` drain ``ring.consume()`` into the file, flush + fsync at least every
+  ``flush_s``, publish the display statistics (``S_RMS_ERR_M``, ``S_PEAK_U_V``, ``S_T_S``);
+- on a write error: set the writer error and ``H_STOP = 1`` (the loop stops safely), return 1;
+- when ``H_LOOP_STATE == DONE``: drain what is left, finish the file with ``end_reason =
+  ring.reason()`` (``error:unknown`` if empty), ``end_t_s`` = the last sample's time,
+  ``late_samples = H_LATE``; ``H_WRITER_STATE = DONE``, return 0;
+- if the supervisor dies (``os.getppid() != parent_pid``) or SIGTERM arrives: set ``H_STOP = 1``
+  and keep draining until the loop reports DONE, but at most :data:`ORPHAN_WAIT_S`; then finish
+  with the loop's reason, or ``error:supervisor-died`` / ``error:writer-terminated``.
+
+SIGINT is ignored here: on Ctrl-C the loop stops itself (end reason ``interrupted``) and this
+process then finishes the file. ``H_WRITER_STATE`` is DONE on every return.
+
+The process must end with ``os._exit`` (multiprocessing's fork children do): after a failed HDF5
+write, HDF5 2.0 crashes in its own exit handler.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import RecorderError
+from ..rt.ring import (
+    CH,
+    H_LATE,
+    H_LOOP_STATE,
+    H_STOP,
+    H_WRITER_STATE,
+    S_PEAK_U_V,
+    S_RMS_ERR_M,
+    S_T_S,
+    STATE_DONE,
+    STATE_RUNNING,
+    Ring,
+)
+from .runfile import RunFileWriter, one_line
+
+__all__ = ["writer_main", "start_writer_process", "DrainStats", "POLL_S", "ORPHAN_WAIT_S", "BLOCK_ROWS"]
+
+#: sleep between drains (s): short against flush_s, long enough to write big blocks
+POLL_S = 0.02
+#: how long an orphaned or terminated writer waits for the loop to report DONE (s)
+ORPHAN_WAIT_S = 1.0
+#: the most rows taken from the ring per append
+BLOCK_ROWS = 65536
+
+EXIT_OK = 0
+EXIT_WRITE_ERROR = 1
+EXIT_CREATE_ERROR = 2
+EXIT_INTERNAL_ERROR = 3
+
+
+class DrainStats:
+    """Running statistics of the drained samples, published for the live display.
+
+    Non-finite values (a NaN trip) are left out of the RMS and the peak.
+    """
+
+    def __init__(self) -> None:
+        self.sum_sq_err = 0.0
+        self.n_err = 0
+        self.peak_u_v = 0.0
+        self.last_t_s = math.nan
+
+    def update(self, block: np.ndarray) -> None:
+        if not len(block):
+            return
+        e = block[:, CH["ref_m"]] - block[:, CH["laser_m"]]
+        e = e[np.isfinite(e)]
+        self.sum_sq_err += float(np.dot(e, e))
+        self.n_err += e.size
+        u = np.abs(block[:, CH["u_v"]])
+        u = u[np.isfinite(u)]
+        if u.size:
+            self.peak_u_v = max(self.peak_u_v, float(u.max()))
+        self.last_t_s = float(block[-1, CH["t_s"]])
+
+    @property
+    def rms_err_m(self) -> float:
+        return math.sqrt(self.sum_sq_err / self.n_err) if self.n_err else math.nan
+
+    def publish(self, stats: np.ndarray) -> None:
+        stats[S_RMS_ERR_M] = self.rms_err_m
+        stats[S_PEAK_U_V] = self.peak_u_v
+        stats[S_T_S] = self.last_t_s
+
+
+class _Term:
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.requested = True
+
+
+def _drain(ring: Ring, rf: RunFileWriter, stats: DrainStats) -> int:
+    """Copy every available record into the file (flushing when due); rows written."""
+    total = 0
+    while ring.available() > 0:
+        block = ring.consume(BLOCK_ROWS)
+        rf.append(block)
+        stats.update(block)
+        total += len(block)
+    if rf.flush_due():
+        rf.flush()
+    return total
+
+
+def writer_main(
+    ring: Ring,
+    path: str | os.PathLike,
+    meta: Mapping[str, Any],
+    controller: Mapping[str, Any] | None,
+    estimator: Mapping[str, Any] | None,
+    flush_s: float,
+    parent_pid: int,
+) -> int:
+    """Body of the writer process. Returns its exit code.
+
+    Parameters
+    ----------
+    ring
+        The run's ring, created before the fork.
+    path
+        The run file to create (see :func:`ieap_rt.datalog.runfile.run_file_path`).
+    meta, controller, estimator
+        As for :class:`~ieap_rt.datalog.runfile.RunFileWriter`.
+    flush_s
+        Flush and fsync at least this often (s; capped at 0.5 s).
+    parent_pid
+        The supervisor's pid; when it is no longer this process's parent, the writer winds down.
+
+    Returns
+    -------
+    int
+        0 the file was finished; 1 a write error (message in ``ring.writer_error()``); 2 the file
+        could not be created; 3 an unexpected error (also in ``ring.writer_error()``).
+    """
+    header = ring.header
+    term = _Term()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, term)
+    try:
+        try:
+            rf = RunFileWriter(Path(path), meta, controller, estimator, flush_s=flush_s)
+        except (RecorderError, ValueError, TypeError) as exc:
+            ring.set_writer_error(str(exc) if isinstance(exc, RecorderError) else f"{path}: {exc}")
+            return EXIT_CREATE_ERROR
+        header[H_WRITER_STATE] = STATE_RUNNING
+        try:
+            return _run(ring, rf, term, parent_pid)
+        except RecorderError as exc:
+            ring.set_writer_error(str(exc))
+            header[H_STOP] = 1
+            return EXIT_WRITE_ERROR
+        except BaseException as exc:  # a bug: stop the loop safely, say what happened, keep the file
+            ring.set_writer_error(f"recorder internal error: {type(exc).__name__}: {one_line(exc)}")
+            header[H_STOP] = 1
+            try:
+                rf.close()
+            except RecorderError:
+                pass
+            if not isinstance(exc, Exception):
+                raise
+            return EXIT_INTERNAL_ERROR
+    finally:
+        header[H_WRITER_STATE] = STATE_DONE
+
+
+def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
+    header = ring.header
+    stats = DrainStats()
+    deadline = math.inf  # set when the supervisor died or SIGTERM came
+    fallback = "error:unknown"
+    while True:
+        loop_done = header[H_LOOP_STATE] == STATE_DONE  # read before draining: then nothing is missed
+        _drain(ring, rf, stats)
+        stats.publish(ring.stats)
+        if loop_done:
+            reason = ring.reason() or fallback
+            break
+        if deadline == math.inf and (term.requested or os.getppid() != parent_pid):
+            fallback = "error:writer-terminated" if term.requested else "error:supervisor-died"
+            header[H_STOP] = 1  # the loop stops safely; its own reason (if any) wins below
+            deadline = time.monotonic() + ORPHAN_WAIT_S
+        if time.monotonic() >= deadline:
+            loop_done = header[H_LOOP_STATE] == STATE_DONE
+            _drain(ring, rf, stats)
+            stats.publish(ring.stats)
+            reason = (ring.reason() or fallback) if loop_done else fallback
+            break
+        if ring.available() < BLOCK_ROWS:
+            time.sleep(POLL_S)
+    rf.finish(reason, stats.last_t_s, int(header[H_LATE]))
+    return EXIT_OK
+
+
+def _process_main(*args: Any) -> None:
+    import sys
+
+    sys.exit(writer_main(*args))
+
+
+def start_writer_process(
+    ring: Ring,
+    path: str | os.PathLike,
+    meta: Mapping[str, Any],
+    controller: Mapping[str, Any] | None,
+    estimator: Mapping[str, Any] | None,
+    flush_s: float,
+) -> Any:
+    """Fork and start the writer process (multiprocessing ``fork`` context); returns the Process.
+
+    Its ``exitcode`` is :func:`writer_main`'s return value. The caller's pid is the parent pid
+    the writer watches. Fork before opening any HDF5 file in the calling process.
+    """
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    proc = ctx.Process(
+        target=_process_main,
+        args=(ring, str(path), dict(meta), controller, estimator, flush_s, os.getpid()),
+        name="ieap-rt-writer",
+        daemon=False,
+    )
+    proc.start()
+    return proc

@@ -1,0 +1,1 @@
+"""Tests of ieap_rt.datalog."""
