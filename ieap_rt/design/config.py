@@ -6,8 +6,11 @@
       type: hinf            # pi | hinf | file
       path: null            # type file: a saved controller artifact (.npz from `ieap-rt design`)
       discretization: tustin
-      pi:   {kp_v_per_m: null, ki_v_per_m_s: null}     # null: tuned automatically
-      hinf: {order: 5, we: null, wu: null}             # null: the material's documented defaults
+      pi:   {kp_v_per_m: null, ki_v_per_m_s: null, tt_s: null}   # null gains: tuned automatically
+      hinf: {order: 5, we: null, wu: null, gamma_backoff: 1.1}   # null weights: material defaults
+
+A weight is ``{m, wb_rad_s, a, order}`` (the form below) or ``{num, den}`` (polynomial coefficients,
+highest power first). The per-material default weights are in :mod:`ieap_rt.design.weights`.
 """
 
 from __future__ import annotations
@@ -22,12 +25,35 @@ __all__ = ["WeightConfig", "PIConfig", "HinfConfig", "ControllerConfig"]
 
 @dataclass(frozen=True, kw_only=True)
 class WeightConfig:
-    """A first- or second-order weight (s/M + wb)^n / (s + wb A)^n, n = order."""
+    """A weight W(s) = (s / M^(1/n) + wb)^n / (s + wb A^(1/n))^n, n = order (Skogestad's form).
 
-    m: float = param(gt=0, doc="high-frequency gain bound M (W_e) or 1/high-frequency gain (W_u)")
-    wb_rad_s: float = param(gt=0, unit="rad/s", doc="crossover frequency")
-    a: float = param(gt=0, doc="low-frequency gain bound A (small: near-integral action)")
+    1/|W| bounds the weighted closed-loop map: by A at low frequency, by M at high frequency, with
+    the transition near wb. W_e (on S): M ~ 1.2-2 (peak sensitivity), A small (near-integral action).
+    W_u (on KS, in V/m): A > M makes it high-pass (little control effort at high frequency).
+    Instead of (m, wb_rad_s, a) the weight may be given as polynomials ``num``/``den``.
+    """
+
+    m: float | None = param(None, gt=0, doc="high-frequency bound M of the weighted map")
+    wb_rad_s: float | None = param(None, gt=0, unit="rad/s", doc="crossover frequency")
+    a: float | None = param(None, gt=0, doc="low-frequency bound A (small: near-integral action)")
     order: int = param(1, ge=1, le=2, doc="1 or 2")
+    num: tuple[float, ...] | None = param(None, doc="numerator coefficients, highest power first")
+    den: tuple[float, ...] | None = param(None, doc="denominator coefficients, highest power first")
+
+    def validate(self) -> None:
+        form = (self.m, self.wb_rad_s, self.a)
+        poly = (self.num, self.den)
+        if all(v is None for v in form) and all(v is None for v in poly):
+            raise FieldError("m", "missing: give m, wb_rad_s and a (or num and den)")
+        if any(v is not None for v in poly):
+            if any(v is not None for v in form):
+                raise FieldError("num", "give either m, wb_rad_s, a or num, den, not both")
+            if self.num is None or self.den is None or not self.num or not self.den:
+                raise FieldError("den" if self.num else "num", "give both num and den (non-empty lists)")
+            return
+        for key, v in zip(("m", "wb_rad_s", "a"), form):
+            if v is None:
+                raise FieldError(key, "missing: a weight needs m, wb_rad_s and a")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -36,6 +62,9 @@ class PIConfig:
 
     kp_v_per_m: float | None = param(None, doc="proportional gain")
     ki_v_per_m_s: float | None = param(None, doc="integral gain")
+    tt_s: float | None = param(
+        None, gt=0, unit="s", doc="anti-windup tracking time constant (back-calculation); null: Ti = kp/ki"
+    )
 
     def validate(self) -> None:
         if (self.kp_v_per_m is None) != (self.ki_v_per_m_s is None):
@@ -48,7 +77,10 @@ class HinfConfig:
 
     order: int = param(5, ge=1, doc="order of the reduced controller")
     we: WeightConfig | None = param(None, doc="performance weight on S; null: material default")
-    wu: WeightConfig | None = param(None, doc="control weight on KS; null: material default")
+    wu: WeightConfig | None = param(None, doc="control weight on KS [per V/m]; null: material default")
+    gamma_backoff: float = param(
+        1.1, ge=1.0, le=10.0, doc="implement the central controller at this multiple of the optimal gamma"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,7 +89,7 @@ class ControllerConfig:
 
     type: Literal["pi", "hinf", "file"] = param(doc="pi, hinf, or file (a saved artifact)")
     path: str | None = param(None, doc="type file: path of the controller artifact (.npz)")
-    discretization: Literal["tustin", "zoh", "foh", "matched"] = param("tustin")
+    discretization: Literal["tustin", "zoh", "foh"] = param("tustin", doc="state-space methods only")
     pi: PIConfig = param(default_factory=PIConfig)
     hinf: HinfConfig = param(default_factory=HinfConfig)
 

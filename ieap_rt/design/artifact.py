@@ -1,0 +1,168 @@
+"""The controller artifact: what ``ieap-rt design`` writes and the loop loads.
+
+An ``.npz`` file (numpy, no pickles) holding::
+
+    format     int, FORMAT_VERSION
+    A B C D    discrete state space (n x n, n x 1, 1 x n, 1 x 1), float64
+               input: tracking error r - y [m]; output: actuator voltage [V]
+    L          anti-windup gain (n x 1): x+ = A x + B e + L (u_sat - u)
+    dt_s       sample period [s]
+    kind       "pi" | "hinf"
+    material   the material's name
+    report     the design report (text)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ArtifactError
+from .antiwindup import spectral_radius
+
+__all__ = ["FORMAT_VERSION", "ControllerArtifact", "save_artifact", "load_artifact"]
+
+FORMAT_VERSION = 1
+_KINDS = ("pi", "hinf")
+
+
+@dataclass(frozen=True)
+class ControllerArtifact:
+    """A discrete SISO controller ready for the loop (see the module docstring for the contract)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    L: np.ndarray
+    dt_s: float
+    kind: str
+    material: str
+    report: str = field(default="", repr=False)
+
+    @property
+    def order(self) -> int:
+        """Number of controller states."""
+        return int(self.A.shape[0])
+
+    def validate(self, where: str = "controller") -> None:
+        """Shape, finiteness and stability checks; raises ArtifactError (one line)."""
+        _check(self.A, self.B, self.C, self.D, self.L, self.dt_s, self.kind, where)
+
+
+def _check(A, B, C, D, L, dt_s, kind, where: str) -> None:  # noqa: ANN001 - arrays of unknown shape
+    if kind not in _KINDS:
+        raise ArtifactError(f"{where}: kind must be one of {', '.join(_KINDS)}, got {kind!r}")
+    for name, x in (("A", A), ("B", B), ("C", C), ("D", D), ("L", L)):
+        if not isinstance(x, np.ndarray) or x.ndim != 2 or not np.issubdtype(x.dtype, np.floating):
+            raise ArtifactError(f"{where}: {name} must be a 2-D float array")
+        if not np.all(np.isfinite(x)):
+            raise ArtifactError(f"{where}: {name} has non-finite entries")
+    n = A.shape[0]
+    shapes = {"A": (n, n), "B": (n, 1), "C": (1, n), "D": (1, 1), "L": (n, 1)}
+    for name, x in (("A", A), ("B", B), ("C", C), ("D", D), ("L", L)):
+        if x.shape != shapes[name]:
+            raise ArtifactError(
+                f"{where}: {name} has shape {x.shape}, expected {shapes[name]} (SISO controller of order {n})"
+            )
+    if not (isinstance(dt_s, float) and math.isfinite(dt_s) and dt_s > 0):
+        raise ArtifactError(f"{where}: dt_s must be a positive number, got {dt_s!r}")
+    rho = spectral_radius(A)
+    # PI: one integrator at z = 1 exactly; anything beyond the unit circle is unstable
+    if rho > 1.0 + 1e-12:
+        raise ArtifactError(f"{where}: controller is unstable (max |eig(A)| = {rho:.9g})")
+    rho_aw = spectral_radius(A - L @ C)
+    if rho_aw >= 1.0:
+        raise ArtifactError(f"{where}: anti-windup dynamics A - L C are not stable (max |eig| = {rho_aw:.9g})")
+
+
+def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
+    """Write ``art`` to ``path`` (.npz; parent directories are created). Returns the path written.
+
+    Raises
+    ------
+    ArtifactError
+        The artifact is invalid or the file cannot be written (one line).
+    """
+    p = Path(path)
+    art.validate(str(p))
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                format=np.int64(FORMAT_VERSION),
+                A=art.A, B=art.B, C=art.C, D=art.D, L=art.L,
+                dt_s=np.float64(art.dt_s),
+                kind=np.str_(art.kind),
+                material=np.str_(art.material),
+                report=np.str_(art.report),
+            )
+        os.replace(tmp, p)
+    except OSError as exc:
+        raise ArtifactError(f"{p}: cannot write the controller artifact: {exc.strerror or exc}") from exc
+    return p
+
+
+def load_artifact(path: str | Path, *, dt_s: float | None = None) -> ControllerArtifact:
+    """Read and check a controller artifact.
+
+    Parameters
+    ----------
+    path
+        The ``.npz`` written by :func:`save_artifact`.
+    dt_s
+        The loop's sample period [s]; when given, the artifact's must match it (1e-9 relative).
+
+    Raises
+    ------
+    ArtifactError
+        Missing or unreadable file, wrong format version, missing keys, wrong shapes, non-finite
+        values, an unstable controller or anti-windup, or a sample-period mismatch (one line).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ArtifactError(f"{p}: no such controller file" if not p.exists() else f"{p}: not a file")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise ArtifactError(f"{p}: not a readable controller artifact (.npz): {exc}") from exc
+    need = ("format", "A", "B", "C", "D", "L", "dt_s", "kind", "material", "report")
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise ArtifactError(f"{p}: not a controller artifact: missing {', '.join(missing)}")
+    try:
+        version = int(data["format"])
+    except (TypeError, ValueError) as exc:
+        raise ArtifactError(f"{p}: format must be an integer") from exc
+    if version != FORMAT_VERSION:
+        raise ArtifactError(f"{p}: controller format {version}, this ieap-rt reads format {FORMAT_VERSION}")
+    mats = {}
+    for k in ("A", "B", "C", "D", "L"):
+        x = data[k]
+        if not np.issubdtype(x.dtype, np.number) or np.iscomplexobj(x):
+            raise ArtifactError(f"{p}: {k} must be a real numeric array")
+        mats[k] = np.array(x, dtype=float, copy=True)
+        if mats[k].ndim == 0 and mats[k].size == 1 and k == "D":
+            mats[k] = mats[k].reshape(1, 1)
+    try:
+        file_dt = float(data["dt_s"])
+    except (TypeError, ValueError) as exc:
+        raise ArtifactError(f"{p}: dt_s must be a number") from exc
+    art = ControllerArtifact(
+        A=mats["A"], B=mats["B"], C=mats["C"], D=mats["D"], L=mats["L"],
+        dt_s=file_dt, kind=str(data["kind"]), material=str(data["material"]), report=str(data["report"]),
+    )
+    art.validate(str(p))
+    if dt_s is not None and abs(file_dt - dt_s) > 1e-9 * dt_s:
+        raise ArtifactError(
+            f"{p}: controller was discretized at {1 / file_dt:g} Hz, the loop runs at {1 / dt_s:g} Hz"
+        )
+    return art

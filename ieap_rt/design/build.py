@@ -1,0 +1,224 @@
+"""From an experiment config to a controller artifact: design, reduce, discretize, check, simulate.
+
+``build_controller(cfg)`` is what the loop calls; ``design(cfg)`` also returns the report and the
+figures ``ieap-rt design`` prints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+from ..errors import ArtifactError, DesignError
+from ..experiment import ExperimentConfig
+from ..materials import Material
+from ..materials import load as load_material
+from ..models import actuation_tf
+from .antiwindup import antiwindup_gain, antiwindup_targets, pi_backcalculation_gain, spectral_radius
+from .artifact import ControllerArtifact, load_artifact
+from .discretize import DiscreteSS, FreqDeviation, compare_discretization, discretize
+from .hinf import Reduction, reduce_controller, synthesize
+from .pi import PITuning, pi_ss, tune_pi
+from .simulate import LoopFigures, StepResult, loop_figures, step_limited, step_linear
+from .weights import default_weights, describe_weight, weight_tf
+
+__all__ = ["DesignResult", "design", "build_controller", "evaluate", "Evaluation", "STEP_M"]
+
+STEP_M = 1e-3  # the paper's 1 mm step
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A discrete controller in the loop with the ZOH model: margins and the two step responses."""
+
+    plant: DiscreteSS
+    loop: LoopFigures
+    linear: StepResult
+    limited: StepResult
+    u_max_v: float
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """Everything a design produced; ``details`` holds the lines specific to PI or H-infinity."""
+
+    artifact: ControllerArtifact
+    evaluation: Evaluation
+    deviation: FreqDeviation | None
+    gamma: float | None
+    gamma_implemented: float | None
+    details: list[str] = field(default_factory=list)
+    aw_text: str = ""
+
+
+def _plant(m: Material) -> ct.StateSpace:
+    return ct.ss(actuation_tf(m, reduced=True))
+
+
+def evaluate(art: ControllerArtifact, m: Material, u_max_v: float) -> Evaluation:
+    """Simulate the artifact with the model (ZOH at the artifact's rate): linear and limited steps.
+
+    Raises
+    ------
+    DesignError
+        The discrete closed loop is unstable.
+    """
+    plant = discretize(_plant(m), art.dt_s, "zoh")
+    ctrl = DiscreteSS(art.A, art.B, art.C, art.D, art.dt_s)
+    lin = step_linear(plant, ctrl, STEP_M)
+    figs = loop_figures(plant, ctrl)
+    base = min(4.0, max(0.5, 3 * lin.metrics.ts_s if lin.metrics.settled else 2.0))
+    lim = step_limited(plant, ctrl, art.L, u_max_v, STEP_M, horizon_s=base)
+    return Evaluation(plant, figs, lin, lim, u_max_v)
+
+
+def _check_loop(plant_c: ct.StateSpace, ctrl: DiscreteSS, dt_s: float, what: str) -> None:
+    plant = discretize(plant_c, dt_s, "zoh")
+    from .simulate import closed_loop
+
+    rho = spectral_radius(closed_loop(plant, ctrl).A)
+    if rho >= 1.0:
+        raise DesignError(
+            f"{what} discretized at {1 / dt_s:g} Hz gives an unstable loop (max |z| = {rho:.6g}); raise rate_hz"
+        )
+
+
+def _design_hinf(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
+    h = cfg.controller.hinf
+    we_d, wu_d = default_weights(m.name)
+    we_cfg = h.we or we_d
+    wu_cfg = h.wu or wu_d
+    We = weight_tf(we_cfg, "W_e")
+    Wu = weight_tf(wu_cfg, "W_u")
+    res = synthesize(G, We, Wu, h.gamma_backoff)
+    red: Reduction = reduce_controller(G, res.K, h.order)
+    Kd = discretize(red.Kr, cfg.dt_s, cfg.controller.discretization)
+    _check_loop(G, Kd, cfg.dt_s, f"the order-{red.order} H-infinity controller")
+    dev = compare_discretization(red.Kr, Kd)
+    src_e = "config" if h.we else f"default for {m.name}"
+    src_u = "config" if h.wu else f"default for {m.name}"
+    details = [
+        f"  W_e (on S)    {describe_weight(we_cfg)}  [{src_e}]",
+        f"  W_u (on KS)   {describe_weight(wu_cfg)}  [{src_u}; M, A in V/m]",
+        f"  gamma         {res.gamma_opt:.4g} optimal (mixsyn); controller computed at {res.gamma:.4g} "
+        f"({h.gamma_backoff:g} x, central suboptimal controller)",
+    ]
+    if red.order < red.order_full:
+        details.append(
+            f"  reduction     {red.order_full} -> {red.order} states (balanced truncation, balred); "
+            f"||K - Kr||inf / ||K||inf = {red.rel_error:.3g} ({red.method}); reduced loop stable"
+        )
+    else:
+        details.append(f"  reduction     none needed: the full controller has {red.order_full} <= {h.order} states")
+    poles = np.linalg.eigvals(np.asarray(red.Kr.A, float))
+    return Kd, dev, res.gamma_opt, res.gamma, details, poles, red
+
+
+def _design_pi(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
+    p = cfg.controller.pi
+    if p.kp_v_per_m is None:
+        tun: PITuning = tune_pi(G, cfg.u_max_v, height_m=STEP_M, tt_s=p.tt_s)
+        kp, ki = tun.kp_v_per_m, tun.ki_v_per_m_s
+        how = (
+            f"auto-tuned: shortest 5 % settling of the {STEP_M * 1e3:g} mm step with |u| <= {cfg.u_max_v:g} V "
+            f"and anti-windup ({tun.evaluations} candidates simulated at {tun.dt_search_s * 1e3:g} ms; "
+            f"t_s there {tun.ts_search_s:.3f} s)"
+        )
+    else:
+        kp, ki = p.kp_v_per_m, p.ki_v_per_m_s
+        how = "from the config"
+    if not (kp > 0 and ki > 0):
+        raise DesignError(f"PI gains must be positive (kp {kp:g} V/m, ki {ki:g} V/(m s))")
+    K = pi_ss(kp, ki)
+    Kd = discretize(K, cfg.dt_s, cfg.controller.discretization)
+    _check_loop(G, Kd, cfg.dt_s, "the PI controller")
+    dev = compare_discretization(K, Kd)
+    details = [
+        f"  gains         kp = {kp:.5g} V/m ({kp * 1e-3:.4g} V/mm), ki = {ki:.5g} V/(m s), Ti = {kp / ki:.4g} s",
+        f"  tuning        {how}",
+    ]
+    return Kd, dev, kp, ki, details
+
+
+def design(cfg: ExperimentConfig) -> DesignResult:
+    """Design (PI or H-infinity) the controller of ``cfg``, discretize it and simulate it.
+
+    Raises
+    ------
+    DesignError
+        One line naming the cause (weights, synthesis, reduction, discretization, tuning).
+    """
+    ctl = cfg.controller
+    if ctl.type == "file":
+        raise DesignError("controller type 'file' is loaded, not designed: use build_controller or load_artifact")
+    m = load_material(cfg.material)
+    G = _plant(m)
+    if ctl.type == "hinf":
+        Kd, dev, gamma, gamma_impl, details, poles_c, red = _design_hinf(cfg, m, G)
+        plant = discretize(G, cfg.dt_s, "zoh")
+        w_aw = 2 * math.pi * loop_figures(plant, Kd, n=1500).bandwidth_hz
+        if not math.isfinite(w_aw):
+            w_aw = 2 * math.pi * 10.0
+        targets = antiwindup_targets(poles_c, w_aw)
+        L, method = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D, cfg.dt_s, targets)
+        aw = np.linalg.eigvals(Kd.A - L @ Kd.C)
+        s_aw = np.log(aw.astype(complex)) / cfg.dt_s
+        shown = ", ".join(f"{abs(s):.3g}" for s in sorted(s_aw, key=abs))
+        aw_text = (
+            f"observer form, L by {method}: eig(A - L C) at |s| = {shown} rad/s "
+            f"(controller poles slower than the closed-loop bandwidth {w_aw:.3g} rad/s moved there)"
+        )
+        kind = "hinf"
+    else:
+        Kd, dev, kp, ki, details = _design_pi(cfg, m, G)
+        tt = ctl.pi.tt_s if ctl.pi.tt_s is not None else kp / ki
+        L = pi_backcalculation_gain(cfg.dt_s, tt)
+        aw_text = f"back-calculation, L = dt/Tt with Tt = {tt:.4g} s ({'config' if ctl.pi.tt_s else 'Ti'})"
+        gamma = gamma_impl = None
+        kind = "pi"
+    art = ControllerArtifact(
+        A=Kd.A.copy(), B=Kd.B.copy(), C=Kd.C.copy(), D=Kd.D.copy(), L=np.asarray(L, float),
+        dt_s=float(cfg.dt_s), kind=kind, material=m.name, report="",
+    )
+    art.validate("designed controller")
+    ev = evaluate(art, m, cfg.u_max_v)
+    res = DesignResult(art, ev, dev, gamma, gamma_impl, details, aw_text)
+    from .report import report_text
+
+    text = report_text(cfg, res)
+    art = ControllerArtifact(**{**art.__dict__, "report": text})
+    return DesignResult(art, ev, dev, gamma, gamma_impl, details, aw_text)
+
+
+def _material_name(cfg: ExperimentConfig) -> str:
+    return load_material(cfg.material).name
+
+
+def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
+    """The discrete controller the loop runs for ``cfg``: designed (pi, hinf) or loaded (file).
+
+    Raises
+    ------
+    DesignError
+        The design failed (one line).
+    ArtifactError
+        Type ``file``: the file is missing, unreadable, of the wrong shape, unstable, for another
+        sample rate or for another material.
+    """
+    if cfg.controller.type == "file":
+        path = cfg.controller.path or ""
+        art = load_artifact(path, dt_s=cfg.dt_s)
+        name = _material_name(cfg)
+        if art.material != name:
+            raise ArtifactError(f"{path}: controller was designed for {art.material}, the config's material is {name}")
+        return art
+    return design(cfg).artifact
+
+
+def default_artifact_path(cfg: ExperimentConfig) -> Path:
+    """runs/controllers/<config name>.npz (relative to the working directory)."""
+    return Path("runs") / "controllers" / f"{cfg.name or 'controller'}.npz"

@@ -1,0 +1,53 @@
+"""``ieap-rt design CONFIG [--out FILE] [--json]``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..experiment import load_experiment
+
+__all__ = ["design_command"]
+
+
+def design_command(config: str, *, out: str | None = None, as_json: bool = False) -> int:
+    """Design the config's controller, write the artifact, print the report (or one JSON object).
+
+    A config of controller type ``file`` is not redesigned: the file is loaded, checked and
+    simulated again, and its stored report is printed below the new figures.
+
+    Raises
+    ------
+    ConfigError, DesignError, ArtifactError
+        One line (the CLI prints it and exits 2).
+    """
+    from .artifact import save_artifact
+    from .build import build_controller, default_artifact_path, design, evaluate
+    from .report import report_text, step_table, summary
+
+    cfg = load_experiment(config)
+    if cfg.controller.type == "file":
+        art = build_controller(cfg)
+        from ..materials import load as load_material
+
+        ev = evaluate(art, load_material(cfg.material), cfg.u_max_v)
+        path = Path(cfg.controller.path or "")
+        if as_json:
+            print(json.dumps(summary(art.kind, art.material, art.order, None, ev, str(path))))
+            return 0
+        print(f"controller file {path}: {art.kind}, order {art.order}, {1 / art.dt_s:g} Hz, material {art.material}")
+        print("\n".join(step_table(art.kind, art.material, ev)))
+        print("stored report:")
+        print(art.report)
+        return 0
+    res = design(cfg)
+    path = Path(out) if out else default_artifact_path(cfg)
+    art = res.artifact
+    text = report_text(cfg, res, artifact_path=path)
+    art = type(art)(**{**art.__dict__, "report": text})
+    save_artifact(art, path)
+    if as_json:
+        print(json.dumps(summary(art.kind, art.material, art.order, res.gamma, res.evaluation, str(path))))
+    else:
+        print(text)
+    return 0

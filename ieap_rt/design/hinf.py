@@ -1,0 +1,166 @@
+"""Mixed-sensitivity H-infinity synthesis, balanced reduction and its checks.
+
+    minimize || [W_e S ; W_u K S] ||_inf      S = 1 / (1 + G K)
+
+``control.mixsyn(G, W_e, W_u, None)`` (slycot SB10AD) gives the optimal gamma. At the optimum the
+central controller has a pole heading to infinity (here ~1e8-1e10 rad/s), which is useless and
+numerically harmful at 10 kHz; the controller implemented is therefore the suboptimal central
+controller at ``gamma_backoff`` x gamma_opt (SB10AD with JOB = 4 on the same generalized plant,
+``control.augw(G, W_e, W_u)``). ``gamma_backoff = 1`` keeps mixsyn's controller.
+
+The synthesis runs in millimetres (G in mm/V): the SI plant's gains of ~1e-4 m/V would make the
+Riccati equations badly scaled. Inputs and outputs are SI: G in m/V, W_u bounds KS in V/m, and the
+controller returned maps metres to volts.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..errors import DesignError
+from .discretize import freqresp
+
+__all__ = ["HinfResult", "synthesize", "reduce_controller", "Reduction", "closed_loop_poles"]
+
+_MM = 1e3  # metres -> millimetres
+
+
+@dataclass(frozen=True)
+class HinfResult:
+    """A full-order H-infinity controller (continuous, m -> V) and its gammas."""
+
+    K: ct.StateSpace
+    gamma_opt: float
+    gamma: float  # the gamma the implemented controller was computed for
+
+
+def _slycot_errors() -> tuple[type[BaseException], ...]:
+    try:
+        from slycot.exceptions import SlycotError
+    except ImportError:  # pragma: no cover - slycot is a dependency
+        return ()
+    return (SlycotError,)
+
+
+def closed_loop_poles(G: ct.StateSpace, K: ct.StateSpace) -> np.ndarray:
+    """Poles of the negative-feedback loop of G and K (continuous, state space)."""
+    Ag, Bg, Cg = (np.asarray(x, float) for x in (G.A, G.B, G.C))
+    Ak, Bk, Ck, Dk = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
+    A = np.block([[Ag - Bg @ Dk @ Cg, Bg @ Ck], [-Bk @ Cg, Ak]])
+    return np.linalg.eigvals(A)
+
+
+def synthesize(G: ct.StateSpace, We: ct.StateSpace, Wu: ct.StateSpace, gamma_backoff: float = 1.1) -> HinfResult:
+    """Mixed-sensitivity synthesis.
+
+    Parameters
+    ----------
+    G
+        Plant, actuator voltage [V] -> position [m], continuous, strictly proper.
+    We, Wu
+        Weights on S and on KS (KS in V/m), continuous, proper and stable (checked by the caller).
+    gamma_backoff
+        >= 1: the implemented central controller is computed for this multiple of the optimal gamma.
+
+    Raises
+    ------
+    DesignError
+        The synthesis is infeasible (SLICOT's reason is named) or the controller does not stabilize G.
+    """
+    Gmm = ct.ss(G) * _MM
+    Wumm = ct.ss(Wu) * _MM
+    We = ct.ss(We)
+    errs = _slycot_errors() + (ValueError, np.linalg.LinAlgError, ArithmeticError)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            Kmm, _cl, info = ct.mixsyn(Gmm, We, Wumm, None)
+    except errs as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise DesignError(f"H-infinity synthesis infeasible with these weights: {reason}") from exc
+    gamma_opt = float(info[0])
+    gamma = gamma_opt
+    if gamma_backoff > 1.0:
+        from slycot import sb10ad
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            P = ct.augw(Gmm, We, Wumm, None)
+        try:
+            out = sb10ad(
+                P.nstates, P.ninputs, P.noutputs, 1, 1, gamma_opt * gamma_backoff,
+                np.asarray(P.A), np.asarray(P.B), np.asarray(P.C), np.asarray(P.D), job=4,
+            )
+        except errs as exc:
+            reason = " ".join(str(exc).split()) or type(exc).__name__
+            raise DesignError(f"H-infinity suboptimal controller at {gamma_backoff:g} x gamma failed: {reason}") from exc
+        Kmm = ct.ss(out[1], out[2], out[3], out[4])
+        gamma = gamma_opt * gamma_backoff
+    K = ct.ss(Kmm) * _MM
+    if not np.all(np.isfinite(np.asarray(K.A))) or not math.isfinite(gamma_opt):
+        raise DesignError("H-infinity synthesis returned a non-finite controller")
+    poles = closed_loop_poles(G, K)
+    if np.max(poles.real) >= 0:
+        raise DesignError("H-infinity controller does not stabilize the model (synthesis failed numerically)")
+    return HinfResult(K, gamma_opt, gamma)
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """A balanced truncation and its relative H-infinity error."""
+
+    Kr: ct.StateSpace
+    order_full: int
+    order: int
+    rel_error: float  # ||K - Kr||_inf / ||K||_inf
+    method: str  # how the norm was computed
+
+
+def _hinf_norm(sys: ct.StateSpace, w: np.ndarray) -> tuple[float, str]:
+    """H-infinity (L-infinity) norm: SLICOT AB13DD when it works, else the peak over the grid."""
+    grid = float(np.max(np.abs(freqresp(sys, w))))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            val = float(ct.norm(sys, p="inf", method="slycot"))
+        if math.isfinite(val):
+            return max(val, grid), "SLICOT AB13DD"
+    except Exception:  # noqa: BLE001 - any failure of the optional routine falls back to the grid
+        pass
+    return grid, "peak over a dense frequency grid"
+
+
+def reduce_controller(G: ct.StateSpace, K: ct.StateSpace, order: int) -> Reduction:
+    """Balanced truncation of K to ``order`` states (no-op when K is not larger), checked on the loop.
+
+    Raises
+    ------
+    DesignError
+        The reduction fails, or the reduced controller no longer stabilizes G (names the order).
+    """
+    n = K.nstates
+    if n <= order:
+        return Reduction(K, n, n, 0.0, "no reduction")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            Kr = ct.balred(K, order)
+    except _slycot_errors() + (ValueError, np.linalg.LinAlgError) as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise DesignError(f"balanced reduction of the {n}-state controller to order {order} failed: {reason}") from exc
+    poles = closed_loop_poles(G, Kr)
+    if np.max(poles.real) >= 0:
+        raise DesignError(
+            f"reduced controller of order {order} (from {n}) destabilizes the loop "
+            f"(closed-loop pole at {np.max(poles.real):+.3g} rad/s real part); raise controller.hinf.order"
+        )
+    w = np.logspace(-4, 6, 3000)
+    num, how = _hinf_norm(K - Kr, w)
+    den, how2 = _hinf_norm(K, w)
+    method = how if how == how2 else f"{how} / {how2}"
+    return Reduction(Kr, n, order, num / den, method)

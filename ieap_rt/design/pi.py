@@ -1,0 +1,153 @@
+"""PI controllers: realization and the automatic tuning for the shortest settling time.
+
+    K(s) = kp + ki / s        (error [m] -> voltage [V]);  state: the integral term [V]
+
+Tuning (paper: manually, for the shortest 5 % settling time of a 1 mm step): a numerical search
+over (kp, ki) for the shortest t_s of the 1 mm step on the model **with |u| <= u_max in the loop**
+and the back-calculation anti-windup the rig uses (Tt = Ti = kp/ki unless configured). Every
+candidate is simulated: the saturated loop is evaluated for a whole grid of gains at once (numpy,
+vectorized over candidates) at a coarse search step (2 ms, the plant ZOH-discretized there, the PI
+by Tustin), first on a log grid spanning 3 decades around kp ~ 1/G(0), then on two successively
+finer grids around the best point. The winner is then verified at the loop rate by the design
+report. A settling time that is not reached within the horizon counts as infinite.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..errors import DesignError
+from .discretize import discretize
+
+__all__ = ["pi_ss", "PITuning", "tune_pi", "settling_batch", "search_ranges"]
+
+
+def pi_ss(kp_v_per_m: float, ki_v_per_m_s: float) -> ct.StateSpace:
+    """The continuous PI as state space: A = 0, B = ki, C = 1, D = kp."""
+    return ct.ss([[0.0]], [[ki_v_per_m_s]], [[1.0]], [[kp_v_per_m]])
+
+
+@dataclass(frozen=True)
+class PITuning:
+    """Result of :func:`tune_pi`."""
+
+    kp_v_per_m: float
+    ki_v_per_m_s: float
+    ts_search_s: float  # settling time found at the search step
+    evaluations: int
+    dt_search_s: float
+
+
+def search_ranges(G: ct.StateSpace) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(kp range, ki range) of the first grid, scaled by k0 = 1/|G(0)| [V/m]."""
+    k0 = 1.0 / abs(float(np.real(ct.dcgain(G))))
+    return (0.03 * k0, 30.0 * k0), (0.03 * k0, 300.0 * k0)
+
+
+def settling_batch(
+    G: ct.StateSpace,
+    kp: np.ndarray,
+    ki: np.ndarray,
+    u_max_v: float,
+    dt_s: float,
+    horizon_s: float,
+    height_m: float = 1e-3,
+    tt_s: float | None = None,
+    band: float = 0.05,
+) -> np.ndarray:
+    """5 % settling times [s] of the limited 1 mm step for arrays of gains (inf: not settled).
+
+    The loop is the rig's: e = r - y; u = x + (kp + ki dt/2) e; u_sat = clip(u);
+    x+ = x + ki dt e + (dt/Tt)(u_sat - u); plant ZOH at ``dt_s``. Crossing times are interpolated.
+    """
+    P = discretize(ct.ss(G), dt_s, "zoh")
+    Ag, Bg, Cg = P.A, P.B[:, 0], P.C[0]
+    kp = np.asarray(kp, float).ravel()
+    ki = np.asarray(ki, float).ravel()
+    tt = kp / ki if tt_s is None else np.full_like(kp, tt_s)
+    lk = dt_s / np.maximum(tt, dt_s)
+    dk = kp + ki * dt_s / 2
+    bk = ki * dt_s
+    nc = kp.size
+    xg = np.zeros((Ag.shape[0], nc))
+    x = np.zeros(nc)
+    n = int(round(horizon_s / dt_s)) + 1
+    err = np.empty((n, nc))
+    us = np.empty(nc)
+    bgc = Bg[:, None]
+    for i in range(n):
+        e = height_m - Cg @ xg
+        u = x + dk * e
+        np.clip(u, -u_max_v, u_max_v, out=us)
+        x += bk * e + lk * (us - u)
+        xg = Ag @ xg + bgc * us
+        err[i] = e
+    return _settling_from_errors(np.abs(err), band * abs(height_m), dt_s)
+
+
+def _settling_from_errors(ae: np.ndarray, lim: float, dt_s: float) -> np.ndarray:
+    """Per column: interpolated time of the last entry into |e| <= lim (inf if outside at the end)."""
+    n, nc = ae.shape
+    outside = ae > lim
+    any_out = outside.any(axis=0)
+    last = n - 1 - np.argmax(outside[::-1], axis=0)
+    ts = np.zeros(nc)
+    ok = any_out & (last < n - 1)
+    cols = np.flatnonzero(ok)
+    e0 = ae[last[cols], cols]
+    e1 = ae[last[cols] + 1, cols]
+    frac = np.clip((e0 - lim) / np.maximum(e0 - e1, 1e-300), 0.0, 1.0)
+    ts[cols] = (last[cols] + frac) * dt_s
+    ts[any_out & ~ok] = np.inf
+    ts[~np.isfinite(ae[-1])] = np.inf
+    return ts
+
+
+def tune_pi(
+    G: ct.StateSpace,
+    u_max_v: float,
+    *,
+    height_m: float = 1e-3,
+    dt_search_s: float = 2e-3,
+    horizon_s: float = 2.0,
+    tt_s: float | None = None,
+    n_coarse: int = 20,
+    n_fine: int = 11,
+) -> PITuning:
+    """Shortest-settling-time PI gains for the limited 1 mm step (see the module docstring).
+
+    Raises
+    ------
+    DesignError
+        No candidate settles within the horizon.
+    """
+    (kp_lo, kp_hi), (ki_lo, ki_hi) = search_ranges(G)
+    kp_ax = np.geomspace(kp_lo, kp_hi, n_coarse)
+    ki_ax = np.geomspace(ki_lo, ki_hi, n_coarse)
+    evals = 0
+    best = (math.inf, 0.0, 0.0)
+    ratio_kp = kp_ax[1] / kp_ax[0]
+    ratio_ki = ki_ax[1] / ki_ax[0]
+    for level in range(3):
+        KP, KI = np.meshgrid(kp_ax, ki_ax, indexing="ij")
+        ts = settling_batch(G, KP, KI, u_max_v, dt_search_s, horizon_s, height_m, tt_s)
+        evals += ts.size
+        k = int(np.argmin(ts))
+        if ts[k] < best[0]:
+            best = (float(ts[k]), float(KP.ravel()[k]), float(KI.ravel()[k]))
+        if not math.isfinite(best[0]):
+            break
+        # next grid: +-1.5 cells of the previous one around the best point
+        kp_ax = best[1] * np.geomspace(ratio_kp**-1.5, ratio_kp**1.5, n_fine)
+        ki_ax = best[2] * np.geomspace(ratio_ki**-1.5, ratio_ki**1.5, n_fine)
+        ratio_kp = kp_ax[1] / kp_ax[0]
+        ratio_ki = ki_ax[1] / ki_ax[0]
+    if not math.isfinite(best[0]):
+        raise DesignError(
+            f"PI auto-tuning: no gains settle a {height_m * 1e3:g} mm step within {horizon_s:g} s at |u| <= {u_max_v:g} V"
+        )
+    return PITuning(best[1], best[2], best[0], evals, dt_search_s)

@@ -1,0 +1,116 @@
+"""The design report: text beside the paper's Table 3, and the ``--json`` summary."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .paper import table3
+
+if TYPE_CHECKING:
+    from ..experiment import ExperimentConfig
+    from .build import DesignResult, Evaluation
+
+__all__ = ["report_text", "summary", "step_table"]
+
+_NAMES = {"pi": "PI", "hinf": "H-infinity mixed sensitivity"}
+
+
+def _f(x: float | None, fmt: str = "{:.3f}") -> str:
+    return "-" if x is None or not math.isfinite(x) else fmt.format(x)
+
+
+def _row(label: str, d: dict, u_peak: float | None) -> str:
+    return (
+        f"  {label:<22}{_f(d.get('td_s')):>8}{_f(d.get('tr_s')):>8}{_f(d.get('tp_s')):>8}"
+        f"{_f(d.get('po_pct'), '{:.2f}'):>8}{_f(d.get('ts_s')):>8}{_f(u_peak, '{:.2f}'):>11}"
+    )
+
+
+def step_table(kind: str, material: str, ev: "Evaluation") -> list[str]:
+    """The step figures: this design (linear and limited) and the paper's Table 3."""
+    lin, lim = ev.linear, ev.limited
+    lines = [
+        f"  {'':<22}{'td [s]':>8}{'tr [s]':>8}{'tp [s]':>8}{'PO [%]':>8}{'ts [s]':>8}{'|u|max [V]':>11}",
+        _row("linear (no limit)", lin.metrics.as_dict(), lin.u_peak_v),
+    ]
+    paper = table3(kind, material)
+    lines.append(_row("paper Table 3", paper, None) if paper else f"  {'paper Table 3':<22}(no entry for {material})")
+    lines.append(_row(f"limited |u|<={ev.u_max_v:g} V", lim.metrics.as_dict(), lim.u_peak_v))
+    return lines
+
+
+def _limit_text(ev: "Evaluation") -> str:
+    lin, lim = ev.linear, ev.limited
+    if lin.u_peak_v <= ev.u_max_v:
+        return (
+            f"  the unlimited design's peak |u| is {lin.u_peak_v:.2f} V <= {ev.u_max_v:g} V: "
+            "the 1 mm step stays within the limit"
+        )
+    verdict = (
+        f"the limited response settles in {lim.metrics.ts_s:.3f} s" if lim.metrics.settled
+        else "the limited response does not settle within the simulated horizon"
+    )
+    return (
+        f"  the unlimited design's peak |u| is {lin.u_peak_v:.2f} V > {ev.u_max_v:g} V: a 1 mm step does NOT stay "
+        f"within the limit (saturated for {lim.saturated_s:.3f} s; {verdict})"
+    )
+
+
+def _physics_note(material: str, u_max_v: float, ev: "Evaluation") -> str | None:
+    """How fast the model can reach 1 mm at full voltage (the open-loop bound on any controller)."""
+    import numpy as np
+
+    from .simulate import step_outputs
+
+    plant = ev.plant
+    n = int(round(1.0 / plant.dt_s)) + 1
+    y = step_outputs(plant, u_max_v, n)[:, 0]
+    k = np.flatnonzero(y >= 1e-3)
+    if k.size == 0:
+        return f"  at a constant {u_max_v:g} V the model does not reach 1 mm within 1 s"
+    return f"  at a constant {u_max_v:g} V the model reaches 1 mm after {k[0] * plant.dt_s:.3f} s (bound on any controller)"
+
+
+def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str | Path | None = None) -> str:
+    """The whole report (without the artifact line unless ``artifact_path`` is given)."""
+    art, ev = res.artifact, res.evaluation
+    lf = ev.loop
+    lines = [
+        f"design {cfg.name}: material {art.material}, {cfg.feedback} feedback, {cfg.rate_hz:g} Hz, |u| <= {cfg.u_max_v:g} V",
+        f"  controller    {_NAMES[art.kind]}, order {art.order}, discretized "
+        f"{cfg.controller.discretization} at {cfg.rate_hz:g} Hz (state space)",
+        *res.details,
+    ]
+    if res.deviation is not None:
+        lines.append(f"  discretized   {res.deviation.text()}")
+    gm = "inf (no phase crossover)" if not math.isfinite(lf.gm_db) else f"{lf.gm_db:.2f} dB at {lf.gm_hz:.3g} Hz"
+    lines += [
+        f"  margins       gain {gm}; phase {lf.pm_deg:.1f} deg at {lf.pm_hz:.3g} Hz (discrete loop)",
+        f"  bandwidth     {lf.bandwidth_hz:.3g} Hz (closed loop, -3 dB of T)",
+        f"  anti-windup   {res.aw_text}",
+        f"step 1 mm: discretized controller with the model (ZOH at {cfg.rate_hz:g} Hz)",
+        *step_table(art.kind, art.material, ev),
+        _limit_text(ev),
+    ]
+    if ev.linear.u_peak_v > ev.u_max_v:
+        note = _physics_note(art.material, ev.u_max_v, ev)
+        if note:
+            lines.append(note)
+    if artifact_path is not None:
+        lines.append(f"artifact {artifact_path}")
+    return "\n".join(lines)
+
+
+def summary(art_kind: str, material: str, order: int, gamma: float | None, ev: "Evaluation", path: str) -> dict:
+    """The ``--json`` object of issue 3."""
+    return {
+        "controller": art_kind,
+        "material": material,
+        "order": order,
+        "gamma": None if gamma is None else float(gamma),
+        "step": ev.linear.metrics.as_dict(),
+        "u_peak_v": float(ev.linear.u_peak_v),
+        "artifact": str(path),
+    }
