@@ -40,6 +40,7 @@ import numpy as np
 from .. import __version__
 from ..errors import RecorderError
 from ..rt.ring import CHANNELS, FLAG_NAMES
+from .space import SpaceReserve
 
 __all__ = [
     "RunFileWriter",
@@ -49,6 +50,8 @@ __all__ = [
     "REQUIRED_META",
     "END_ATTRS",
     "MAX_FLUSH_S",
+    "RESERVE_BYTES",
+    "ROW_BYTES",
     "one_line",
     "FILLS",
     "is_fill",
@@ -72,6 +75,10 @@ REQUIRED_META = ("config_yaml", "material", "controller", "feedback", "rate_hz",
 END_ATTRS = ("end_reason", "end_t_s", "late_samples")
 #: the longest interval between flushes; with the writer's polling this keeps a kill's loss < 1 s
 MAX_FLUSH_S = 0.5
+#: disk space kept allocated ahead of the file (see :mod:`.space`): 32 MiB is 40 s at 10 kHz
+RESERVE_BYTES = 32 << 20
+#: bytes per sample on disk (ten 8-byte channels and the 4-byte flags)
+ROW_BYTES = sum(DTYPES[name].itemsize for name in CHANNELS)
 
 #: Fill value of each /samples dataset: what HDF5 returns for rows whose extent reached the disk
 #: but whose data did not (a write that failed half-way). Values the loop never produces: a NaN
@@ -194,11 +201,16 @@ class RunFileWriter:
     chunk_rows
         Rows per HDF5 chunk; default: the power of two nearest one flush interval of samples
         (4096 at 10 kHz and 0.5 s), within [1024, 65536].
+    reserve_bytes
+        Disk space kept allocated ahead of the file (default :data:`RESERVE_BYTES`; 0: none).
+        When it cannot be renewed, :attr:`space_low` is set to a one-line message: the caller
+        should stop the run and :meth:`finish` (which the reserved space still has room for).
 
     Raises
     ------
     RecorderError
-        The file cannot be created (unwritable or missing directory, disk full, exists already).
+        The file cannot be created (unwritable or missing directory, disk full, exists already),
+        or the disk has less than ``reserve_bytes`` free (the empty file is then removed).
     """
 
     def __init__(
@@ -210,6 +222,7 @@ class RunFileWriter:
         *,
         flush_s: float = MAX_FLUSH_S,
         chunk_rows: int | None = None,
+        reserve_bytes: int | None = None,
     ) -> None:
         if not flush_s > 0:
             raise ValueError(f"flush_s must be > 0, got {flush_s}")
@@ -231,6 +244,9 @@ class RunFileWriter:
         self.closed = False
         self.finished = False
         self._failed = False
+        #: one-line message once the disk space ahead of the file cannot be reserved, else None
+        self.space_low: str | None = None
+        self._unreserved = 0
         attrs = {
             "ieap_rt_version": __version__,
             "host": socket.gethostname(),
@@ -260,6 +276,13 @@ class RunFileWriter:
         except (OSError, RuntimeError, ValueError) as exc:
             self._fail()
             raise RecorderError(f"{self.path}: cannot create the run file: {one_line(exc)}") from exc
+        reserve = RESERVE_BYTES if reserve_bytes is None else int(reserve_bytes)
+        self._space = SpaceReserve(self._f.id.get_vfd_handle(), reserve)
+        if not self._space.ensure():
+            self.closed = True
+            self._f.close()
+            self.path.unlink()
+            raise RecorderError(f"{self.path}: disk full: less than {reserve / 2**20:.0f} MiB free for the run file")
         self._last_flush = time.monotonic()
 
     # ------------------------------------------------------------------ creation
@@ -347,6 +370,9 @@ class RunFileWriter:
                 raise RecorderError(f"{self.path}: write failed after {k0} samples: {one_line(exc)}") from exc
             self.n_samples = k1
             self.last_t_s = float(block[-1, 0])
+            self._unreserved += n * ROW_BYTES
+            if self._unreserved > self._space.reserve_bytes // 4:
+                self._check_space()
         if time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
@@ -359,6 +385,7 @@ class RunFileWriter:
             As for :meth:`append`.
         """
         self._check_open()
+        self._check_space()
         try:
             self._f.flush()
             self._fsync()
@@ -366,6 +393,14 @@ class RunFileWriter:
             self._fail()
             raise RecorderError(f"{self.path}: flush failed after {self.n_samples} samples: {one_line(exc)}") from exc
         self._last_flush = time.monotonic()
+
+    def _check_space(self) -> None:
+        self._unreserved = 0
+        if self.space_low is None and not self._space.ensure():
+            self.space_low = (
+                f"{self.path}: disk full: less than {self._space.reserve_bytes / 2**20:.0f} MiB left"
+                f" after {self.n_samples} samples; stopping the run"
+            )
 
     def flush_due(self) -> bool:
         """True when the last flush is ``flush_s`` or more ago."""
@@ -406,6 +441,7 @@ class RunFileWriter:
             _ABANDONED.append(f)
             raise RecorderError(f"{self.path}: cannot write the end attributes: {one_line(exc)}") from exc
         self.finished = True
+        self._space.release(self.path)
 
     def close(self) -> None:
         """Flush and close without end attributes (the file then reads as unfinished). Idempotent."""
@@ -421,6 +457,7 @@ class RunFileWriter:
                 except (OSError, RuntimeError, ValueError) as exc:
                     self._failed = True
                     raise RecorderError(f"{self.path}: close failed: {one_line(exc)}") from exc
+                self._space.release(self.path)
 
     def __enter__(self) -> RunFileWriter:
         return self

@@ -8,13 +8,21 @@ the disk work. Protocol, through the ring's header (see :mod:`ieap_rt.rt.ring`):
 - ``H_WRITER_STATE = RUNNING`` (the supervisor should start the loop only after this);
 - every :data:`POLL_S` drain ``ring.consume()`` into the file, flush + fsync at least every
   ``flush_s``, publish the display statistics (``S_RMS_ERR_M``, ``S_PEAK_U_V``, ``S_T_S``);
-- on a write error: set the writer error and ``H_STOP = 1`` (the loop stops safely), return 1;
+- when the disk space reserved ahead of the file cannot be renewed (:mod:`.space`): set the
+  writer error and the stop word ``H_STOP = STOP_WRITER``, drain until the loop is DONE (at most
+  :data:`ORPHAN_WAIT_S`), finish with the loop's reason (``error:recorder: ... disk full ...``;
+  ``error:disk-full`` if the loop did not end), return 1;
+- on a write error: set the writer error and ``H_STOP = STOP_WRITER`` (the loop stops safely),
+  leave the file unfinished, return 1;
 - when ``H_LOOP_STATE == DONE``: drain what is left, finish the file with ``end_reason =
   ring.reason()`` (``error:unknown`` if empty), ``end_t_s`` = the last sample's time,
   ``late_samples = H_LATE``; ``H_WRITER_STATE = DONE``, return 0;
-- if the supervisor dies (``os.getppid() != parent_pid``) or SIGTERM arrives: set ``H_STOP = 1``
-  and keep draining until the loop reports DONE, but at most :data:`ORPHAN_WAIT_S`; then finish
-  with the loop's reason, or ``error:supervisor-died`` / ``error:writer-terminated``.
+- if the supervisor dies (``os.getppid() != parent_pid``; the loop notices too and stops) or
+  SIGTERM arrives (then ``H_STOP = STOP_TERMINATE``, a safe stop as the supervisor makes of it):
+  keep draining until the loop reports DONE, but at most :data:`ORPHAN_WAIT_S`; then finish with
+  the loop's reason, or ``error:supervisor-died`` / ``error:writer-terminated``.
+
+A stop word already set (by the supervisor) is never overwritten.
 
 SIGINT is ignored here: on Ctrl-C the loop stops itself (end reason ``interrupted``) and this
 process then finishes the file. ``H_WRITER_STATE`` is DONE on every return.
@@ -49,6 +57,7 @@ from ..rt.ring import (
     STATE_RUNNING,
     Ring,
 )
+from ..rt.loop import STOP_TERMINATE, STOP_WRITER
 from .runfile import RunFileWriter, one_line
 
 __all__ = ["writer_main", "start_writer_process", "DrainStats", "POLL_S", "ORPHAN_WAIT_S", "BLOCK_ROWS"]
@@ -109,6 +118,29 @@ class _Term:
         self.requested = True
 
 
+def _stop(header: np.ndarray, word: int) -> None:
+    """Ask the loop for a safe stop, unless someone already did (their word wins)."""
+    if not header[H_STOP]:
+        header[H_STOP] = word
+
+
+def _wind_down_cause(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> str:
+    """Why the writer must end even if the loop does not report DONE ('' if it need not).
+
+    Sets the stop word for the loop where the loop would not notice by itself.
+    """
+    if rf.space_low is not None:
+        ring.set_writer_error(rf.space_low)  # the supervisor's one line
+        _stop(ring.header, STOP_WRITER)  # the loop ends with error:recorder: <this message>
+        return "error:disk-full"
+    if term.requested:
+        _stop(ring.header, STOP_TERMINATE)  # SIGTERM anywhere in the run is a safe stop
+        return "error:writer-terminated"
+    if os.getppid() != parent_pid:
+        return "error:supervisor-died"  # the loop checks its parent itself
+    return ""
+
+
 def _drain(ring: Ring, rf: RunFileWriter, stats: DrainStats) -> int:
     """Copy every available record into the file (flushing when due); rows written."""
     total = 0
@@ -149,8 +181,9 @@ def writer_main(
     Returns
     -------
     int
-        0 the file was finished; 1 a write error (message in ``ring.writer_error()``); 2 the file
-        could not be created; 3 an unexpected error (also in ``ring.writer_error()``).
+        0 the file was finished; 1 the disk filled up (file finished, ``error:disk-full``) or a
+        write failed (file unfinished), message in ``ring.writer_error()``; 2 the file could not
+        be created; 3 an unexpected error (also in ``ring.writer_error()``).
     """
     header = ring.header
     term = _Term()
@@ -167,11 +200,11 @@ def writer_main(
             return _run(ring, rf, term, parent_pid)
         except RecorderError as exc:
             ring.set_writer_error(str(exc))
-            header[H_STOP] = 1
+            _stop(header, STOP_WRITER)
             return EXIT_WRITE_ERROR
         except BaseException as exc:  # a bug: stop the loop safely, say what happened, keep the file
             ring.set_writer_error(f"recorder internal error: {type(exc).__name__}: {one_line(exc)}")
-            header[H_STOP] = 1
+            _stop(header, STOP_WRITER)
             try:
                 rf.close()
             except RecorderError:
@@ -186,7 +219,7 @@ def writer_main(
 def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
     header = ring.header
     stats = DrainStats()
-    deadline = math.inf  # set when the supervisor died or SIGTERM came
+    deadline = math.inf  # set when the supervisor died, SIGTERM came or the disk is full
     fallback = "error:unknown"
     while True:
         loop_done = header[H_LOOP_STATE] == STATE_DONE  # read before draining: then nothing is missed
@@ -195,10 +228,11 @@ def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
         if loop_done:
             reason = ring.reason() or fallback
             break
-        if deadline == math.inf and (term.requested or os.getppid() != parent_pid):
-            fallback = "error:writer-terminated" if term.requested else "error:supervisor-died"
-            header[H_STOP] = 1  # the loop stops safely; its own reason (if any) wins below
-            deadline = time.monotonic() + ORPHAN_WAIT_S
+        if deadline == math.inf:
+            cause = _wind_down_cause(ring, rf, term, parent_pid)
+            if cause:
+                fallback = cause
+                deadline = time.monotonic() + ORPHAN_WAIT_S
         if time.monotonic() >= deadline:
             loop_done = header[H_LOOP_STATE] == STATE_DONE
             _drain(ring, rf, stats)
@@ -208,7 +242,7 @@ def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
         if ring.available() < BLOCK_ROWS:
             time.sleep(POLL_S)
     rf.finish(reason, stats.last_t_s, int(header[H_LATE]))
-    return EXIT_OK
+    return EXIT_WRITE_ERROR if rf.space_low is not None else EXIT_OK
 
 
 def _process_main(*args: Any) -> None:

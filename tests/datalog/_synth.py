@@ -9,6 +9,8 @@ import time
 
 import numpy as np
 
+from ieap_rt.rt.loop import END_STOPPED
+from ieap_rt.rt.process import reason_for
 from ieap_rt.rt.ring import (
     CH,
     CHANNELS,
@@ -97,14 +99,17 @@ class Producer:
     ring
         The shared ring.
     honour_stop
-        Stop (reason ``stop_reason``) when H_STOP is set, as the loop does.
+        Stop when the stop word H_STOP is set, with the loop's own end reason for it.
+    watch_pid
+        Stop with ``error:supervisor-died`` once this process is gone (the loop watches its
+        parent; here the "supervisor" is a child of the test).
     """
 
-    def __init__(self, ring: Ring, honour_stop: bool = True, stop_reason: str = "interrupted") -> None:
+    def __init__(self, ring: Ring, honour_stop: bool = True, watch_pid: int | None = None) -> None:
         self.ring = ring
         self.k = 0
         self.honour_stop = honour_stop
-        self.stop_reason = stop_reason
+        self.watch_pid = watch_pid
         self.done = False
         ring.header[H_LOOP_STATE] = STATE_RUNNING
 
@@ -125,7 +130,9 @@ class Producer:
             return False
         hdr = self.ring.header
         if self.honour_stop and hdr[H_STOP]:
-            return self.finish(self.stop_reason)
+            return self.finish(reason_for(END_STOPPED, int(hdr[H_STOP]), self.ring))
+        if self.watch_pid is not None and not alive(self.watch_pid):
+            return self.finish("error:supervisor-died")
         if hdr[H_WRITER_STATE] == STATE_DONE:
             return self.finish("error:recorder-died")
         allowed = int(hdr[H_READ]) + self.ring.capacity  # the loop's check: k - read < capacity

@@ -15,6 +15,7 @@ import pytest
 
 from ieap_rt.datalog import open_run
 from ieap_rt.datalog.writer import ORPHAN_WAIT_S, start_writer_process
+from ieap_rt.rt.loop import STOP_TERMINATE, STOP_WRITER
 from ieap_rt.rt.ring import (
     CH,
     H_READ,
@@ -146,14 +147,14 @@ def test_slow_writer_makes_the_loop_detect_overrun_and_nothing_is_lost(tmp_path)
 
 def test_sigint_is_ignored_and_sigterm_finishes_the_file(tmp_path):
     ring, path, proc = _start(tmp_path)
-    prod = Producer(ring, stop_reason="interrupted")
+    prod = Producer(ring)
     prod.run_paced(0.2)
     os.kill(proc.pid, signal.SIGINT)
     prod.run_paced(0.3)
     assert alive(proc.pid) and not prod.done and ring.header[H_STOP] == 0
     os.kill(proc.pid, signal.SIGTERM)
-    prod.run_paced(5.0)  # the writer asks the loop to stop (H_STOP); the loop does
-    assert prod.done
+    prod.run_paced(5.0)  # the writer asks the loop for a safe stop; the loop does
+    assert prod.done and ring.header[H_STOP] == STOP_TERMINATE
     proc.join(20)
     assert proc.exitcode == 0
     with open_run(path) as run:
@@ -195,16 +196,16 @@ def test_supervisor_death_makes_the_writer_finish_and_exit(tmp_path, loop_reacts
     sup.start()
     wait_for(lambda: ring.header[H_WRITER_STATE] == STATE_RUNNING, what="the writer to start")
     writer_pid = pid_out.value
-    prod = Producer(ring, honour_stop=loop_reacts, stop_reason="error:supervisor-died")
+    prod = Producer(ring, honour_stop=False, watch_pid=sup.pid if loop_reacts else None)
     prod.run_paced(0.5)
-    os.kill(sup.pid, signal.SIGKILL)
-    sup.join(10)
     t0 = time.monotonic()
+    os.kill(sup.pid, signal.SIGKILL)
+    sup.join()  # no timeout: join(timeout) waits on a pipe the orphaned writer inherited
     prod.run_paced(10.0, on_tick=lambda el: ring.header[H_WRITER_STATE] == STATE_DONE)
     waited = time.monotonic() - t0
     wait_for(lambda: not alive(writer_pid), what="the orphaned writer to exit")
     print(f"supervisor killed -> writer done after {waited:.3f} s, state now {proc_state(writer_pid)!r}")
-    assert ring.header[H_STOP] == 1  # the writer told the loop to stop
+    assert ring.header[H_STOP] == 0  # the loop notices by itself; the writer sets no stop word
     with open_run(path) as run:
         assert run.end_reason == "error:supervisor-died"
         check_rows(run, 0, run.n_samples)
@@ -224,33 +225,77 @@ def test_unwritable_path_reports_one_line_and_exit_2(tmp_path):
     assert ring.header[H_WRITER_ERROR] == 1 and "\n" not in msg and "plain/run.h5" in msg
 
 
-@pytest.fixture
-def small_disk(tmp_path):
-    mnt = tmp_path / "mnt"
+def _tmpfs(tmp_path, size):
+    mnt = tmp_path / f"tmpfs-{size}"
     mnt.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True, text=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)], capture_output=True, text=True)
     if r.returncode != 0:
-        pytest.skip(f"cannot mount a 2 MB tmpfs to fill (needs root): {r.stderr.strip()}")
-    try:
-        yield mnt
-    finally:
+        pytest.skip(f"cannot mount a {size} tmpfs to fill (needs root): {r.stderr.strip()}")
+    return mnt
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """mount(size) -> a fresh small tmpfs, unmounted after the test."""
+    mounts = []
+
+    def mount(size):
+        mounts.append(_tmpfs(tmp_path, size))
+        return mounts[-1]
+
+    yield mount
+    for mnt in mounts:
         subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
-def test_full_disk_stops_the_loop_with_one_line_and_keeps_what_was_written(small_disk):
+def _fill_until_the_writer_stops(disk, expect_in_msg):
+    """Produce as fast as possible until the writer stops the loop; check the protocol; -> (path, k, msg)."""
     ring = Ring(int(5 * RATE_HZ))
-    path = small_disk / "run.h5"
+    path = disk / "run.h5"
     proc = start_writer_process(ring, path, meta(), controller(), None, 0.05)
-    wait_for(lambda: ring.header[H_WRITER_STATE] == STATE_RUNNING, what="the writer to start")
+    wait_for(lambda: ring.header[H_WRITER_STATE] != 0, what="the writer to start")
     prod = Producer(ring)
-    while prod.push(prod.k + 500):  # ~40 k rows fill 2 MB; the writer's error stops the producer
-        time.sleep(0.002)
+    while prod.push(prod.k + 500):  # the writer's stop word stops the producer
+        time.sleep(0.001)
     proc.join(20)
     assert proc.exitcode == 1 and ring.header[H_WRITER_STATE] == STATE_DONE
-    assert ring.header[H_STOP] == 1 and ring.reason() == "interrupted"  # the loop stopped on H_STOP
     msg = ring.writer_error()
-    assert "\n" not in msg and "No space left on device" in msg and str(path) in msg
     print("writer error:", msg)
+    assert "\n" not in msg and expect_in_msg in msg and str(path) in msg
+    assert ring.header[H_STOP] == STOP_WRITER and ring.reason() == f"error:recorder: {msg}"  # the loop's words
+    return path, prod.k, msg
+
+
+def test_nearly_full_disk_stops_the_run_cleanly_with_a_finished_file(tmpfs):
+    # 48 MB: the first 32 MiB reservation fits, its renewal at ~16 MB of samples does not
+    path, k, msg = _fill_until_the_writer_stops(tmpfs("48m"), "disk full")
     with open_run(path) as run:
-        assert run.end_reason is None and run.n_samples > 10_000
+        assert run.end_reason == f"error:recorder: {msg}"
+        assert run.n_samples == k > 100_000  # every sample the loop produced
+        check_rows(run, 0, k)
+    import h5py
+
+    with h5py.File(path, "r") as f:  # properly closed: opens plainly
+        assert "disk full" in f.attrs["end_reason"]
+    assert os.stat(path).st_blocks * 512 < os.path.getsize(path) + (1 << 20)  # reservation given back
+
+
+def test_disk_too_full_to_start_is_one_line_and_exit_2(tmpfs):
+    ring = Ring(int(5 * RATE_HZ))
+    path = tmpfs("2m") / "run.h5"
+    proc = start_writer_process(ring, path, meta(), controller(), None, FLUSH_S)
+    proc.join(20)
+    assert proc.exitcode == 2 and ring.header[H_WRITER_STATE] == STATE_DONE
+    msg = ring.writer_error()
+    assert "\n" not in msg and "disk full" in msg and not path.exists()
+
+
+def test_write_error_stops_the_loop_and_keeps_what_was_written(tmpfs, monkeypatch):
+    # without the reservation (a filesystem without fallocate) a full disk is a hard write error
+    from ieap_rt.datalog import runfile
+
+    monkeypatch.setattr(runfile, "RESERVE_BYTES", 0)  # inherited by the forked writer
+    path, k, msg = _fill_until_the_writer_stops(tmpfs("2m"), "No space left on device")
+    with open_run(path) as run:  # unfinished, contiguous, every value right
+        assert run.end_reason is None and 10_000 < run.n_samples <= k
         check_rows(run, 0, run.n_samples)
