@@ -1,1 +1,34 @@
-"""design."""
+"""Controller design: PI and H-infinity synthesis, reduction, discretization, controller artifacts.
+
+Public API (what the loop calls)::
+
+    build_controller(cfg: ExperimentConfig) -> ControllerArtifact
+    save_artifact(art: ControllerArtifact, path) -> Path
+    load_artifact(path, *, dt_s: float | None = None) -> ControllerArtifact
+
+Names are imported lazily: ``ieap_rt.experiment`` imports ``ieap_rt.design.config`` while
+``ieap_rt.design.build`` imports ``ieap_rt.experiment``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["build_controller", "design", "save_artifact", "load_artifact", "ControllerArtifact", "FORMAT_VERSION"]
+
+_WHERE = {
+    "build_controller": "build",
+    "design": "build",
+    "save_artifact": "artifact",
+    "load_artifact": "artifact",
+    "ControllerArtifact": "artifact",
+    "FORMAT_VERSION": "artifact",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        from importlib import import_module
+
+        return getattr(import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

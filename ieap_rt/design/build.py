@@ -18,7 +18,7 @@ from ..experiment import ExperimentConfig
 from ..materials import Material
 from ..materials import load as load_material
 from ..models import actuation_tf
-from .antiwindup import antiwindup_gain, antiwindup_targets, pi_backcalculation_gain, spectral_radius
+from .antiwindup import antiwindup_gain, pi_backcalculation_gain, spectral_radius
 from .artifact import ControllerArtifact, load_artifact
 from .discretize import DiscreteSS, FreqDeviation, compare_discretization, discretize
 from .hinf import Reduction, reduce_controller, synthesize
@@ -104,7 +104,7 @@ def _design_hinf(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
     details = [
         f"  W_e (on S)    {describe_weight(we_cfg)}  [{src_e}]",
         f"  W_u (on KS)   {describe_weight(wu_cfg)}  [{src_u}; M, A in V/m]",
-        f"  gamma         {res.gamma_opt:.4g} optimal (mixsyn); controller computed at {res.gamma:.4g} "
+        f"  gamma         {res.gamma_opt:.4g} optimal (SB10AD on augw(G, W_e, W_u), as mixsyn); controller at {res.gamma:.4g} "
         f"({h.gamma_backoff:g} x, central suboptimal controller)",
     ]
     if red.order < red.order_full:
@@ -114,19 +114,18 @@ def _design_hinf(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
         )
     else:
         details.append(f"  reduction     none needed: the full controller has {red.order_full} <= {h.order} states")
-    poles = np.linalg.eigvals(np.asarray(red.Kr.A, float))
-    return Kd, dev, res.gamma_opt, res.gamma, details, poles, red
+    return Kd, dev, res.gamma_opt, res.gamma, details
 
 
 def _design_pi(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
     p = cfg.controller.pi
     if p.kp_v_per_m is None:
-        tun: PITuning = tune_pi(G, cfg.u_max_v, height_m=STEP_M, tt_s=p.tt_s)
+        tun: PITuning = tune_pi(G, cfg.u_max_v, height_m=STEP_M, dt_loop_s=cfg.dt_s, tt_s=p.tt_s)
         kp, ki = tun.kp_v_per_m, tun.ki_v_per_m_s
         how = (
             f"auto-tuned: shortest 5 % settling of the {STEP_M * 1e3:g} mm step with |u| <= {cfg.u_max_v:g} V "
-            f"and anti-windup ({tun.evaluations} candidates simulated at {tun.dt_search_s * 1e3:g} ms; "
-            f"t_s there {tun.ts_search_s:.3f} s)"
+            f"and anti-windup ({tun.evaluations} simulations, grids at {tun.dt_search_s * 1e3:g} ms, "
+            f"best ones verified at the loop rate)"
         )
     else:
         kp, ki = p.kp_v_per_m, p.ki_v_per_m_s
@@ -158,19 +157,13 @@ def design(cfg: ExperimentConfig) -> DesignResult:
     m = load_material(cfg.material)
     G = _plant(m)
     if ctl.type == "hinf":
-        Kd, dev, gamma, gamma_impl, details, poles_c, red = _design_hinf(cfg, m, G)
-        plant = discretize(G, cfg.dt_s, "zoh")
-        w_aw = 2 * math.pi * loop_figures(plant, Kd, n=1500).bandwidth_hz
-        if not math.isfinite(w_aw):
-            w_aw = 2 * math.pi * 10.0
-        targets = antiwindup_targets(poles_c, w_aw)
-        L, method = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D, cfg.dt_s, targets)
-        aw = np.linalg.eigvals(Kd.A - L @ Kd.C)
-        s_aw = np.log(aw.astype(complex)) / cfg.dt_s
-        shown = ", ".join(f"{abs(s):.3g}" for s in sorted(s_aw, key=abs))
+        Kd, dev, gamma, gamma_impl, details = _design_hinf(cfg, m, G)
+        L = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D)
+        aw = np.linalg.eigvals(Kd.A - L @ Kd.C).astype(complex)
+        shown = ", ".join(f"{abs(s):.3g}" for s in sorted(np.log(aw) / cfg.dt_s, key=abs))
         aw_text = (
-            f"observer form, L by {method}: eig(A - L C) at |s| = {shown} rad/s "
-            f"(controller poles slower than the closed-loop bandwidth {w_aw:.3g} rad/s moved there)"
+            f"conditioned observer form, L from the dual Riccati equation (Q = BB', R = D^2): "
+            f"eig(A - L C) at |s| = {shown} rad/s"
         )
         kind = "hinf"
     else:

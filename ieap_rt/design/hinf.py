@@ -2,11 +2,16 @@
 
     minimize || [W_e S ; W_u K S] ||_inf      S = 1 / (1 + G K)
 
-``control.mixsyn(G, W_e, W_u, None)`` (slycot SB10AD) gives the optimal gamma. At the optimum the
+The generalized plant is python-control's ``augw(G, W_e, W_u)`` and the solver SLICOT's SB10AD,
+exactly as in ``control.mixsyn(G, W_e, W_u, None)`` -- except for the start of the gamma iteration:
+mixsyn starts it at gamma = 1e100, which costs 0.5-1 s here (measured) against ~15 ms from
+``GAMMA_MAX`` = 1e3 by bisection (JOB = 1, tolerance ``GAMMA_TOL``; mixsyn uses bisection then a
+scan, JOB = 3, slower again); the optimal gamma is the same to 1e-5 (tested against
+mixsyn). A problem with no controller below ``GAMMA_MAX`` is reported as infeasible. At the optimum the
 central controller has a pole heading to infinity (here ~1e8-1e10 rad/s), which is useless and
 numerically harmful at 10 kHz; the controller implemented is therefore the suboptimal central
 controller at ``gamma_backoff`` x gamma_opt (SB10AD with JOB = 4 on the same generalized plant,
-``control.augw(G, W_e, W_u)``). ``gamma_backoff = 1`` keeps mixsyn's controller.
+``control.augw(G, W_e, W_u)``). ``gamma_backoff = 1`` keeps the optimal central controller.
 
 The synthesis runs in millimetres (G in mm/V): the SI plant's gains of ~1e-4 m/V would make the
 Riccati equations badly scaled. Inputs and outputs are SI: G in m/V, W_u bounds KS in V/m, and the
@@ -21,6 +26,7 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+from slycot import sb10ad
 
 from ..errors import DesignError
 from .discretize import freqresp
@@ -28,6 +34,8 @@ from .discretize import freqresp
 __all__ = ["HinfResult", "synthesize", "reduce_controller", "Reduction", "closed_loop_poles"]
 
 _MM = 1e3  # metres -> millimetres
+GAMMA_MAX = 1e3  # start of SB10AD's gamma iteration
+GAMMA_TOL = 1e-6  # its tolerance
 
 
 @dataclass(frozen=True)
@@ -75,27 +83,32 @@ def synthesize(G: ct.StateSpace, We: ct.StateSpace, Wu: ct.StateSpace, gamma_bac
     Gmm = ct.ss(G) * _MM
     Wumm = ct.ss(Wu) * _MM
     We = ct.ss(We)
+    # SB10AD's assumption (A2): D12 = W_u(inf) must have full rank. With D12 = 0 the problem is
+    # singular -- and SB10AD's gamma iteration does not return (measured), so check it here.
+    d12 = float(np.asarray(Wumm.D).ravel()[0]) if np.asarray(Wumm.D).size else 0.0
+    wu_scale = float(np.max(np.abs(freqresp(Wumm, np.array([1e-3, 1.0, 1e3])))))
+    if abs(d12) <= 1e-9 * max(wu_scale, 1e-300):
+        raise DesignError(
+            "H-infinity synthesis infeasible with these weights: W_u is strictly proper (W_u(inf) = 0, "
+            "D12 rank-deficient); give W_u a nonzero high-frequency gain"
+        )
     errs = _slycot_errors() + (ValueError, np.linalg.LinAlgError, ArithmeticError)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        P = ct.augw(Gmm, We, Wumm, None)
+    args = (P.nstates, P.ninputs, P.noutputs, 1, 1)
+    mats = tuple(np.asarray(x, float) for x in (P.A, P.B, P.C, P.D))
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            Kmm, _cl, info = ct.mixsyn(Gmm, We, Wumm, None)
+        out = sb10ad(*args, GAMMA_MAX, *mats, job=1, gtol=GAMMA_TOL)  # bisection
     except errs as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
-        raise DesignError(f"H-infinity synthesis infeasible with these weights: {reason}") from exc
-    gamma_opt = float(info[0])
+        raise DesignError(f"H-infinity synthesis infeasible with these weights (gamma <= {GAMMA_MAX:g}): {reason}") from exc
+    gamma_opt = float(out[0])
+    Kmm = ct.ss(out[1], out[2], out[3], out[4])
     gamma = gamma_opt
     if gamma_backoff > 1.0:
-        from slycot import sb10ad
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            P = ct.augw(Gmm, We, Wumm, None)
         try:
-            out = sb10ad(
-                P.nstates, P.ninputs, P.noutputs, 1, 1, gamma_opt * gamma_backoff,
-                np.asarray(P.A), np.asarray(P.B), np.asarray(P.C), np.asarray(P.D), job=4,
-            )
+            out = sb10ad(*args, gamma_opt * gamma_backoff, *mats, job=4)
         except errs as exc:
             reason = " ".join(str(exc).split()) or type(exc).__name__
             raise DesignError(f"H-infinity suboptimal controller at {gamma_backoff:g} x gamma failed: {reason}") from exc
@@ -123,7 +136,7 @@ class Reduction:
 
 def _hinf_norm(sys: ct.StateSpace, w: np.ndarray) -> tuple[float, str]:
     """H-infinity (L-infinity) norm: SLICOT AB13DD when it works, else the peak over the grid."""
-    grid = float(np.max(np.abs(freqresp(sys, w))))
+    grid = float(np.max(np.abs(freqresp(sys, np.concatenate([[0.0], w])))))
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

@@ -6,10 +6,10 @@ Tuning (paper: manually, for the shortest 5 % settling time of a 1 mm step): a n
 over (kp, ki) for the shortest t_s of the 1 mm step on the model **with |u| <= u_max in the loop**
 and the back-calculation anti-windup the rig uses (Tt = Ti = kp/ki unless configured). Every
 candidate is simulated: the saturated loop is evaluated for a whole grid of gains at once (numpy,
-vectorized over candidates) at a coarse search step (2 ms, the plant ZOH-discretized there, the PI
+vectorized over candidates) at a coarse search step (1 ms, the plant ZOH-discretized there, the PI
 by Tustin), first on a log grid spanning 3 decades around kp ~ 1/G(0), then on two successively
-finer grids around the best point. The winner is then verified at the loop rate by the design
-report. A settling time that is not reached within the horizon counts as infinite.
+finer grids around each of the best local minima of that grid (the settling time is multimodal); the best few are simulated again at the loop rate and the
+best of those wins. A settling time that is not reached within the horizon counts as infinite.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class PITuning:
 
     kp_v_per_m: float
     ki_v_per_m_s: float
-    ts_search_s: float  # settling time found at the search step
+    ts_search_s: float  # settling time of the winner, verified at the loop rate
     evaluations: int
     dt_search_s: float
 
@@ -112,13 +112,23 @@ def tune_pi(
     u_max_v: float,
     *,
     height_m: float = 1e-3,
-    dt_search_s: float = 2e-3,
+    dt_loop_s: float = 1e-4,
+    dt_search_s: float = 1e-3,
     horizon_s: float = 2.0,
     tt_s: float | None = None,
     n_coarse: int = 20,
-    n_fine: int = 11,
+    n_fine: int = 9,
+    n_starts: int = 3,
+    band_search: float = 0.045,
+    n_verify: int = 10,
 ) -> PITuning:
     """Shortest-settling-time PI gains for the limited 1 mm step (see the module docstring).
+
+    The grids are scored at ``dt_search_s`` against a slightly tighter band (``band_search``): the
+    optimum of a settling time sits on the edge where an overshoot just fits in the band, and the
+    coarse step would otherwise pick gains that leave the 5 % band at the loop rate. The
+    ``n_verify`` best distinct candidates are then simulated at ``dt_loop_s`` with the 5 % band
+    and the best of those is returned.
 
     Raises
     ------
@@ -128,26 +138,52 @@ def tune_pi(
     (kp_lo, kp_hi), (ki_lo, ki_hi) = search_ranges(G)
     kp_ax = np.geomspace(kp_lo, kp_hi, n_coarse)
     ki_ax = np.geomspace(ki_lo, ki_hi, n_coarse)
-    evals = 0
-    best = (math.inf, 0.0, 0.0)
-    ratio_kp = kp_ax[1] / kp_ax[0]
-    ratio_ki = ki_ax[1] / ki_ax[0]
-    for level in range(3):
-        KP, KI = np.meshgrid(kp_ax, ki_ax, indexing="ij")
-        ts = settling_batch(G, KP, KI, u_max_v, dt_search_s, horizon_s, height_m, tt_s)
-        evals += ts.size
-        k = int(np.argmin(ts))
-        if ts[k] < best[0]:
-            best = (float(ts[k]), float(KP.ravel()[k]), float(KI.ravel()[k]))
-        if not math.isfinite(best[0]):
-            break
-        # next grid: +-1.5 cells of the previous one around the best point
-        kp_ax = best[1] * np.geomspace(ratio_kp**-1.5, ratio_kp**1.5, n_fine)
-        ki_ax = best[2] * np.geomspace(ratio_ki**-1.5, ratio_ki**1.5, n_fine)
-        ratio_kp = kp_ax[1] / kp_ax[0]
-        ratio_ki = ki_ax[1] / ki_ax[0]
-    if not math.isfinite(best[0]):
+    pool_ts: list[np.ndarray] = []
+    pool_kp: list[np.ndarray] = []
+    pool_ki: list[np.ndarray] = []
+    def run(KP: np.ndarray, KI: np.ndarray) -> np.ndarray:
+        ts = settling_batch(G, KP, KI, u_max_v, dt_search_s, horizon_s, height_m, tt_s, band=band_search)
+        pool_ts.append(ts)
+        pool_kp.append(np.ravel(KP))
+        pool_ki.append(np.ravel(KI))
+        return ts
+
+    KP, KI = np.meshgrid(kp_ax, ki_ax, indexing="ij")
+    ts0 = run(KP, KI).reshape(KP.shape)
+    # the settling time is multimodal in (kp, ki): refine around the best local minima of the grid
+    padded = np.pad(ts0, 1, constant_values=np.inf)
+    neigh = np.min([np.roll(np.roll(padded, i, 0), j, 1) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j], axis=0)
+    is_min = (padded <= neigh)[1:-1, 1:-1] & np.isfinite(ts0)
+    idx = np.flatnonzero(is_min.ravel())
+    starts = idx[np.argsort(ts0.ravel()[idx])][:n_starts]
+    centers = [(float(KP.ravel()[k]), float(KI.ravel()[k])) for k in starts]
+    rkp, rki = kp_ax[1] / kp_ax[0], ki_ax[1] / ki_ax[0]
+    for _level in range(2):
+        # +-1.5 cells of the previous grid around each current best point, all starts in one batch
+        u = np.geomspace(rkp**-1.5, rkp**1.5, n_fine)
+        v = np.geomspace(rki**-1.5, rki**1.5, n_fine)
+        U, V = np.meshgrid(u, v, indexing="ij")
+        KPf = np.concatenate([c[0] * U.ravel() for c in centers])
+        KIf = np.concatenate([c[1] * V.ravel() for c in centers])
+        tsf = run(KPf, KIf).reshape(len(centers), -1)
+        for i, row in enumerate(tsf):
+            j = int(np.argmin(row))
+            if np.isfinite(row[j]):
+                centers[i] = (float(KPf[i * row.size + j]), float(KIf[i * row.size + j]))
+        rkp, rki = u[1] / u[0], v[1] / v[0]
+    evals = sum(t.size for t in pool_ts)
+    all_ts = np.concatenate(pool_ts)
+    order = np.argsort(all_ts, kind="stable")[:n_verify]
+    order = order[np.isfinite(all_ts[order])]
+    if order.size == 0:
         raise DesignError(
             f"PI auto-tuning: no gains settle a {height_m * 1e3:g} mm step within {horizon_s:g} s at |u| <= {u_max_v:g} V"
         )
-    return PITuning(best[1], best[2], best[0], evals, dt_search_s)
+    kp_c, ki_c = np.concatenate(pool_kp)[order], np.concatenate(pool_ki)[order]
+    T = min(horizon_s, 1.5 * float(np.max(all_ts[order])) + 0.05)
+    ts_v = settling_batch(G, kp_c, ki_c, u_max_v, dt_loop_s, T, height_m, tt_s)
+    evals += ts_v.size
+    j = int(np.argmin(ts_v))
+    if not math.isfinite(float(ts_v[j])):
+        j = 0
+    return PITuning(float(kp_c[j]), float(ki_c[j]), float(ts_v[j]), evals, dt_search_s)

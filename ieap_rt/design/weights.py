@@ -4,22 +4,22 @@ A weight of order n is Skogestad's W(s) = (s / M^(1/n) + wb)^n / (s + wb A^(1/n)
 low frequency and M at high frequency. W_e (on S) is dimensionless; W_u (on KS) bounds the
 controller's gain from error [m] to voltage [V], so its M and A are in V/m.
 
-Default weights (tuned for this project on the reduced actuation model of each material, by a
-random search plus Nelder-Mead over (M, wb, A) of both weights, scoring the linear 1 mm step of
-the discretized loop at 10 kHz: t_s <= 0.10 s and PO <= 15 % first, then the smallest peak |u|
-(ipmc2, cpc1) or the shortest t_s within 3.5 V (ipmc3)). ``gamma_backoff`` 1.1 throughout.
+Default weights (``DEFAULTS``; the report prints the weights it used) were tuned for this project
+on the reduced actuation model of each material: a random search plus Nelder-Mead over (M, wb, A)
+of both weights, scoring the linear 1 mm step of the discretized loop at 10 kHz -- t_s <= 0.10 s
+and PO <= 15 % first, gain margin >= 6 dB and phase margin >= 45 deg, then the smallest peak |u|
+(ipmc2, cpc1) or the shortest t_s within 3.5 V (ipmc3). ``gamma_backoff`` 1.1 throughout.
+What they achieve (linear, discretized, 10 kHz; ``ieap-rt design`` prints the figures):
 
-========  ========================================  ===========================================
-material  W_e (M, wb [rad/s], A, order)             W_u (M [V/m], wb [rad/s], A [V/m], order)
-========  ========================================  ===========================================
-see ``DEFAULTS`` below; the report prints the weights it used.
-========  ========================================  ===========================================
-
-What the defaults achieve (linear, discretized, 10 kHz; ``ieap-rt design`` prints the figures):
-ipmc3 settles in ~0.05 s within 3.5 V; ipmc2 needs ~3.6 V for t_s <= 0.10 s (so the 3.5 V limit is
-touched briefly); cpc1's slow electrical pole (0.91 rad/s) makes 1 mm in 0.1 s impossible within
-3.5 V (about 0.17 s at full voltage), so its default meets the linear target and relies on the
-limit and the anti-windup on the rig.
+- ipmc3: t_s ~0.048 s, PO ~5 %, peak |u| 3.3 V: within the 3.5 V limit. Its W_u pole
+  (4.7e4 rad/s) is above the Nyquist frequency; Tustin maps it inside the unit circle.
+- ipmc2: t_s ~0.073 s, PO ~0.5 %, peak |u| ~4.0 V: the search found no weights meeting t_s <= 0.10 s
+  below 3.5 V (the best was 3.6 V with a controller pole above Nyquist, rejected). With the limit the
+  step still settles in ~0.075 s (saturated ~10 ms).
+- cpc1: t_s ~0.087 s, PO ~2.5 %, peak |u| ~17 V. The model's slow electrical pole (0.91 rad/s)
+  makes 1 mm in 0.1 s impossible within 3.5 V (at a constant 3.5 V it takes 0.16 s), so the
+  default meets the linear target and relies on the limit and the anti-windup on the rig
+  (limited: t_s ~0.16 s, the physical bound).
 """
 
 from __future__ import annotations
@@ -37,16 +37,16 @@ __all__ = ["DEFAULTS", "default_weights", "weight_tf", "describe_weight"]
 # material -> (W_e, W_u)
 DEFAULTS: dict[str, tuple[WeightConfig, WeightConfig]] = {
     "ipmc2": (
-        WeightConfig(m=1.72, wb_rad_s=23.0, a=6e-5, order=1),
-        WeightConfig(m=4100.0, wb_rad_s=3950.0, a=6700.0, order=2),
+        WeightConfig(m=1.965, wb_rad_s=21.69, a=2.113e-4, order=1),
+        WeightConfig(m=1125.0, wb_rad_s=17.35, a=8459.0, order=2),
     ),
     "ipmc3": (
         WeightConfig(m=1.52, wb_rad_s=53.0, a=3e-5, order=1),
         WeightConfig(m=4190.0, wb_rad_s=733.0, a=4100.0, order=2),
     ),
     "cpc1": (
-        WeightConfig(m=1.72, wb_rad_s=23.0, a=6e-5, order=1),
-        WeightConfig(m=4100.0, wb_rad_s=3950.0, a=6700.0, order=2),
+        WeightConfig(m=1.5, wb_rad_s=60.0, a=1e-4, order=1),
+        WeightConfig(m=300.0, wb_rad_s=300.0, a=20000.0, order=2),
     ),
 }
 
