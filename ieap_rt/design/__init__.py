@@ -3,6 +3,7 @@
 Public API (what the loop calls)::
 
     build_controller(cfg: ExperimentConfig) -> ControllerArtifact
+    obtain_controller(cfg) -> (ControllerArtifact, where)   # reuses `ieap-rt design`'s artifact
     save_artifact(art: ControllerArtifact, path) -> Path
     load_artifact(path, *, dt_s: float | None = None) -> ControllerArtifact
 
@@ -14,11 +15,13 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["build_controller", "design", "save_artifact", "load_artifact", "ControllerArtifact", "FORMAT_VERSION"]
+__all__ = ["build_controller", "obtain_controller", "design_key", "design", "save_artifact", "load_artifact", "ControllerArtifact", "FORMAT_VERSION"]
 
 _WHERE = {
     "build_controller": "build",
     "design": "build",
+    "obtain_controller": "build",
+    "design_key": "build",
     "save_artifact": "artifact",
     "load_artifact": "artifact",
     "ControllerArtifact": "artifact",

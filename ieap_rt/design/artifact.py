@@ -10,6 +10,8 @@ An ``.npz`` file (numpy, no pickles) holding::
     kind       "pi" | "hinf"
     material   the material's name
     report     the design report (text)
+    design_key optional: hash of everything the design depended on (see build.design_key); ``ieap-rt
+               run`` reuses the artifact ``ieap-rt design`` wrote only while the key matches
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ class ControllerArtifact:
     kind: str
     material: str
     report: str = field(default="", repr=False)
+    design_key: str = field(default="", repr=False)
 
     @property
     def order(self) -> int:
@@ -103,6 +106,7 @@ def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
                 kind=np.str_(art.kind),
                 material=np.str_(art.material),
                 report=np.str_(art.report),
+                design_key=np.str_(art.design_key),
             )
         os.replace(tmp, p)
     except OSError as exc:
@@ -159,6 +163,7 @@ def load_artifact(path: str | Path, *, dt_s: float | None = None) -> ControllerA
     art = ControllerArtifact(
         A=mats["A"], B=mats["B"], C=mats["C"], D=mats["D"], L=mats["L"],
         dt_s=file_dt, kind=str(data["kind"]), material=str(data["material"]), report=str(data["report"]),
+        design_key=str(data["design_key"]) if "design_key" in data else "",
     )
     art.validate(str(p))
     if dt_s is not None and abs(file_dt - dt_s) > 1e-9 * dt_s:

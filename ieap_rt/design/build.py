@@ -6,6 +6,7 @@ figures ``ieap-rt design`` prints.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +27,8 @@ from .pi import PITuning, pi_ss, tune_pi
 from .simulate import LoopFigures, StepResult, loop_figures, step_limited, step_linear
 from .weights import default_weights, describe_weight, weight_tf
 
-__all__ = ["DesignResult", "design", "build_controller", "evaluate", "Evaluation", "STEP_M"]
+__all__ = ["DesignResult", "design", "build_controller", "obtain_controller", "design_key", "evaluate", "Evaluation",
+           "STEP_M"]
 
 STEP_M = 1e-3  # the paper's 1 mm step
 
@@ -175,7 +177,7 @@ def design(cfg: ExperimentConfig) -> DesignResult:
         kind = "pi"
     art = ControllerArtifact(
         A=Kd.A.copy(), B=Kd.B.copy(), C=Kd.C.copy(), D=Kd.D.copy(), L=np.asarray(L, float),
-        dt_s=float(cfg.dt_s), kind=kind, material=m.name, report="",
+        dt_s=float(cfg.dt_s), kind=kind, material=m.name, report="", design_key=design_key(cfg),
     )
     art.validate("designed controller")
     ev = evaluate(art, m, cfg.u_max_v)
@@ -210,6 +212,56 @@ def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
             raise ArtifactError(f"{path}: controller was designed for {art.material}, the config's material is {name}")
         return art
     return design(cfg).artifact
+
+
+def design_key(cfg: ExperimentConfig) -> str:
+    """A hash of everything a design depends on: the material's parameters, the controller section,
+    the loop rate and voltage limit, and the source of the design code itself (so that a changed
+    default weight or tuner never reuses a stale artifact)."""
+    from .. import __version__
+    from ..config import dump_yaml
+
+    h = hashlib.sha256()
+    for part in (__version__, dump_yaml(load_material(cfg.material)), dump_yaml(cfg.controller),
+                 repr((float(cfg.rate_hz), float(cfg.u_max_v)))):
+        h.update(part.encode())
+        h.update(b"\0")
+    here = Path(__file__).parent
+    for src in sorted(here.glob("*.py")) + [here.parent / "models.py"]:
+        h.update(src.read_bytes())
+    return h.hexdigest()
+
+
+def obtain_controller(cfg: ExperimentConfig) -> tuple[ControllerArtifact, str]:
+    """The controller ``ieap-rt run`` uses, and where it came from (one line).
+
+    Type ``file``: that file. Otherwise the artifact ``ieap-rt design`` wrote at
+    :func:`default_artifact_path` when its design key matches this config and this code; else the
+    controller is designed now and saved there (a failure to save is not an error: the run goes on).
+    """
+    if cfg.controller.type == "file":
+        return build_controller(cfg), f"loaded from {cfg.controller.path}"
+    path = default_artifact_path(cfg)
+    key = design_key(cfg)
+    if path.is_file():
+        try:
+            art = load_artifact(path, dt_s=cfg.dt_s)
+        except ArtifactError:
+            art = None
+        if art is not None and art.design_key == key:
+            return art, f"loaded from {path} (written by ieap-rt design for this config)"
+    res = design(cfg)
+    from .artifact import save_artifact
+    from .report import report_text
+
+    art = res.artifact
+    art = ControllerArtifact(**{**art.__dict__, "report": report_text(cfg, res, artifact_path=path)})
+    try:
+        save_artifact(art, path)
+        where = f"designed now, saved to {path}"
+    except ArtifactError:
+        where = "designed now (not saved: the artifact directory is not writable)"
+    return art, where
 
 
 def default_artifact_path(cfg: ExperimentConfig) -> Path:

@@ -126,7 +126,7 @@ def run_experiment(
     *,
     out_dir: Path | None,
     live: bool,
-    poll_s: float = 0.1,
+    poll_s: float = 0.05,
 ) -> RunResult:
     """Run a prepared experiment in its processes; returns when all of them are done.
 
@@ -142,34 +142,35 @@ def run_experiment(
     path = None
     backend_desc = prep.backend_cls(prep.backend_setup, prep.backend_options).describe()
     stats = None
-    if out_dir is not None:
-        from ..datalog.runfile import run_file_path
-        from ..datalog.writer import writer_main
-
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RecorderError(f"{out_dir}: cannot create the output directory: {exc.strerror or exc}") from None
-        path = run_file_path(out_dir, cfg.name, start)
-        ctrl = {"A": prep.controller.A, "B": prep.controller.B, "C": prep.controller.C, "D": prep.controller.D,
-                "L": prep.controller.L, "dt_s": float(prep.controller.dt_s)}
-        est = dict(zip("ABCD", prep.estimator))
-        est["dt_s"] = cfg.dt_s
-        writer_pid = fork_child(writer_main, ring, path, _meta(prep, backend_desc, start), ctrl, est,
-                                cfg.record.flush_s, me)
-        t0 = time.monotonic()
-        while ring.header[R.H_WRITER_STATE] == R.STATE_INIT:
-            exited, status = _reap(writer_pid)
-            if exited or time.monotonic() - t0 > 30:
-                break
-            time.sleep(0.005)
-        if ring.header[R.H_WRITER_STATE] != R.STATE_RUNNING:
-            _reap(writer_pid)
-            msg = ring.writer_error() or "the writer process did not start"
-            raise RecorderError(f"{path}: {msg}")
-    else:
-        stats = RunStats()
+    # signals first: a Ctrl-C while the writer starts is a safe stop too (the loop sees the stop word)
     with _Signals(ring) as sigs:
+        if out_dir is not None:
+            from ..datalog.runfile import run_file_path
+            from ..datalog.writer import writer_main
+
+            try:
+                out_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise RecorderError(f"{out_dir}: cannot create the output directory: {exc.strerror or exc}") from None
+            path = run_file_path(out_dir, cfg.name, start)
+            ctrl = {"A": prep.controller.A, "B": prep.controller.B, "C": prep.controller.C, "D": prep.controller.D,
+                    "L": prep.controller.L, "dt_s": float(prep.controller.dt_s)}
+            est = dict(zip("ABCD", prep.estimator))
+            est["dt_s"] = cfg.dt_s
+            writer_pid = fork_child(writer_main, ring, path, _meta(prep, backend_desc, start), ctrl, est,
+                                    cfg.record.flush_s, me)
+            t0 = time.monotonic()
+            while ring.header[R.H_WRITER_STATE] == R.STATE_INIT:
+                exited, status = _reap(writer_pid)
+                if exited or time.monotonic() - t0 > 30:
+                    break
+                time.sleep(0.005)
+            if ring.header[R.H_WRITER_STATE] != R.STATE_RUNNING:
+                _reap(writer_pid)
+                msg = ring.writer_error() or "the writer process did not start"
+                raise RecorderError(f"{path}: {msg}")
+        else:
+            stats = RunStats()
         loop_pid = fork_child(loop_main, prep, ring, me)
         loop_done = writer_done = False
         writer_status = 0
@@ -249,7 +250,7 @@ def run_command(
     print(
         f"ieap-rt run {cfg.name}: {prep.material.name}, {prep.controller.kind} controller, {cfg.feedback} feedback, "
         f"{cfg.duration_s:g} s at {cfg.rate_hz:g} Hz, {'paced' if realtime else 'free-running'}, backend "
-        f"{'sim' if sim else cfg.backend.driver}"
+        f"{'sim' if sim else cfg.backend.driver}\n  controller {prep.controller_source}"
     )
     res = run_experiment(prep, out_dir=out, live=True)
     where = f"; run file {res.path}" if res.path else ""

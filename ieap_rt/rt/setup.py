@@ -42,6 +42,7 @@ class Prepared:
     backend_setup: BackendSetup
     backend_options: Any
     plan: LoopPlan
+    controller_source: str = ""
 
 
 def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, ...]:
@@ -82,13 +83,13 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
     seed
         Seed of the simulated noise and drift.
     """
-    from ..design import build_controller  # the same path `ieap-rt design` uses
+    from ..design import obtain_controller  # the artifact `ieap-rt design` writes, or designed now
 
     material = load_material(cfg.material)
     cls, bsetup, bopts = resolve_backend(cfg, material, sim, seed)
     if pacing == "hardware" and not cls.hardware_clock:
         pacing = "clock"
-    art = build_controller(cfg)
+    art, art_where = obtain_controller(cfg)
     if abs(float(art.dt_s) - cfg.dt_s) > 1e-12 * cfg.dt_s:
         raise ConfigError(
             f"{cfg.source}: controller: artifact is for dt = {art.dt_s:g} s, the loop runs at {cfg.dt_s:g} s"
@@ -122,7 +123,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         spin_ns=int(cfg.realtime.spin_us * 1000),
         late_ns=int(0.5 * cfg.dt_s * 1e9),
     )
-    return Prepared(cfg, material, art, est, ref, cls, bsetup, bopts, plan)
+    return Prepared(cfg, material, art, est, ref, cls, bsetup, bopts, plan, art_where)
 
 
 def replace_plan(prep: Prepared, **changes: Any) -> Prepared:

@@ -1,0 +1,97 @@
+"""`ieap-rt run` end to end, as a user runs it: real processes, real signals, exit codes."""
+
+from __future__ import annotations
+
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+CFG = str(REPO / "configs" / "hinf_ipmc2.yaml")
+
+
+def ieap(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "ieap_rt.cli", *args], capture_output=True, text=True,
+                          timeout=120, **kw)
+
+
+def test_simulated_run_completes(tmp_path):
+    p = ieap("run", CFG, "--sim", "--duration", "1.5", "--no-record")
+    assert p.returncode == 0, p.stderr
+    assert "completed after 1.500 s (15000 samples)" in p.stdout
+    assert "\r" not in p.stdout, "no live view when stdout is not a terminal"
+    assert "Traceback" not in p.stderr
+
+
+def test_bad_duration_is_one_line():
+    p = ieap("run", CFG, "--sim", "--duration", "-1")
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "--duration: must be > 0" in p.stderr
+
+
+def test_missing_hardware_driver_is_one_line(tmp_path):
+    p = ieap("run", CFG, "--duration", "1", "--no-record")
+    assert p.returncode == 2
+    assert "ieap-rt: error: backend 'nidaq' is not installed (installed: " in p.stderr
+    assert p.stderr.strip().count("\n") == 0
+
+
+def test_config_typo_is_one_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("material: ipmc2\ncontroller: {type: hinf}\nfeedbak: laser\n")
+    p = ieap("run", str(bad), "--sim")
+    assert p.returncode == 2
+    assert p.stderr.strip() == f"ieap-rt: error: {bad}: feedbak: unknown key (did you mean 'feedback'?)"
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_is_a_safe_stop_with_its_own_exit_code(sig, code):
+    proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", CFG, "--sim", "--realtime",
+                             "--duration", "60", "--no-record"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        # wait until the loop runs (the banner is printed before the processes start)
+        line = proc.stdout.readline()
+        assert "ieap-rt run hinf_ipmc2" in line
+        time.sleep(1.0)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, err
+    assert "interrupted after" in err
+    assert "Traceback" not in err
+
+
+def test_live_view_on_a_terminal():
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", CFG, "--sim", "--duration", "1",
+                             "--no-record"], stdout=slave, stderr=slave, close_fds=True)
+    os.close(slave)
+    chunks = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        r, _, _ = select.select([master], [], [], 0.5)
+        if r:
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                break
+            if not data:
+                break
+            chunks.append(data)
+        elif proc.poll() is not None:
+            break
+    proc.wait(timeout=30)
+    os.close(master)
+    text = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0, text
+    assert "\r" in text and "rms error" in text and "peak |u|" in text and "watchdog ok" in text
