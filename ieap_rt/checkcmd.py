@@ -22,6 +22,7 @@ def describe(path: str | Path) -> str:
         from .experiment import load_experiment
 
         cfg = load_experiment(path)
+        _check_backend_sections(cfg)
         ctl = cfg.controller.type if cfg.controller.type != "file" else f"file {cfg.controller.path}"
         ref = cfg.reference
         ref_text = f"{ref.kind} {ref.amplitude_mm:g} mm" + (
@@ -39,6 +40,21 @@ def describe(path: str | Path) -> str:
         f"{path}: material {m.name!r} ({m.description or 'no description'}): 2h = {m.thickness_m * 1e6:g} um, "
         f"Y = {m.youngs_modulus_pa / 1e6:g} MPa, f0 = {m.natural_frequency_hz:g} Hz, xi = {m.damping_ratio:g}"
     )
+
+
+def _check_backend_sections(cfg) -> None:
+    """Validate the ``sim`` section (sim plugin) and the backend's options when its plugin is here."""
+    from .config import parse
+    from .errors import DriverNotFound
+    from .rt.backend import load_backend
+
+    for name, raw, where in (("sim", cfg.sim, "sim"), (cfg.backend.driver, cfg.backend.options, "backend.options")):
+        try:
+            cls = load_backend(name)
+        except DriverNotFound:
+            continue  # a rig driver not installed on this machine: its options are checked on the rig
+        if cls.options_schema is not None:
+            parse(cls.options_schema, raw, source=cfg.source, path=where)
 
 
 def check(path: str) -> int:

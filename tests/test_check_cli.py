@@ -84,3 +84,18 @@ def test_console_script_check_good_and_bad(tmp_path):
     assert bad.stdout == ""
     assert len(bad.stderr.splitlines()) == 1 and "Traceback" not in bad.stderr
     assert "dampng_ratio: unknown key (did you mean 'damping_ratio'?)" in bad.stderr
+
+
+@pytest.mark.parametrize("name", ["pi_cpc1", "pi_ipmc2", "pi_ipmc3", "hinf_cpc1", "hinf_ipmc2", "hinf_ipmc3"])
+def test_check_shipped_experiment(name, capsys):
+    assert cli.main(["check", f"configs/{name}.yaml"]) == 0
+    out = capsys.readouterr().out
+    assert f"experiment {name!r}" in out and "10000 Hz" in out and "3.5 V" in out
+
+
+def test_check_validates_the_sim_section_through_the_plugin(tmp_path, capsys):
+    p = tmp_path / "x.yaml"
+    p.write_text("material: ipmc2\ncontroller: {type: pi}\nsim: {sensor_drift: 1.0e-14}\n")
+    assert cli.main(["check", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"ieap-rt: error: {p}: sim.sensor_drift: unknown key (did you mean 'sensor_drift_a_per_sqrt_s'?)"
