@@ -63,10 +63,6 @@ class SimOptions:
     actuator_capacitance_f: float = param(5e-3, gt=0, doc="double-layer capacitance (unverified)")
     initial_position_m: float = param(0.0, doc="tip offset at rest (the laser's zero)")
 
-    def noiseless(self) -> bool:
-        """True when no random effect is on."""
-        return self.laser_noise_m == 0 and self.sensor_noise_a == 0 and self.sensor_drift_a_per_sqrt_s == 0
-
 
 def _plant_ct(material, opts: SimOptions) -> ct.StateSpace:
     """Continuous plant: actuator voltage [V] -> [x_m, i_sensor_a, i_act_a]."""

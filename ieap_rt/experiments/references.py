@@ -43,10 +43,10 @@ class ReferenceConfig:
 
 @dataclass(frozen=True)
 class Reference:
-    """A reference sampled at the loop rate.
+    """A reference sampled at the loop rate [m]: ``head`` is played once, then ``cycle`` repeats.
 
-    ``table`` holds samples 0..len-1; for ``k >= len`` the value is ``table[k % period + wrap_from]``
-    ... kept simple: ``head`` is played once, then ``cycle`` repeats forever.
+    A step is a head of zeros and a one-sample cycle; a sine a head of zeros (before ``start_s``) and
+    one period. The loop indexes these lists: no per-sample math and no allocation.
     """
 
     head: list[float]

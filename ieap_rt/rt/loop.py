@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import ring as R
-from .kernel import compile_source, linear_expr, sparse_realization, ss_fragments
+from .kernel import compile_source, sparse_realization, ss_fragments
 
 __all__ = [
     "LoopPlan",
@@ -50,6 +50,7 @@ __all__ = [
     "STOP_INTERRUPT",
     "STOP_WRITER",
     "STOP_TERMINATE",
+    "run_plan",
 ]
 
 END_COMPLETED = 0
@@ -113,8 +114,8 @@ class LoopPlan:
 
 
 def _generate(plan: LoopPlan) -> str:
-    Ac, Bc, Cc, Dc, _ = sparse_realization(*plan.ctrl)
-    T = _
+    Ac, Bc, Cc, Dc, T = sparse_realization(*plan.ctrl)
+    # the anti-windup gain in the new coordinates: x_old = T x_new, so L_new = T^-1 L_old
     Lc = np.linalg.solve(T, np.asarray(plan.ctrl_L, float).reshape(-1, 1)) if T.size else plan.ctrl_L
     Ae, Be, Ce, De, _ = sparse_realization(*plan.est)
     ctl = ss_fragments("xc", Ac, Bc, Cc, Dc, ["e"], ["u"])
@@ -317,5 +318,3 @@ def run_plan(fn, plan: LoopPlan, backend, ring: R.Ring, *, clock=time.perf_count
         ring.capacity,
     )
 
-
-__all__ += ["run_plan", "linear_expr"]

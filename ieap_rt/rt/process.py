@@ -18,7 +18,7 @@ from . import ring as R
 from .loop import END_REASONS, END_STOPPED, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
 
-__all__ = ["loop_main", "reason_for"]
+__all__ = ["loop_main", "reason_for", "fork_child"]
 
 
 def reason_for(end_code: int, stopword: int, ring: R.Ring) -> str:
@@ -96,5 +96,3 @@ def fork_child(target, *args) -> int:
             os._exit(code)
     return pid
 
-
-__all__ += ["fork_child"]

@@ -26,7 +26,7 @@ from ..models import inverse_sensing_ss
 from .backend import Backend, BackendSetup, load_backend
 from .loop import LoopPlan
 
-__all__ = ["Prepared", "prepare", "discretize_estimator", "resolve_backend"]
+__all__ = ["Prepared", "prepare", "discretize_estimator", "resolve_backend", "replace_plan"]
 
 
 @dataclass
@@ -130,5 +130,3 @@ def replace_plan(prep: Prepared, **changes: Any) -> Prepared:
     """A copy of ``prep`` with some LoopPlan fields changed (tests, bench)."""
     return dataclasses.replace(prep, plan=dataclasses.replace(prep.plan, **changes))
 
-
-__all__ += ["replace_plan"]

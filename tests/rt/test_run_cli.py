@@ -53,8 +53,9 @@ def test_config_typo_is_one_line(tmp_path):
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_is_a_safe_stop_with_its_own_exit_code(sig, code):
-    proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", CFG, "--sim", "--realtime",
-                             "--duration", "60", "--no-record"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    # free-running (no pacing: a loaded CI machine must not trip the late watchdog first)
+    proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", CFG, "--sim", "--no-realtime",
+                             "--duration", "3600", "--no-record"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
         # wait until the loop runs (the banner is printed before the processes start)
