@@ -34,8 +34,10 @@ write, HDF5 2.0 crashes in its own exit handler.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -44,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RecorderError
+from ..rt.loop import STOP_TERMINATE, STOP_WRITER
 from ..rt.ring import (
     CH,
     H_LATE,
@@ -57,10 +60,20 @@ from ..rt.ring import (
     STATE_RUNNING,
     Ring,
 )
-from ..rt.loop import STOP_TERMINATE, STOP_WRITER
 from .runfile import RunFileWriter, one_line
 
-__all__ = ["writer_main", "start_writer_process", "DrainStats", "POLL_S", "ORPHAN_WAIT_S", "BLOCK_ROWS"]
+__all__ = [
+    "writer_main",
+    "start_writer_process",
+    "DrainStats",
+    "POLL_S",
+    "ORPHAN_WAIT_S",
+    "BLOCK_ROWS",
+    "EXIT_OK",
+    "EXIT_WRITE_ERROR",
+    "EXIT_CREATE_ERROR",
+    "EXIT_INTERNAL_ERROR",
+]
 
 #: sleep between drains (s): short against flush_s, long enough to write big blocks
 POLL_S = 0.02
@@ -246,8 +259,6 @@ def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
 
 
 def _process_main(*args: Any) -> None:
-    import sys
-
     sys.exit(writer_main(*args))
 
 
@@ -264,8 +275,6 @@ def start_writer_process(
     Its ``exitcode`` is :func:`writer_main`'s return value. The caller's pid is the parent pid
     the writer watches. Fork before opening any HDF5 file in the calling process.
     """
-    import multiprocessing
-
     ctx = multiprocessing.get_context("fork")
     proc = ctx.Process(
         target=_process_main,

@@ -169,8 +169,22 @@ def test_open_run_rejects_non_run_files(tmp_path, what):
     assert "\n" not in str(ei.value) and str(p) in str(ei.value)
 
 
-def test_flush_interval_is_capped():
-    assert runfile_mod.MAX_FLUSH_S == 0.5
+def test_flush_interval_is_capped_for_the_one_second_promise(tmp_path):
+    w = RunFileWriter(tmp_path / "r.h5", meta(), flush_s=1.0)  # record.flush_s allows up to 1 s
+    assert w.flush_s == runfile_mod.MAX_FLUSH_S == 0.5
+    w.close()
+
+
+def test_a_run_without_samples_reads_and_summarizes(tmp_path, capsys):
+    from ieap_rt.datalog.info import info_command
+
+    w = RunFileWriter(tmp_path / "r.h5", meta())
+    w.finish("error:RuntimeError: backend failed to arm", float("nan"), 0)
+    with open_run(tmp_path / "r.h5") as run:
+        assert run.n_samples == 0 and run.samples["t_s"][:].shape == (0,)
+    assert info_command(str(tmp_path / "r.h5")) == 0
+    out = capsys.readouterr().out
+    assert "samples      0" in out and "backend failed to arm" in out
 
 
 def test_trailing_fill_rows_of_an_unfinished_file_are_trimmed(tmp_path):

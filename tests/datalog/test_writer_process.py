@@ -295,7 +295,16 @@ def test_write_error_stops_the_loop_and_keeps_what_was_written(tmpfs, monkeypatc
     from ieap_rt.datalog import runfile
 
     monkeypatch.setattr(runfile, "RESERVE_BYTES", 0)  # inherited by the forked writer
+    flushed = multiprocessing.get_context("fork").Value("q", 0)  # samples at the writer's last flush
+    real_flush = runfile.RunFileWriter.flush
+
+    def flush(self):
+        real_flush(self)
+        flushed.value = self.n_samples
+
+    monkeypatch.setattr(runfile.RunFileWriter, "flush", flush)
     path, k, msg = _fill_until_the_writer_stops(tmpfs("2m"), "No space left on device")
-    with open_run(path) as run:  # unfinished, contiguous, every value right
-        assert run.end_reason is None and 10_000 < run.n_samples <= k
+    with open_run(path) as run:  # unfinished, contiguous, every value right, all that was flushed
+        print(f"readable {run.n_samples}, flushed {flushed.value}, produced {k}")
+        assert run.end_reason is None and flushed.value <= run.n_samples <= k and run.n_samples > 0
         check_rows(run, 0, run.n_samples)
