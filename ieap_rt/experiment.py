@@ -122,7 +122,7 @@ class RecordConfig:
 
     enabled: bool = param(True)
     out_dir: str = param("runs", doc="directory of run files (--out overrides)")
-    flush_s: float = param(0.5, gt=0, le=1.0, unit="s", doc="flush to disk at least this often")
+    flush_s: float = param(0.5, gt=0, le=0.5, unit="s", doc="flush to disk at least this often (<= 0.5 s keeps a kill's loss under 1 s)")
     ring_s: float = param(20.0, ge=1.0, unit="s", doc="ring buffer length between loop and writer")
 
 

@@ -55,6 +55,7 @@ def summarize(run: Run, block_rows: int = 1 << 20) -> dict[str, Any]:
         "duration_s": n / float(m["rate_hz"]),
         "end_reason": run.end_reason,
         "end_t_s": m.get("end_t_s"),
+        "trip_t_s": m.get("trip_t_s"),
         "late_samples": m.get("late_samples"),
         "late_flagged": flag_counts[FLAG_LATE],
         "rms_err_m": math.sqrt(sum_sq / n_err) if n_err else math.nan,
@@ -68,6 +69,8 @@ def format_summary(d: dict[str, Any]) -> str:
     end = d["end_reason"] if d["end_reason"] is not None else "absent: the run did not finish"
     if d["end_reason"] is not None and d["end_t_s"] is not None and math.isfinite(d["end_t_s"]):
         end += f" (at t = {d['end_t_s']:.4f} s)"
+    if d.get("trip_t_s") is not None:
+        end += f"; tripped or stopped at t = {float(d['trip_t_s']):.4f} s, then ramped to 0 V"
     if d["late_samples"] is not None:
         late = f"{d['late_samples']}"
     else:

@@ -72,7 +72,7 @@ UNITS: dict[str, str] = {
 #: root attributes the caller must give (the rest have defaults)
 REQUIRED_META = ("config_yaml", "material", "controller", "feedback", "rate_hz", "backend")
 #: root attributes written by :meth:`RunFileWriter.finish` only
-END_ATTRS = ("end_reason", "end_t_s", "late_samples")
+END_ATTRS = ("end_reason", "end_t_s", "late_samples", "trip_t_s")
 #: the longest interval between flushes; with the writer's polling this keeps a kill's loss < 1 s
 MAX_FLUSH_S = 0.5
 #: disk space kept allocated ahead of the file (see :mod:`.space`): 32 MiB is 40 s at 10 kHz
@@ -235,6 +235,7 @@ class RunFileWriter:
         self.path = Path(path)
         self.flush_s = min(float(flush_s), MAX_FLUSH_S)
         rate_hz = float(meta["rate_hz"])
+        self.rate_hz = rate_hz
         if chunk_rows is None:
             target = max(rate_hz * self.flush_s, 1.0)
             chunk_rows = int(min(max(2 ** round(math.log2(target)), 1024), 65536))
@@ -406,8 +407,10 @@ class RunFileWriter:
         """True when the last flush is ``flush_s`` or more ago."""
         return time.monotonic() - self._last_flush >= self.flush_s
 
-    def finish(self, end_reason: str, end_t_s: float, late_samples: int) -> None:
+    def finish(self, end_reason: str, end_t_s: float, late_samples: int, trip_t_s: float | None = None) -> None:
         """Write the end attributes and close the file (the only place they are written).
+
+        ``trip_t_s``: time of the sample at which a watchdog tripped or a stop began (None: none).
 
         Raises
         ------
@@ -432,6 +435,8 @@ class RunFileWriter:
             f = h5py.File(fid)
             f.attrs["end_t_s"] = float(end_t_s)
             f.attrs["late_samples"] = int(late_samples)
+            if trip_t_s is not None:
+                f.attrs["trip_t_s"] = float(trip_t_s)
             f.attrs["end_reason"] = str(end_reason)
             f.flush()
             os.fsync(f.id.get_vfd_handle())

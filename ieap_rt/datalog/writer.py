@@ -46,10 +46,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import RecorderError
-from ..rt.loop import STOP_TERMINATE, STOP_WRITER
 from ..rt.ring import (
+    STOP_TERMINATE,
+    STOP_WRITER,
     CH,
     H_LATE,
+    H_TRIP_SAMPLE,
     H_LOOP_STATE,
     H_STOP,
     H_WRITER_STATE,
@@ -254,7 +256,9 @@ def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
             break
         if ring.available() < BLOCK_ROWS:
             time.sleep(POLL_S)
-    rf.finish(reason, stats.last_t_s, int(header[H_LATE]))
+    trip_k = int(header[H_TRIP_SAMPLE])
+    trip_t_s = trip_k / rf.rate_hz if trip_k >= 0 else None
+    rf.finish(reason, stats.last_t_s, int(header[H_LATE]), trip_t_s=trip_t_s)
     return EXIT_WRITE_ERROR if rf.space_low is not None else EXIT_OK
 
 

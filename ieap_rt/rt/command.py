@@ -25,7 +25,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..config import dump_yaml
-from ..errors import RecorderError
+from ..errors import RecorderError, RunAborted
 from ..experiment import load_experiment
 from . import ring as R
 from .exitcodes import exit_code_for
@@ -171,7 +171,14 @@ def run_experiment(
                 raise RecorderError(f"{path}: {msg}")
         else:
             stats = RunStats()
-        loop_pid = fork_child(loop_main, prep, ring, me)
+        try:
+            loop_pid = fork_child(loop_main, prep, ring, me)
+        except OSError as exc:  # the writer waits for the loop's end: give it one, then fail in one line
+            ring.set_reason(f"error:cannot start the loop process: {exc.strerror or exc}")
+            ring.header[R.H_LOOP_STATE] = R.STATE_DONE
+            if writer_pid is not None:
+                os.waitpid(writer_pid, 0)
+            raise RunAborted("error:fork", f"cannot start the loop process: {exc.strerror or exc}") from None
         loop_done = writer_done = False
         writer_status = 0
         tty = live and sys.stdout.isatty()

@@ -72,10 +72,7 @@ END_REASONS = {
     END_PARENT: "error:supervisor-died",
 }
 
-# values of the ring's stop word (H_STOP)
-STOP_INTERRUPT = 1  # SIGINT: a safe stop, not an error
-STOP_WRITER = 2  # the writer failed
-STOP_TERMINATE = 3  # SIGTERM
+from .ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER  # noqa: E402 - re-exported for the loop's users
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,9 @@ __all__ = [
     "STATE_INIT",
     "STATE_RUNNING",
     "STATE_DONE",
+    "STOP_INTERRUPT",
+    "STOP_WRITER",
+    "STOP_TERMINATE",
 ]
 
 #: Per-sample record, in order. Units in the names; flags is a bit field (FLAG_*).
@@ -94,6 +97,11 @@ S_T_S = 2
 STATE_INIT = 0
 STATE_RUNNING = 1
 STATE_DONE = 2
+
+# values of the stop word H_STOP (0: run on)
+STOP_INTERRUPT = 1  # SIGINT: a safe stop, not an error (end reason interrupted)
+STOP_WRITER = 2  # the writer failed (end reason error:recorder: <writer's message>)
+STOP_TERMINATE = 3  # SIGTERM (end reason interrupted)
 
 _ROW = struct.Struct("<" + "d" * len(CHANNELS))
 

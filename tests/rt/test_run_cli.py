@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
@@ -96,3 +97,26 @@ def test_live_view_on_a_terminal():
     text = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0, text
     assert "\r" in text and "rms error" in text and "peak |u|" in text and "watchdog ok" in text
+
+
+def test_saturation_trip_end_to_end_records_reason_time_and_ramp(tmp_path):
+    """A 5 mm step on ipmc2 cannot be reached at 3.5 V: the saturation watchdog trips after 0.2 s."""
+    from ieap_rt.datalog import open_run
+
+    cfg = tmp_path / "sat.yaml"
+    cfg.write_text("material: ipmc2\ncontroller: {type: pi}\n"
+                   "reference: {kind: step, amplitude_mm: 5.0, start_s: 0.1}\nwatchdog: {saturation_window_s: 0.2}\n")
+    p = ieap("run", str(cfg), "--sim", "--out", str(tmp_path / "runs"), cwd=tmp_path)
+    assert p.returncode == 4, p.stderr
+    assert "watchdog:saturation" in p.stderr
+    (path,) = (tmp_path / "runs").glob("*.h5")
+    run = open_run(path)
+    assert run.end_reason == "watchdog:saturation"
+    trip = float(run.meta["trip_t_s"])
+    u = np.asarray(run.samples["u_v"][:])
+    t = np.asarray(run.samples["t_s"][:])
+    k = int(round(trip * 10_000))
+    assert abs(t[k] - trip) < 1e-9
+    assert np.all(np.abs(u[k - 2000:k]) == 3.5), "saturated for the whole window before the trip"
+    assert u[-1] == 0.0 and len(u) - k == 100, "then a 10 ms ramp to 0 V"
+    run.close()
