@@ -153,6 +153,10 @@ class ExperimentConfig:
         return 1.0 / self.rate_hz
 
     def validate(self) -> None:
+        if self.duration_s * self.rate_hz < 1.0:
+            raise FieldError("duration_s", f"must last at least one sample (1/rate_hz = {1 / self.rate_hz:g} s)")
+        if self.watchdog.ramp_s * 2 > self.record.ring_s:
+            raise FieldError("watchdog.ramp_s", "must be shorter than half of record.ring_s (the ramp is recorded)")
         if self.u_max_v > self.lab.amplifier_limit_v:
             raise FieldError("u_max_v", f"must be <= lab.amplifier_limit_v ({self.lab.amplifier_limit_v:g} V)")
         if self.u_max_v > self.lab.dac_range_v * self.lab.amplifier_gain_v_per_v:
@@ -180,11 +184,17 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
     if ("/" in material or material.endswith((".yaml", ".yml"))) and not Path(material).is_absolute():
         material = str((p.parent / material))
     controller = cfg.controller
-    if controller.path and not Path(controller.path).is_absolute() and not Path(controller.path).exists():
+    if controller.path and not Path(controller.path).is_absolute():  # relative to the config, as material
         controller = dataclasses.replace(controller, path=str(p.parent / controller.path))
     cfg = dataclasses.replace(cfg, name=cfg.name or p.stem, material=material, controller=controller, source=str(p))
     # the material must load too: check validates the whole experiment
     from .materials import load as load_material
 
-    load_material(cfg.material)
+    try:
+        load_material(cfg.material)
+    except ConfigError as exc:
+        text = str(exc)
+        if text.startswith("material "):  # an unknown name: say where it was written
+            raise ConfigError(f"{p}: material: {text.removeprefix('material ')}") from None
+        raise
     return cfg

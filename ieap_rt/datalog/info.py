@@ -47,6 +47,7 @@ def summarize(run: Run, block_rows: int = 1 << 20) -> dict[str, Any]:
         "controller": m.get("controller", "?"),
         "feedback": m.get("feedback", "?"),
         "backend": m.get("backend", "?"),
+        "seed": m.get("seed"),
         "rate_hz": float(m["rate_hz"]),
         "start_utc": m.get("start_utc", "?"),
         "host": m.get("host", "?"),
@@ -82,7 +83,8 @@ def format_summary(d: dict[str, Any]) -> str:
         ("material", d["material"]),
         ("controller", d["controller"]),
         ("feedback", d["feedback"]),
-        ("backend", f"{d['backend']} at {d['rate_hz']:g} Hz"),
+        ("backend", f"{d['backend']} at {d['rate_hz']:g} Hz"
+         + (f", seed {int(d['seed'])}" if d.get("seed") is not None and int(d["seed"]) >= 0 else "")),
         ("started", f"{d['start_utc']} on {d['host']} (ieap-rt {d['ieap_rt_version']})"),
         ("duration", f"{d['duration_s']:.3f} s"),
         ("samples", f"{d['samples']}"),

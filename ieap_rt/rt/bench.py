@@ -2,8 +2,10 @@
 
 Measures what the loop costs per sample on this machine — simulated plant, scaling, estimator,
 reference, controller, limiter, watchdogs and the ring-buffer record — with the same generated loop
-``ieap-rt run`` uses. Per-sample compute time comes from the loop's own ``compute_ns`` channel
-(read to record); samples/s from the wall time of the whole run.
+``ieap-rt run`` uses. The per-sample percentiles come from the loop's own ``compute_ns`` channel,
+which times read -> estimate -> control -> limit -> watchdogs -> write -> state updates (the ring
+push itself, one ``struct.pack_into``, is after that clock read); samples/s is the wall time of the
+whole run, every part of every step included.
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ from .loop import build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
 from .setup import prepare, replace_plan
 
-__all__ = ["bench", "bench_command", "default_config"]
+__all__ = ["bench", "bench_command", "default_config", "MAX_STEPS"]
+
+MAX_STEPS = 5_000_000  # 440 MB of ring: every sample is kept to compute the percentiles
 
 
 def default_config() -> Path:
@@ -38,8 +42,8 @@ def bench(config: str | Path | None = None, steps: int = 200_000, seed: int = 0)
     dict
         ``{"step_us": {"p50", "p99", "p999", "max"}, "steps_per_s": X, "steps": N, ...}``
     """
-    if steps < 1000:
-        raise ConfigError(f"--steps: must be >= 1000, got {steps}")
+    if not 1000 <= steps <= MAX_STEPS:
+        raise ConfigError(f"--steps: must be between 1000 and {MAX_STEPS} (the ring keeps every sample), got {steps}")
     cfg = load_experiment(config or default_config())
     cfg = cfg.with_changes(duration_s=steps / cfg.rate_hz)
     prep = prepare(cfg, sim=True, pacing="free", seed=seed)
@@ -49,7 +53,7 @@ def bench(config: str | Path | None = None, steps: int = 200_000, seed: int = 0)
     backend = prep.backend_cls(prep.backend_setup, prep.backend_options)
     backend.configure()
     backend.arm()
-    ring = R.Ring(steps + 16)
+    ring = R.Ring(steps + prep.plan.ramp_n + 16)  # every sample kept, and room for a stop ramp
     enter_realtime(None, None, False, False)
     try:
         t0 = time.perf_counter()

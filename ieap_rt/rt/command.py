@@ -15,7 +15,9 @@ loop is told to stop; if the supervisor dies, both children notice within 1 s (p
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import secrets
 import signal
 import socket
 import sys
@@ -25,7 +27,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..config import dump_yaml
-from ..errors import RecorderError, RunAborted
+from ..errors import ConfigError, RecorderError, RunAborted
 from ..experiment import load_experiment
 from . import ring as R
 from .exitcodes import exit_code_for
@@ -97,10 +99,14 @@ def _live_line(ring: R.Ring, total_s: float, stats: RunStats | None) -> str:
         rms, peak, t = stats.rms_err_m, stats.peak_u_v, stats.t_s
     else:
         rms, peak, t = (float(ring.stats[i]) for i in (R.S_RMS_ERR_M, R.S_PEAK_U_V, R.S_T_S))
+    if not math.isfinite(t):  # nothing recorded yet
+        t, peak = 0.0, 0.0
     stop = int(ring.header[R.H_STOP])
     wd = "stopping" if stop else "ok"
     return (
-        f"\r  t {t:7.2f} / {total_s:.2f} s | rms error {rms * 1e3:7.4f} mm | peak |u| {peak:5.2f} V | "
+        f"\r  t {t:7.2f} / {total_s:.2f} s | rms error "
+        + (f"{rms * 1e3:7.4f} mm" if math.isfinite(rms) else "      - mm")
+        + f" | peak |u| {peak:5.2f} V | "
         f"late {int(ring.header[R.H_LATE])} | watchdog {wd}   "
     )
 
@@ -118,6 +124,7 @@ def _meta(prep: Prepared, backend_desc: str, start: datetime) -> dict:
         "ieap_rt_version": __version__,
         "host": socket.gethostname(),
         "start_utc": start.strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
+        "seed": -1 if prep.backend_setup.seed is None else int(prep.backend_setup.seed),
     }
 
 
@@ -167,8 +174,8 @@ def run_experiment(
                 time.sleep(0.005)
             if ring.header[R.H_WRITER_STATE] != R.STATE_RUNNING:
                 _reap(writer_pid)
-                msg = ring.writer_error() or "the writer process did not start"
-                raise RecorderError(f"{path}: {msg}")
+                msg = ring.writer_error() or f"{path}: the writer process did not start"
+                raise RecorderError(msg if str(path) in msg else f"{path}: {msg}")
         else:
             stats = RunStats()
         try:
@@ -243,11 +250,13 @@ def run_command(
     """The ``run`` sub-command: load, set up, run, summarize; returns the exit code."""
     cfg = load_experiment(config)
     if duration_s is not None:
-        if not duration_s > 0:
-            from ..errors import ConfigError
-
-            raise ConfigError(f"--duration: must be > 0 s, got {duration_s:g}")
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ConfigError(f"--duration: must be a finite number > 0 s, got {duration_s:g}")
+        if duration_s * cfg.rate_hz < 1.0:
+            raise ConfigError(f"--duration: must last at least one sample ({1 / cfg.rate_hz:g} s), got {duration_s:g}")
         cfg = cfg.with_changes(duration_s=float(duration_s))
+    if seed is None and sim:
+        seed = secrets.randbits(31)  # recorded in the run file and printed, so any run can be repeated
     if realtime is None:
         realtime = not sim
     prep = prepare(cfg, sim=sim, pacing=("hardware" if not sim else "clock") if realtime else "free", seed=seed)
@@ -257,8 +266,11 @@ def run_command(
     print(
         f"ieap-rt run {cfg.name}: {prep.material.name}, {prep.controller.kind} controller, {cfg.feedback} feedback, "
         f"{cfg.duration_s:g} s at {cfg.rate_hz:g} Hz, {'paced' if realtime else 'free-running'}, backend "
-        f"{'sim' if sim else cfg.backend.driver}\n  controller {prep.controller_source}"
+        f"{'sim' if sim else cfg.backend.driver}" + (f" (seed {seed})" if sim else "")
+        + f"\n  controller {prep.controller_source}"
     )
+    for note in prep.notes:
+        print(f"ieap-rt: warning: {note}", file=sys.stderr)
     res = run_experiment(prep, out_dir=out, live=True)
     where = f"; run file {res.path}" if res.path else ""
     line = (

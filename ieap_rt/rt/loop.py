@@ -110,6 +110,19 @@ class LoopPlan:
     late_ns: int = 50_000
 
 
+def _late_count(a, condition: str) -> None:
+    """Lines that flag a late sample, count it (also in the ring header, for the live view) and
+    keep the run of late samples in a row."""
+    a(f"        if {condition}:")
+    a(f"            late = {R.FLAG_LATE}")
+    a("            late_run += 1")
+    a("            late_total += 1")
+    a(f"            hv[{R.H_LATE}] = late_total")
+    a("        else:")
+    a("            late = 0")
+    a("            late_run = 0")
+
+
 def _generate(plan: LoopPlan) -> str:
     Ac, Bc, Cc, Dc, T = sparse_realization(*plan.ctrl)
     # the anti-windup gain in the new coordinates: x_old = T x_new, so L_new = T^-1 L_old
@@ -138,7 +151,7 @@ def _generate(plan: LoopPlan) -> str:
     a("    late = 0")
     a("    off = off0")
     a("    end = off0 + cap * rowb")
-    a("    safe_until = cap")
+    a(f"    safe_until = cap - {max(plan.ramp_n, 1) + 1}")
     a("    nh = len(head)")
     a("    ncyc = len(cyc)")
     a("    jc = 0")
@@ -155,21 +168,10 @@ def _generate(plan: LoopPlan) -> str:
         a("        t_start = clock()")
         a("        lat = t_start - deadline")
         a(f"        deadline += {period_ns}")
-        a(f"        if lat > {plan.late_ns}:")
-        a("            late = 2")
-        a("            late_run += 1")
-        a("            late_total += 1")
-        a("        else:")
-        a("            late = 0")
-        a("            late_run = 0")
+        _late_count(a, f"lat > {plan.late_ns}")
     elif plan.pacing == "hardware":
-        a("        if wait():")
-        a("            late = 2")
-        a("            late_run += 1")
-        a("            late_total += 1")
-        a("        else:")
-        a("            late = 0")
-        a("            late_run = 0")
+        # DAQmx reports only whether the sample is late (isLate); lateness_ns stays 0 on hardware
+        _late_count(a, "wait()")
         a("        t_start = clock()")
     else:
         a("        t_start = clock()")
@@ -223,8 +225,10 @@ def _generate(plan: LoopPlan) -> str:
     a(f"            elif hv[{R.H_STOP}]:")
     a(f"                mode = {END_STOPPED}")
     a(f"                stopword = hv[{R.H_STOP}]")
+    # recorder overrun: trip while the ring still has room for the whole ramp (reserve), so that no
+    # record the writer has not consumed is ever overwritten, whatever ends the run
     a("            elif k >= safe_until:")
-    a(f"                safe_until = hv[{R.H_READ}] + cap")
+    a(f"                safe_until = hv[{R.H_READ}] + cap - {max(plan.ramp_n, 1) + 1}")
     a("                if k >= safe_until:")
     a(f"                    mode = {END_OVERRUN}")
     a("            elif not (k & 1023) and getppid() != ppid:")

@@ -64,8 +64,8 @@ def loop_main(prep, ring: R.Ring, parent_pid: int) -> int:
         name = type(exc).__name__
         from ..errors import IeapError
 
-        if not isinstance(exc, IeapError):
-            traceback.print_exc(file=sys.stderr)
+        if not isinstance(exc, IeapError) and os.environ.get("IEAP_RT_DEBUG"):
+            traceback.print_exc(file=sys.stderr)  # the reason below is the one line users see
         ring.set_reason(f"error:{name}: {exc}".replace("\n", " ")[:250])
         status = 1
     finally:

@@ -22,11 +22,11 @@ from ..experiment import ExperimentConfig
 from ..experiments.references import Reference, build_reference
 from ..materials import Material
 from ..materials import load as load_material
-from ..models import inverse_sensing_ss
+from ..models import inverse_sensing_ss, sensor_actuation_ss
 from .backend import Backend, BackendSetup, load_backend
 from .loop import LoopPlan
 
-__all__ = ["Prepared", "prepare", "discretize_estimator", "resolve_backend", "replace_plan"]
+__all__ = ["Prepared", "prepare", "discretize_estimator", "resolve_backend", "replace_plan", "closed_loop_radius"]
 
 
 @dataclass
@@ -43,6 +43,7 @@ class Prepared:
     backend_options: Any
     plan: LoopPlan
     controller_source: str = ""
+    notes: list = dataclasses.field(default_factory=list)  # warnings for the user, one line each
 
 
 def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, ...]:
@@ -57,6 +58,34 @@ def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.
     if np.max(np.abs(np.linalg.eigvals(A))) >= 1.0:
         raise DesignError("estimator: the discretized inverse sensing model is not stable")
     return A, B, C, D
+
+
+def closed_loop_radius(material: Material, ctrl: tuple, est: tuple, dt_s: float, feedback: str) -> float:
+    """Spectral radius of the discrete loop: full model (ZOH), controller, and for IEAP feedback the
+    estimator on the modelled sensor current. < 1: stable (setup).
+
+    The design checks its controller against the reduced actuation model with the laser's position;
+    with IEAP feedback the loop also goes through H and the estimator F, whose all-pass phase lag
+    (the sensing model's right-half-plane zero) can destabilize a fast controller — cpc1's zero is at
+    only ~20 rad/s.
+    """
+    P = ct.sample_system(sensor_actuation_ss(material), dt_s, method="zoh")
+    Ap, Bp, Cp = (np.asarray(x, float) for x in (P.A, P.B, P.C))
+    Ac, Bc, Cc, Dc = (np.asarray(x, float) for x in ctrl)
+    Ae, Be, Ce, De = (np.asarray(x, float) for x in est)
+    cx, cs = Cp[0:1], Cp[1:2]
+    n_p, n_c, n_e = Ap.shape[0], Ac.shape[0], Ae.shape[0]
+    if feedback == "laser":
+        Fx = np.hstack([cx, np.zeros((1, n_c + n_e))])
+    else:
+        Fx = np.hstack([De @ cs, np.zeros((1, n_c)), Ce])
+    Cu = np.hstack([np.zeros((1, n_p)), Cc, np.zeros((1, n_e))]) - Dc @ Fx  # u = Cu x (r = 0)
+    A = np.vstack([
+        np.hstack([Ap, np.zeros((n_p, n_c + n_e))]) + Bp @ Cu,
+        np.hstack([np.zeros((n_c, n_p)), Ac, np.zeros((n_c, n_e))]) - Bc @ Fx,
+        np.hstack([Be @ cs, np.zeros((n_e, n_c)), Ae]),
+    ])
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
 def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: int | None):
@@ -95,6 +124,21 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
             f"{cfg.source}: controller: artifact is for dt = {art.dt_s:g} s, the loop runs at {cfg.dt_s:g} s"
         )
     est = discretize_estimator(material, cfg)
+    rho = closed_loop_radius(material, (art.A, art.B, art.C, art.D), est, cfg.dt_s, cfg.feedback)
+    notes = []
+    if 1.0 - 1e-9 <= rho <= 1.0 + 1e-9:
+        # PI with IEAP feedback: the sensor sees no DC (H(0) = 0), so the integrator is not closed at
+        # DC and stays at z = 1: a constant estimate error integrates; the saturation watchdog guards
+        notes.append(f"marginally stable loop (max |z| = {rho:.12f}): the integral action sees no DC "
+                     "through the sensor, a constant estimate error integrates")
+    elif rho > 1.0:
+        via = ("through the position estimator (IEAP feedback: the sensing model's right-half-plane zero "
+               "costs phase; use laser feedback or a slower controller)") if cfg.feedback == "ieap" else \
+            "with the full actuation model"
+        raise DesignError(
+            f"{cfg.source or 'config'}: the {art.kind} controller does not stabilize the loop {via}: "
+            f"max |z| = {rho:.6f}"
+        )
     ref = build_reference(cfg.reference, cfg.rate_hz)
     wd = cfg.watchdog
     period = ref.period_s
@@ -123,7 +167,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         spin_ns=int(cfg.realtime.spin_us * 1000),
         late_ns=int(0.5 * cfg.dt_s * 1e9),
     )
-    return Prepared(cfg, material, art, est, ref, cls, bsetup, bopts, plan, art_where)
+    return Prepared(cfg, material, art, est, ref, cls, bsetup, bopts, plan, art_where, notes)
 
 
 def replace_plan(prep: Prepared, **changes: Any) -> Prepared:

@@ -21,6 +21,7 @@ from ._synth import alive, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 CFG = str(REPO / "configs" / "hinf_ipmc2.yaml")
+_RNG = random.Random(20261213)  # kill moments: varied but reproducible
 
 
 def _ieap(*args: str, **kw) -> subprocess.CompletedProcess:
@@ -127,7 +128,7 @@ def test_completed_run_file_and_info(tmp_path):
 def test_sigint_gives_interrupted_and_a_complete_closed_file(long_run):
     r = long_run()
     r.wait_recording()
-    time.sleep(random.uniform(0.2, 1.5))
+    time.sleep(_RNG.uniform(0.2, 1.5))
     os.killpg(r.proc.pid, signal.SIGINT)  # as Ctrl-C: to the whole process group
     out, err = r.proc.communicate(timeout=60)
     assert r.proc.returncode == 130, err
@@ -143,14 +144,15 @@ def test_sigint_gives_interrupted_and_a_complete_closed_file(long_run):
 def test_kill_9_of_the_main_process(long_run):
     r = long_run()
     r.wait_recording()
-    time.sleep(random.uniform(0.1, 2.0))
+    time.sleep(_RNG.uniform(0.1, 2.0))
     with open_run(r.path) as run:
         n_before = run.n_samples  # at most ~1 s behind the loop
     kids = r.children()
     os.kill(r.proc.pid, signal.SIGKILL)
     r.proc.wait(10)
     for pid in kids:  # every process of the run notices and ends
-        wait_for(lambda: not alive(pid), timeout_s=15, what=f"process {pid} of the killed run to exit")
+        # the spec: the others notice within 1 s; 3 s leaves room for a loaded CI machine
+        wait_for(lambda: not alive(pid), timeout_s=3, what=f"process {pid} of the killed run to exit")
     with open_run(r.path) as run:  # no h5clear, not modified
         assert run.end_reason is None or run.end_reason.startswith("error:"), run.end_reason
         print(f"\nmain killed: end_reason {run.end_reason!r}, {run.n_samples} samples (live read {n_before})")
@@ -161,7 +163,7 @@ def test_kill_9_of_the_main_process(long_run):
 def test_kill_9_of_the_writer_stops_the_run(long_run):
     r = long_run()
     r.wait_recording()
-    time.sleep(random.uniform(0.1, 2.0))
+    time.sleep(_RNG.uniform(0.1, 2.0))
     with open_run(r.path) as run:
         n_before = run.n_samples
     os.kill(r.writer_pid(), signal.SIGKILL)

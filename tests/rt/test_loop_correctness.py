@@ -54,7 +54,7 @@ def test_loop_matches_dlsim(material, feedback):
     ref = ReferenceConfig(kind="sine", amplitude_mm=0.3, frequency_hz=2.0, start_s=0.0)
     m, lab, plan = make_plan(material, feedback=feedback, n=n, ref=ref, laser_range_m=None)
     be = make_sim(m, lab, **IDEAL)
-    ring = Ring(n + 16)
+    ring = Ring(n + 256)
     fn, _ = build_loop(plan)
     end, k, *_ = run_plan(fn, plan, be, ring)
     assert end == END_COMPLETED and k == n
@@ -85,7 +85,7 @@ def test_anti_windup_term_matches_reference_implementation():
     m, lab, plan = make_plan("ipmc2", n=n, ref=ReferenceConfig(kind="step", amplitude_mm=3.0, start_s=0.0),
                              ctrl=ctrl, L=L, laser_range_m=None)
     be = make_sim(m, lab, **IDEAL)
-    ring = Ring(n + 16)
+    ring = Ring(n + 256)
     fn, _ = build_loop(plan)
     run_plan(fn, plan, be, ring)
     rec = ring.data[:n]

@@ -31,10 +31,11 @@ def test_simulated_run_completes(tmp_path):
     assert "Traceback" not in p.stderr
 
 
-def test_bad_duration_is_one_line():
-    p = ieap("run", CFG, "--sim", "--duration", "-1")
+@pytest.mark.parametrize("value", ["-1", "inf", "nan", "1e-5"])
+def test_bad_duration_is_one_line(value):
+    p = ieap("run", CFG, "--sim", "--duration", value)
     assert p.returncode == 2
-    assert p.stderr.strip().count("\n") == 0 and "--duration: must be > 0" in p.stderr
+    assert p.stderr.strip().count("\n") == 0 and "ieap-rt: error: --duration: must " in p.stderr
 
 
 def test_missing_hardware_driver_is_one_line(tmp_path):

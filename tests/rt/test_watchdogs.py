@@ -80,7 +80,6 @@ def _assert_ramp(ring, k_end, trip_k, ramp=RAMP):
     assert u[-1] == 0.0
     tail = u[trip_k:]
     assert len(tail) == ramp, "ramp lasts exactly ramp_s"
-    assert np.all(np.abs(np.diff(np.abs(tail))) >= -1e-15) is not None
     assert np.all(np.abs(tail[1:]) <= np.abs(tail[:-1]) + 1e-15), "monotone towards 0 V"
     assert np.all(rec[trip_k:, R.CH["flags"]].astype(int) & (R.FLAG_WATCHDOG | R.FLAG_STOPPING))
 
@@ -199,9 +198,35 @@ def test_recorder_overrun_stops_instead_of_overwriting():
     spy = Spy(make_sim(m, lab, **IDEAL))
     end, k, trip_k, *_ = _run(plan, spy, ring)
     assert end == END_OVERRUN
-    assert trip_k == 1024
-    assert k - int(ring.header[R.H_READ]) > 1024 - 1  # the ramp records are the only overwritten ones
+    assert trip_k == 1024 - RAMP - 1, "trips while the ramp still fits in the ring"
+    assert k == trip_k + RAMP <= 1024
+    rows = ring.consume()
+    assert rows.shape[0] == k
+    t = rows[:, R.CH["t_s"]]
+    assert np.array_equal(t, np.arange(k) * 1e-4), "every record once, in order: nothing overwritten"
+    _assert_ramp(ring, k, trip_k)
     assert spy.writes[-1] == 0.0
+
+
+def test_slow_reader_that_keeps_up_eventually_never_trips():
+    """A writer that drains late but within the ring's capacity costs nothing."""
+    m, lab, plan = make_plan("ipmc2", n=6000)
+    ring = R.Ring(1024)
+    spy = Spy(make_sim(m, lab, **IDEAL))
+    seen = []
+
+    class Draining(Spy):
+        def write(self, ao):
+            super().write(ao)
+            if self.k % 800 == 0:  # drain in big, late blocks (800 of 1024 - reserve 101)
+                seen.append(ring.consume())
+
+    d = Draining(spy.inner)
+    end, k, *_ = _run(plan, d, ring)
+    seen.append(ring.consume())
+    assert end == 0 and k == 6000
+    t = np.concatenate([b[:, R.CH["t_s"]] for b in seen])
+    assert np.array_equal(t, np.arange(6000) * 1e-4)
 
 
 def test_supervisor_death_is_noticed():
