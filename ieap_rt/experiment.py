@@ -110,7 +110,11 @@ class WatchdogConfig:
 class RealtimeConfig:
     """Pacing and OS real-time options (each warns and goes on where not permitted)."""
 
-    spin_us: float = param(60.0, ge=0, unit="us", doc="sleep until this long before a deadline, then spin")
+    spin_us: float = param(
+        20.0, ge=0, unit="us",
+        doc="sleep until this long before a deadline, then spin (with 1 us timer slack the sleep overshoots by "
+            "~5-10 us here; spinning less leaves the CPU to others, and fewer samples late on a shared machine)",
+    )
     priority: int | None = param(None, ge=1, le=99, doc="SCHED_FIFO priority; null: normal scheduling")
     cpu: int | None = param(None, ge=0, doc="pin the loop process to this CPU")
     mlockall: bool = param(False, doc="lock the loop's memory (needs CAP_IPC_LOCK or root)")
