@@ -255,14 +255,14 @@ def _prep(plan, spy_factory):
                            cfg=SimpleNamespace(realtime=RealtimeConfig()))
 
 
-def test_exception_in_the_loop_forces_zero_volts_and_one_line_reason():
-    m, lab, plan = make_plan("ipmc2", n=5000)
-    ring = R.Ring(8000)
+def _loop_main(plan, m, lab, **spy_kw):
+    """Run loop_main (the loop process's body) in-process with a spy backend; restore the signals."""
+    ring = R.Ring(plan.n_samples + 1000)
     made = []
 
     class Factory(Spy):
         def __init__(self, setup, options):
-            super().__init__(make_sim(m, lab, **IDEAL), at=1500, fault="raise")
+            super().__init__(make_sim(m, lab, **IDEAL), **spy_kw)
             made.append(self)
 
         def configure(self):
@@ -280,37 +280,21 @@ def test_exception_in_the_loop_forces_zero_volts_and_one_line_reason():
     finally:
         signal.signal(signal.SIGINT, old[0])
         signal.signal(signal.SIGTERM, old[1])
+    return status, ring, made[0]
+
+
+def test_exception_in_the_loop_forces_zero_volts_and_one_line_reason():
+    m, lab, plan = make_plan("ipmc2", n=5000)
+    status, ring, spy = _loop_main(plan, m, lab, at=1500, fault="raise")
     assert status == 1
     assert ring.reason() == "error:OSError: simulated DAQ read failure"
     assert ring.header[R.H_LOOP_STATE] == R.STATE_DONE
-    assert made[0].safe_stops >= 1 and made[0].writes[-1] == 0.0
+    assert spy.safe_stops >= 1 and spy.writes[-1] == 0.0
 
 
 def test_completed_run_ends_at_zero_volts():
     m, lab, plan = make_plan("ipmc2", n=3000)
-    ring = R.Ring(4000)
-    made = []
-
-    class Factory(Spy):
-        def __init__(self, setup, options):
-            super().__init__(make_sim(m, lab, **IDEAL))
-            made.append(self)
-
-        def configure(self):
-            pass
-
-        def arm(self):
-            pass
-
-        def close(self):
-            pass
-
-    old = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
-    try:
-        status = loop_main(_prep(plan, Factory), ring, os.getppid())
-    finally:
-        signal.signal(signal.SIGINT, old[0])
-        signal.signal(signal.SIGTERM, old[1])
+    status, ring, spy = _loop_main(plan, m, lab)
     assert status == 0 and ring.reason() == "completed"
-    assert made[0].writes[-1] == 0.0 and made[0].safe_stops == 1
-    assert abs(made[0].writes[-2]) > 0.01, "it was driving the actuator before the stop"
+    assert spy.writes[-1] == 0.0 and spy.safe_stops == 1
+    assert abs(spy.writes[-2]) > 0.01, "it was driving the actuator before the stop"
