@@ -107,7 +107,9 @@ def _design_hinf(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
         f"  W_e (on S)    {describe_weight(we_cfg)}  [{src_e}]",
         f"  W_u (on KS)   {describe_weight(wu_cfg)}  [{src_u}; M, A in V/m]",
         f"  gamma         {res.gamma_opt:.4g} optimal (SB10AD on augw(G, W_e, W_u), as mixsyn); controller at {res.gamma:.4g} "
-        f"({h.gamma_backoff:g} x, central suboptimal controller)",
+        f"({h.gamma_backoff:g} x, central suboptimal controller)"
+        + ("" if res.gamma_opt <= 1.0 else
+           f"; gamma > 1: the weights' bounds |W_e S| <= 1, |W_u K S| <= 1 are exceeded by up to {res.gamma_opt:.3g} x"),
     ]
     if red.order < red.order_full:
         details.append(
