@@ -100,7 +100,10 @@ class WatchdogConfig:
         None, gt=0, unit="s", doc="|u| at the limit this long trips; null: one reference period, else 1 s"
     )
     late_max: int = param(
-        50, ge=1, doc="this many late samples in a row trip (paced runs): 5 ms at 10 kHz rides out a scheduler hiccup"
+        100, ge=1,
+        doc="this many late samples in a row trip (paced runs). 100 = 10 ms at 10 kHz: a 10 ms gap costs "
+            "~12 deg of the H-inf loops' ~68 deg phase margin at their ~3.4 Hz crossover, and rides out "
+            "the few-ms stalls a shared (virtual) machine gives a non-real-time kernel",
     )
     ramp_s: float = param(0.01, ge=0, unit="s", doc="ramp time of the command to 0 V after a trip")
     laser_range: bool = param(True, doc="trip when the laser reads at or beyond its range")
