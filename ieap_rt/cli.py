@@ -6,10 +6,17 @@ output) with one line on stderr; the run's own codes for ``run`` (see :mod:`ieap
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
-import traceback
+
+# Before numpy loads: one BLAS thread. Every matrix here is at most ~20 x 20, where OpenBLAS's
+# threads only cost: on this 2-core machine they made `ieap-rt design` 1.7x slower (2.5 s -> 1.45 s)
+# and their spinning would steal CPU from the loop. A user's explicit setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import traceback  # noqa: E402
 
 from . import __version__
 from .errors import IeapError
