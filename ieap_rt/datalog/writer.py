@@ -49,25 +49,21 @@ from ..errors import RecorderError
 from ..rt.ring import (
     STOP_TERMINATE,
     STOP_WRITER,
-    CH,
     H_LATE,
     H_TRIP_SAMPLE,
     H_LOOP_STATE,
     H_STOP,
     H_WRITER_STATE,
-    S_PEAK_U_V,
-    S_RMS_ERR_M,
-    S_T_S,
     STATE_DONE,
     STATE_RUNNING,
     Ring,
 )
+from ..rt.stats import RunStats
 from .runfile import RunFileWriter, one_line
 
 __all__ = [
     "writer_main",
     "start_writer_process",
-    "DrainStats",
     "POLL_S",
     "ORPHAN_WAIT_S",
     "BLOCK_ROWS",
@@ -88,41 +84,6 @@ EXIT_OK = 0
 EXIT_WRITE_ERROR = 1
 EXIT_CREATE_ERROR = 2
 EXIT_INTERNAL_ERROR = 3
-
-
-class DrainStats:
-    """Running statistics of the drained samples, published for the live display.
-
-    Non-finite values (a NaN trip) are left out of the RMS and the peak.
-    """
-
-    def __init__(self) -> None:
-        self.sum_sq_err = 0.0
-        self.n_err = 0
-        self.peak_u_v = 0.0
-        self.last_t_s = math.nan
-
-    def update(self, block: np.ndarray) -> None:
-        if not len(block):
-            return
-        e = block[:, CH["ref_m"]] - block[:, CH["laser_m"]]
-        e = e[np.isfinite(e)]
-        self.sum_sq_err += float(np.dot(e, e))
-        self.n_err += e.size
-        u = np.abs(block[:, CH["u_v"]])
-        u = u[np.isfinite(u)]
-        if u.size:
-            self.peak_u_v = max(self.peak_u_v, float(u.max()))
-        self.last_t_s = float(block[-1, CH["t_s"]])
-
-    @property
-    def rms_err_m(self) -> float:
-        return math.sqrt(self.sum_sq_err / self.n_err) if self.n_err else math.nan
-
-    def publish(self, stats: np.ndarray) -> None:
-        stats[S_RMS_ERR_M] = self.rms_err_m
-        stats[S_PEAK_U_V] = self.peak_u_v
-        stats[S_T_S] = self.last_t_s
 
 
 class _Term:
@@ -156,7 +117,7 @@ def _wind_down_cause(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int
     return ""
 
 
-def _drain(ring: Ring, rf: RunFileWriter, stats: DrainStats) -> int:
+def _drain(ring: Ring, rf: RunFileWriter, stats: RunStats) -> int:
     """Copy every available record into the file (flushing when due); rows written."""
     total = 0
     while ring.available() > 0:
@@ -233,7 +194,7 @@ def writer_main(
 
 def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
     header = ring.header
-    stats = DrainStats()
+    stats = RunStats()
     deadline = math.inf  # set when the supervisor died, SIGTERM came or the disk is full
     fallback = "error:unknown"
     while True:

@@ -7,7 +7,6 @@ figures ``ieap-rt design`` prints.
 from __future__ import annotations
 
 import hashlib
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 

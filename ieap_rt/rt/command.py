@@ -96,7 +96,7 @@ def _status_text(status: int) -> str:
 
 def _live_line(ring: R.Ring, total_s: float, stats: RunStats | None) -> str:
     if stats is not None:
-        rms, peak, t = stats.rms_err_m, stats.peak_u_v, stats.t_s
+        rms, peak, t = stats.rms_err_m, stats.peak_u_v, stats.last_t_s
     else:
         rms, peak, t = (float(ring.stats[i]) for i in (R.S_RMS_ERR_M, R.S_PEAK_U_V, R.S_T_S))
     if not math.isfinite(t):  # nothing recorded yet
@@ -140,7 +140,6 @@ def run_experiment(
     ``out_dir`` None: no run file (the supervisor drains the ring itself).
     """
     cfg = prep.cfg
-    plan = prep.plan
     capacity = max(1024, int(cfg.record.ring_s * cfg.rate_hz))
     ring = R.Ring(capacity)
     start = datetime.now(timezone.utc)
@@ -192,7 +191,7 @@ def run_experiment(
         while True:
             time.sleep(poll_s)
             if stats is not None:
-                stats.add(ring.consume())
+                stats.update(ring.consume())
             if not loop_done:
                 exited, status = _reap(loop_pid)
                 if exited:
@@ -218,7 +217,7 @@ def run_experiment(
         if tty:
             sys.stdout.write(_live_line(ring, cfg.duration_s, stats) + "\n")
     if stats is not None:
-        stats.add(ring.consume())
+        stats.update(ring.consume())
         rms, peak = stats.rms_err_m, stats.peak_u_v
     else:
         rms, peak = float(ring.stats[R.S_RMS_ERR_M]), float(ring.stats[R.S_PEAK_U_V])

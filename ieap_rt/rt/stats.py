@@ -1,4 +1,4 @@
-"""Running statistics of a run for the live view and the summary (outside the loop process)."""
+"""Running statistics of a run for the live view, the summary and the writer (outside the loop)."""
 
 from __future__ import annotations
 
@@ -14,33 +14,38 @@ __all__ = ["RunStats"]
 class RunStats:
     """RMS tracking error (reference minus laser: the paper's measure), peak |u|, last time.
 
-    Feed it blocks of ring records with :meth:`add`; :meth:`publish` writes the figures into the
+    Feed it blocks of ring records with :meth:`update` (non-finite values are skipped: a NaN that
+    tripped the watchdog must not hide the figures); :meth:`publish` writes the figures into the
     ring's stats slots for the display of another process.
     """
 
     def __init__(self) -> None:
-        self.n = 0
         self.sum_sq_err = 0.0
+        self.n_err = 0
         self.peak_u_v = 0.0
-        self.t_s = 0.0
+        self.last_t_s = math.nan
 
-    def add(self, block: np.ndarray) -> None:
+    def update(self, block: np.ndarray) -> None:
         """Account for a block of records (rows x CHANNELS)."""
-        if block.shape[0] == 0:
+        if not len(block):
             return
-        err = block[:, CH["ref_m"]] - block[:, CH["laser_m"]]
-        self.sum_sq_err += float(np.dot(err, err))
-        self.n += block.shape[0]
-        self.peak_u_v = max(self.peak_u_v, float(np.max(np.abs(block[:, CH["u_v"]]))))
-        self.t_s = float(block[-1, CH["t_s"]])
+        e = block[:, CH["ref_m"]] - block[:, CH["laser_m"]]
+        e = e[np.isfinite(e)]
+        self.sum_sq_err += float(np.dot(e, e))
+        self.n_err += e.size
+        u = np.abs(block[:, CH["u_v"]])
+        u = u[np.isfinite(u)]
+        if u.size:
+            self.peak_u_v = max(self.peak_u_v, float(u.max()))
+        self.last_t_s = float(block[-1, CH["t_s"]])
 
     @property
     def rms_err_m(self) -> float:
         """RMS of reference - laser so far [m] (NaN before the first sample)."""
-        return math.sqrt(self.sum_sq_err / self.n) if self.n else float("nan")
+        return math.sqrt(self.sum_sq_err / self.n_err) if self.n_err else math.nan
 
     def publish(self, stats: np.ndarray) -> None:
         """Write the figures into a ring's ``stats`` slots."""
         stats[S_RMS_ERR_M] = self.rms_err_m
         stats[S_PEAK_U_V] = self.peak_u_v
-        stats[S_T_S] = self.t_s
+        stats[S_T_S] = self.last_t_s
