@@ -11,11 +11,24 @@ and PO <= 15 % first, gain margin >= 6 dB and phase margin >= 45 deg, then the s
 (ipmc2, cpc1) or the shortest t_s within 3.5 V (ipmc3). ``gamma_backoff`` 1.1 throughout.
 What they achieve (linear, discretized, 10 kHz; ``ieap-rt design`` prints the figures):
 
-- ipmc3: t_s ~0.048 s, PO ~5 %, peak |u| 3.3 V: within the 3.5 V limit. Its W_u pole
-  (4.7e4 rad/s) is above the Nyquist frequency; Tustin maps it inside the unit circle.
-- ipmc2: t_s ~0.073 s, PO ~0.5 %, peak |u| ~4.0 V: the search found no weights meeting t_s <= 0.10 s
-  below 3.5 V (the best was 3.6 V with a controller pole above Nyquist, rejected). With the limit the
-  step still settles in ~0.075 s (saturated ~10 ms).
+- ipmc3: t_s ~0.048 s, PO ~5 %, peak |u| 3.3 V: within the 3.5 V limit. Its W_u is flat in effect
+  (M ~ A ~ 4.1e3 V/m: zero and pole nearly cancel); they sit at ~3.0e3 rad/s, so the reduced
+  controller's fastest pole (~3.0e3 rad/s) is a decade below the Nyquist frequency (3.1e4 rad/s).
+  (Placed at 4.7e4 rad/s, above Nyquist, they gave the same step and margins.)
+- ipmc2: t_s ~0.073 s, PO ~0.5 %, peak |u| ~4.0 V: above the 3.5 V limit, although the model
+  allows it (a constant 3.5 V reaches 1 mm after 0.058 s). No weight of this family found keeps a
+  1 mm step within 3.45 V with t_s <= 0.10 s at gamma_backoff 1.1. Searched: ~3200 random weight
+  pairs (both orders of each weight, M_e 1.1-8, wb 3-150 rad/s, M_u 50-6000 V/m, A_u/M_u 1-200)
+  and ~45 Nelder-Mead runs from the best of them and from other starts (M_e < 1, small M_u,
+  second-order W_e), scoring peak |u| with t_s, PO, margins and the controller's fastest pole as
+  constraints. With near-integral action (steady-state error <= 0.3 %) every run ends on the same
+  frontier, ~3.6 V at t_s ~0.076 s (~3.8 V keeping 0.3 % inside the band at 0.088 s): H-inf
+  leaves a lightly damped closed-loop pair (~65 rad/s, zeta ~0.35) next to the plant's resonance,
+  and any lower peak |u| makes the response sag back below 95 % at ~0.12 s. Second-order W_e
+  reaches ~3.0 V only with a 4.6 % steady-state error (rejected). A larger gamma_backoff lowers
+  the peak (1.3: ~3.1 V, but settling only just inside the band; ~3.6 V with a 1 % margin). Not
+  a limit of the model: a 5th-order closed loop T (K = T / (G (1 - T))) settles in 0.088 s at
+  2.85 V. With the limit the default settles in ~0.075 s (saturated ~5 ms).
 - cpc1: t_s ~0.087 s, PO ~2.5 %, peak |u| ~17 V. The model's slow electrical pole (0.91 rad/s)
   makes 1 mm in 0.1 s impossible within 3.5 V (at a constant 3.5 V it takes 0.16 s), so the
   default meets the linear target and relies on the limit and the anti-windup on the rig
@@ -42,7 +55,7 @@ DEFAULTS: dict[str, tuple[WeightConfig, WeightConfig]] = {
     ),
     "ipmc3": (
         WeightConfig(m=1.52, wb_rad_s=53.0, a=3e-5, order=1),
-        WeightConfig(m=4190.0, wb_rad_s=733.0, a=4100.0, order=2),
+        WeightConfig(m=4190.0, wb_rad_s=47.0, a=4100.0, order=2),
     ),
     "cpc1": (
         WeightConfig(m=1.5, wb_rad_s=60.0, a=1e-4, order=1),
