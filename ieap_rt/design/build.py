@@ -104,7 +104,7 @@ def _design_hinf(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
     src_u = "config" if h.wu else f"default for {m.name}"
     details = [
         f"  W_e (on S)    {describe_weight(we_cfg)}  [{src_e}]",
-        f"  W_u (on KS)   {describe_weight(wu_cfg)}  [{src_u}; M, A in V/m]",
+        f"  W_u (on KS)   {describe_weight(wu_cfg)}  [{src_u}; 1/|W_u| in V/m]",
         f"  gamma         {res.gamma_opt:.4g} optimal (SB10AD on augw(G, W_e, W_u), as mixsyn); controller at {res.gamma:.4g} "
         f"({h.gamma_backoff:g} x, central suboptimal controller)"
         + ("" if res.gamma_opt <= 1.0 else

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+import scipy.linalg
 from slycot import sb10ad
 
 from ..errors import DesignError
@@ -114,13 +115,27 @@ def synthesize(G: ct.StateSpace, We: ct.StateSpace, Wu: ct.StateSpace, gamma_bac
             raise DesignError(f"H-infinity suboptimal controller at {gamma_backoff:g} x gamma failed: {reason}") from exc
         Kmm = ct.ss(out[1], out[2], out[3], out[4])
         gamma = gamma_opt * gamma_backoff
-    K = ct.ss(Kmm) * _MM
+    K = _balanced(ct.ss(Kmm) * _MM)
     if not np.all(np.isfinite(np.asarray(K.A))) or not math.isfinite(gamma_opt):
         raise DesignError("H-infinity synthesis returned a non-finite controller")
     poles = closed_loop_poles(G, K)
     if np.max(poles.real) >= 0:
         raise DesignError("H-infinity controller does not stabilize the model (synthesis failed numerically)")
     return HinfResult(K, gamma_opt, gamma)
+
+
+def _balanced(K: ct.StateSpace) -> ct.StateSpace:
+    """K with its A matrix diagonally scaled (LAPACK's balancing; same transfer function).
+
+    SB10AD's realization can be badly scaled (ipmc2's default: cond(A) ~1e13 against ~2e6 balanced),
+    which costs digits in every frequency response computed from it (measured: 1e-8 relative at DC,
+    1 % of the reduction error there).
+    """
+    A, B, C, D = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
+    if not np.all(np.isfinite(A)):
+        return K
+    _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    return ct.ss(A * (1.0 / scale)[:, None] * scale[None, :], B / scale[:, None], C * scale[None, :], D)
 
 
 @dataclass(frozen=True)
@@ -134,9 +149,15 @@ class Reduction:
     method: str  # how the norm was computed
 
 
-def _hinf_norm(sys: ct.StateSpace, w: np.ndarray) -> tuple[float, str]:
-    """H-infinity (L-infinity) norm: SLICOT AB13DD when it works, else the peak over the grid."""
-    grid = float(np.max(np.abs(freqresp(sys, np.concatenate([[0.0], w])))))
+def _hinf_norm(sys: ct.StateSpace, w: np.ndarray, grid_resp: np.ndarray | None = None) -> tuple[float, str]:
+    """H-infinity (L-infinity) norm: the larger of SLICOT AB13DD's and the peak over the grid.
+
+    ``grid_resp`` is the response on [0, *w] when the caller has it more accurately than from
+    ``sys`` (for a difference K - Kr: the two responses subtracted, not the 2n-state system's).
+    """
+    if grid_resp is None:
+        grid_resp = freqresp(sys, np.concatenate([[0.0], w]))
+    grid = float(np.max(np.abs(grid_resp)))
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -173,7 +194,10 @@ def reduce_controller(G: ct.StateSpace, K: ct.StateSpace, order: int) -> Reducti
             f"(closed-loop pole at {np.max(poles.real):+.3g} rad/s real part); raise controller.hinf.order"
         )
     w = np.logspace(-4, 6, 3000)
-    num, how = _hinf_norm(K - Kr, w)
+    w0 = np.concatenate([[0.0], w])
+    # K - Kr on the grid from the two responses: the difference system's own response at low
+    # frequency loses digits to its near-integrator poles (measured: 1 % low at DC for ipmc2)
+    num, how = _hinf_norm(K - Kr, w, freqresp(K, w0) - freqresp(Kr, w0))
     den, how2 = _hinf_norm(K, w)
     method = how if how == how2 else f"{how} / {how2}"
     return Reduction(Kr, n, order, num / den, method)

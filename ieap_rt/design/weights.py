@@ -1,34 +1,34 @@
-"""H-infinity weights: the (s/M + wb)/(s + wb A) family and the per-material defaults.
+"""H-infinity weights: the (s/M + wb)/(s + wb A) family, the Bessel target form, the per-material defaults.
 
 A weight of order n is Skogestad's W(s) = (s / M^(1/n) + wb)^n / (s + wb A^(1/n))^n: 1/|W| is A at
 low frequency and M at high frequency. W_e (on S) is dimensionless; W_u (on KS) bounds the
-controller's gain from error [m] to voltage [V], so its M and A are in V/m.
+controller's gain from error [m] to voltage [V], so its M and A are in V/m. The target form
+(``bessel_order``; :func:`bessel_target_tf`) is W_e = shelf / (1 - T) with T a Bessel step response:
+it asks the loop to follow T. ``{num, den}`` gives any other weight.
 
-Default weights (``DEFAULTS``; the report prints the weights it used) were tuned for this project
-on the reduced actuation model of each material: a random search plus Nelder-Mead over (M, wb, A)
-of both weights, scoring the linear 1 mm step of the discretized loop at 10 kHz -- t_s <= 0.10 s
-and PO <= 15 % first, gain margin >= 6 dB and phase margin >= 45 deg, then the smallest peak |u|
-(ipmc2, cpc1) or the shortest t_s within 3.5 V (ipmc3). ``gamma_backoff`` 1.1 throughout.
-What they achieve (linear, discretized, 10 kHz; ``ieap-rt design`` prints the figures):
+Default weights (``DEFAULTS``; the report prints the weights it used) were tuned for this project on
+the reduced actuation model of each material, scoring the linear 1 mm step of the discretized loop at
+10 kHz: t_s <= 0.10 s and PO <= 15 %, gain margin >= 6 dB and phase margin >= 45 deg, and peak |u|
+within 3.5 V wherever the model allows it. ``gamma_backoff`` 1.1 throughout. What they achieve
+(``ieap-rt design configs/hinf_<material>.yaml`` prints the figures):
 
+- ipmc2: target form, T the 4th-order Bessel at 40 rad/s (M 2 above 120 rad/s, A 1e-4), W_u the
+  constant 1.2e-4 (|KS| <= gamma x 8.3e3 V/m): t_s 0.082 s, PO 1.0 %, peak |u| 3.03 V (at 0.083 s,
+  when y ~ 0.93 mm), GM 9.5 dB, PM 66 deg; within the limit, which never engages. Chosen from a grid
+  over the target's order (4, 5), cutoff (36-52 rad/s), M (1.5-3), shelf corner (1.5-5 x cutoff), A
+  and the W_u constant (5e-5 - 2e-4): a larger W_u lowers the peak (2.93 V at 1.8e-4) but lets
+  the response sag back towards the 95 % edge after the rise (deviation after 0.1 s 4 % against
+  1.7 % here), a faster target raises it (46 rad/s: 0.073 s at 3.45 V). The first family cannot do
+  this: ~3200 random pairs and ~45 Nelder-Mead runs ended at ~3.6 V for t_s ~0.076 s (it leaves a
+  lightly damped pair next to the plant's 54 rad/s resonance, whose residue makes the response
+  sag). That family's best (t_s 0.073 s, peak 3.97 V) was the default before.
+  Like every S/KS design of this plant, the controller cancels the plant's lightly damped resonance
+  (zeta 0.10 at 54.6 rad/s) with a pair of zeros: the step is sensitive to where the resonance really
+  is (a 10 % shift of its frequency on the model gives t_s 0.26-0.59 s; the first family's: 0.30-0.91 s).
 - ipmc3: t_s ~0.048 s, PO ~5 %, peak |u| 3.3 V: within the 3.5 V limit. Its W_u is flat in effect
   (M ~ A ~ 4.1e3 V/m: zero and pole nearly cancel); they sit at ~3.0e3 rad/s, so the reduced
   controller's fastest pole (~3.0e3 rad/s) is a decade below the Nyquist frequency (3.1e4 rad/s).
   (Placed at 4.7e4 rad/s, above Nyquist, they gave the same step and margins.)
-- ipmc2: t_s ~0.073 s, PO ~0.5 %, peak |u| ~4.0 V: above the 3.5 V limit, although the model
-  allows it (a constant 3.5 V reaches 1 mm after 0.058 s). No weight of this family found keeps a
-  1 mm step within 3.45 V with t_s <= 0.10 s at gamma_backoff 1.1. Searched: ~3200 random weight
-  pairs (both orders of each weight, M_e 1.1-8, wb 3-150 rad/s, M_u 50-6000 V/m, A_u/M_u 1-200)
-  and ~45 Nelder-Mead runs from the best of them and from other starts (M_e < 1, small M_u,
-  second-order W_e), scoring peak |u| with t_s, PO, margins and the controller's fastest pole as
-  constraints. With near-integral action (steady-state error <= 0.3 %) every run ends on the same
-  frontier, ~3.6 V at t_s ~0.076 s (~3.8 V keeping 0.3 % inside the band at 0.088 s): H-inf
-  leaves a lightly damped closed-loop pair (~65 rad/s, zeta ~0.35) next to the plant's resonance,
-  and any lower peak |u| makes the response sag back below 95 % at ~0.12 s. Second-order W_e
-  reaches ~3.0 V only with a 4.6 % steady-state error (rejected). A larger gamma_backoff lowers
-  the peak (1.3: ~3.1 V, but settling only just inside the band; ~3.6 V with a 1 % margin). Not
-  a limit of the model: a 5th-order closed loop T (K = T / (G (1 - T))) settles in 0.088 s at
-  2.85 V. With the limit the default settles in ~0.075 s (saturated ~5 ms).
 - cpc1: t_s ~0.087 s, PO ~2.5 %, peak |u| ~17 V. The model's slow electrical pole (0.91 rad/s)
   makes 1 mm in 0.1 s impossible within 3.5 V (at a constant 3.5 V it takes 0.16 s), so the
   default meets the linear target and relies on the limit and the anti-windup on the rig
@@ -41,17 +41,18 @@ import math
 
 import control as ct
 import numpy as np
+from scipy import signal
 
 from ..errors import DesignError
 from .config import WeightConfig
 
-__all__ = ["DEFAULTS", "default_weights", "weight_tf", "describe_weight"]
+__all__ = ["DEFAULTS", "default_weights", "weight_tf", "bessel_target_tf", "describe_weight"]
 
 # material -> (W_e, W_u)
 DEFAULTS: dict[str, tuple[WeightConfig, WeightConfig]] = {
     "ipmc2": (
-        WeightConfig(m=1.965, wb_rad_s=21.69, a=2.113e-4, order=1),
-        WeightConfig(m=1125.0, wb_rad_s=17.35, a=8459.0, order=2),
+        WeightConfig(bessel_order=4, wb_rad_s=40.0, m=2.0, a=1e-4, wh_rad_s=120.0),
+        WeightConfig(num=(1.2e-4,), den=(1.0,)),
     ),
     "ipmc3": (
         WeightConfig(m=1.52, wb_rad_s=53.0, a=3e-5, order=1),
@@ -69,6 +70,30 @@ def default_weights(material: str) -> tuple[WeightConfig, WeightConfig]:
     return DEFAULTS.get(material, DEFAULTS["ipmc2"])
 
 
+def bessel_target_tf(order: int, wb_rad_s: float, m: float, a: float, wh_rad_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of a weight that inverts a target sensitivity (the "target" form).
+
+    The target is S_t = 1 - T with T the Bessel low-pass of ``order`` (-3 dB at ``wb_rad_s``;
+    ``scipy.signal.bessel(norm="mag")``): a step response with ~1 % overshoot and no ringing. With
+    T = b / p, S_t = s q(s) / p(s). The weight is::
+
+        W(s) = p(s) (s / (M wh) + 1) / ( q(s) (s + delta) (s / wh + 1) ),   delta = A p(0) / q(0)
+
+    -- 1 / S_t with its zero at s = 0 moved to -delta, so that 1/|W(0)| = A (the bound on the
+    steady-state error, as in the first form), times a first-order shelf that makes 1/|W| = M above
+    ``wh_rad_s`` (a plant of relative degree >= 2 cannot have |S| <= 1 at all frequencies). Minimizing
+    ||W S|| then asks S to follow S_t's shape -- the closed loop to follow T -- up to the scale gamma.
+    """
+    b, p = signal.bessel(order, wb_rad_s, btype="low", analog=True, norm="mag")
+    p = np.asarray(p, float)
+    sn = p - np.concatenate([np.zeros(p.size - np.size(b)), np.atleast_1d(b)])
+    q = sn[:-1]  # the constant term of p - b is zero: T(0) = 1
+    delta = a * p[-1] / q[-1]
+    num = np.polymul(p, [1.0 / (m * wh_rad_s), 1.0])
+    den = np.polymul(np.polymul(q, [1.0, delta]), [1.0 / wh_rad_s, 1.0])
+    return num, den
+
+
 def weight_tf(w: WeightConfig, name: str) -> ct.StateSpace:
     """The weight as a state-space system, checked: proper, stable, no pole on the imaginary axis.
 
@@ -84,6 +109,10 @@ def weight_tf(w: WeightConfig, name: str) -> ct.StateSpace:
             raise DesignError(f"{name}: num and den must be non-zero, finite coefficient lists")
         if num.size > den.size:
             raise DesignError(f"{name} is improper (numerator degree {num.size - 1} > denominator degree {den.size - 1})")
+    elif w.bessel_order is not None:
+        if w.m is None or w.wb_rad_s is None or w.a is None or w.wh_rad_s is None:
+            raise DesignError(f"{name}: the target form needs bessel_order, wb_rad_s, m, a and wh_rad_s")
+        num, den = bessel_target_tf(w.bessel_order, w.wb_rad_s, w.m, w.a, w.wh_rad_s)
     else:
         if w.m is None or w.wb_rad_s is None or w.a is None:
             raise DesignError(f"{name}: needs m, wb_rad_s and a")
@@ -109,7 +138,15 @@ def weight_tf(w: WeightConfig, name: str) -> ct.StateSpace:
 def describe_weight(w: WeightConfig) -> str:
     """One line: the formula with its numbers."""
     if w.num is not None:
+        if len(w.num) == 1 and len(w.den or ()) == 1 and w.den[0] != 0 and w.num[0] != 0:
+            k = w.num[0] / w.den[0]
+            return f"constant {k:.4g}   (1/|W| = {1 / abs(k):.4g} at all frequencies)"
         return f"num {list(w.num)} / den {list(w.den or ())}"
+    if w.bessel_order is not None:
+        return (
+            f"(1 - T)^-1 x shelf, T the order-{w.bessel_order} Bessel at {w.wb_rad_s:.4g} rad/s   "
+            f"(M {w.m:.4g} above {w.wh_rad_s:.4g} rad/s, A {w.a:.3g} at DC)"
+        )
     n = w.order
     base = f"(s/{w.m ** (1 / n):.4g} + {w.wb_rad_s:.4g}) / (s + {w.wb_rad_s * w.a ** (1 / n):.4g})"
     text = base if n == 1 else f"[{base}]^2"

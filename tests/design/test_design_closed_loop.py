@@ -107,9 +107,13 @@ def test_report_names_the_limit_where_the_model_cannot_keep_it() -> None:
     _, res = _designed("hinf_cpc1")
     assert res.evaluation.linear.u_peak_v > 3.5
     assert "does NOT stay" in res.artifact.report
-    _, res3 = _designed("hinf_ipmc3")
-    assert res3.evaluation.linear.u_peak_v <= 3.5
-    assert "stays within the limit" in res3.artifact.report
+    for name in ("hinf_ipmc2", "hinf_ipmc3"):  # the model allows 1 mm within 3.5 V in < 0.10 s
+        _, ok = _designed(name)
+        assert ok.evaluation.linear.u_peak_v <= 3.5, name
+        assert ok.evaluation.linear.metrics.ts_s <= 0.10, name
+        assert "stays within the limit" in ok.artifact.report, name
+        # the limit never engages, so the limited response is the linear one
+        assert ok.evaluation.limited.metrics.ts_s == pytest.approx(ok.evaluation.linear.metrics.ts_s)
 
 
 def test_build_controller_loads_a_file_config(tmp_path: Path) -> None:

@@ -191,3 +191,19 @@ def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert main(["design", str(p), "--out", str(blocker / "sub" / "k.npz")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cannot write" in err
+
+
+@pytest.mark.parametrize(
+    "we, needle",
+    [
+        ("{bessel_order: 4, wb_rad_s: 40, m: 2, a: 1.0e-4}", "wh_rad_s"),
+        ("{bessel_order: 9, wb_rad_s: 40, m: 2, a: 1.0e-4, wh_rad_s: 120}", "bessel_order"),
+        ("{bessel_order: 4, wb_rad_s: 40, m: 2, a: 1.0e-4, wh_rad_s: 120, num: [1.0], den: [1.0]}", "not both"),
+    ],
+)
+def test_bad_target_weight_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], we: str, needle: str) -> None:
+    p = tmp_path / "bad.yaml"
+    p.write_text(f"material: ipmc2\ncontroller: {{type: hinf, hinf: {{we: {we}}}}}\n")
+    assert main(["design", str(p), "--out", str(tmp_path / "k.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err and "controller.hinf.we" in err and "Traceback" not in err

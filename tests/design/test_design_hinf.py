@@ -23,7 +23,8 @@ def _design(material: str, order: int = 5):
 @pytest.mark.parametrize("material, order", [("ipmc2", 5), ("ipmc2", 3), ("cpc1", 4), ("ipmc3", 5)])
 def test_reduced_controller_within_reported_error(material: str, order: int) -> None:
     G, res, red = _design(material, order)
-    assert red.order == order and red.order_full == 6
+    we, wu = (weight_tf(w, n) for w, n in zip(default_weights(material), ("W_e", "W_u")))
+    assert red.order == order and red.order_full == G.nstates + we.nstates + wu.nstates
     w = np.logspace(-5, 7, 20_000)
     K = ct.frequency_response(res.K, w).complex.ravel()
     Kr = ct.frequency_response(red.Kr, w).complex.ravel()
@@ -70,3 +71,23 @@ def test_gamma_equals_mixsyn(material: str) -> None:
     we, wu = default_weights(material)
     _, _, info = ct.mixsyn(G * 1e3, weight_tf(we, "W_e"), weight_tf(wu, "W_u") * 1e3, None)
     assert res.gamma_opt == pytest.approx(info[0], rel=1e-5)
+
+
+def test_bessel_target_weight_inverts_the_target_sensitivity() -> None:
+    """|W(jw)| = |shelf| / |1 - T(jw)| (T from scipy's Bessel filter), 1/|W(0)| = A, 1/|W(inf)| = M."""
+    from scipy import signal
+
+    from ieap_rt.design.config import WeightConfig
+
+    n, wb, m, a, wh = 4, 40.0, 2.0, 1e-4, 120.0
+    W = weight_tf(WeightConfig(bessel_order=n, wb_rad_s=wb, m=m, a=a, wh_rad_s=wh), "W_e")
+    b, p = signal.bessel(n, wb, analog=True, norm="mag")
+    w = np.logspace(0, 4, 400)  # >= 1e3 x the moved zero (~1e-3 rad/s): s + delta ~ s there
+    _, T = signal.freqs(b, p, w)
+    shelf = np.abs((1j * w / (m * wh) + 1) / (1j * w / wh + 1))
+    got = np.abs(ct.frequency_response(W, w).complex.ravel())
+    np.testing.assert_allclose(got, shelf / np.abs(1 - T), rtol=1e-3)
+    assert 1 / abs(ct.dcgain(W)) == pytest.approx(a, rel=1e-9)
+    assert 1 / abs(ct.frequency_response(W, [1e8]).complex.ravel()[0]) == pytest.approx(m, rel=1e-4)
+    assert np.all(ct.poles(W).real < 0)
+
