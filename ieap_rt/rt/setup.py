@@ -22,7 +22,7 @@ from ..experiment import ExperimentConfig
 from ..experiments.references import Reference, build_reference
 from ..materials import Material
 from ..materials import load as load_material
-from ..models import inverse_sensing_ss, sensor_actuation_ss
+from ..models import actuation_tf, inverse_sensing_ss, sensor_actuation_ss
 from .backend import Backend, BackendSetup, load_backend
 from .loop import LoopPlan
 
@@ -98,6 +98,40 @@ def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: 
     return cls, setup, opts
 
 
+def ieap_hold_s(material: Material, cfg: ExperimentConfig) -> float | None:
+    """How long IEAP feedback can hold a constant reference level before |u| reaches the limit.
+
+    The estimate is F H y with F H = all-pass x s / (s + eps) (the leaky integrator, eps = 2 pi
+    leak_hz): a static deflection is forgotten. Holding the estimate at a level r needs the tip at
+    y(t) = r (1 + eps t) (the inverse of s / (s + eps) applied to a step), so the command
+    y / G(0) reaches u_max after (u_max |G(0)| / |r| - 1) / eps. None: not a held level (sine,
+    laser feedback, zero level); 0: the level needs more than u_max even at rest.
+    """
+    ref = cfg.reference
+    if cfg.feedback != "ieap" or ref.kind == "sine":
+        return None
+    level = abs(ref.amplitude_mm + ref.offset_mm) * 1e-3
+    if level == 0.0:
+        return None
+    g0 = abs(float(np.real(ct.dcgain(actuation_tf(material, reduced=True)))))
+    eps = 2.0 * math.pi * cfg.estimator.leak_hz
+    return max(0.0, (cfg.u_max_v * g0 / level - 1.0) / eps)
+
+
+def _hold_note(material: Material, cfg: ExperimentConfig) -> str | None:
+    hold = ieap_hold_s(material, cfg)
+    if hold is None:
+        return None
+    start = cfg.reference.start_s if cfg.reference.kind == "step" else 0.0
+    if start + hold >= cfg.duration_s:
+        return None
+    ref = cfg.reference
+    return (f"IEAP feedback forgets a static deflection (estimator leak {cfg.estimator.leak_hz:g} Hz): holding "
+            f"{ref.amplitude_mm + ref.offset_mm:g} mm needs |u| to ramp and reaches {cfg.u_max_v:g} V about "
+            f"{hold:.1f} s after the reference is set, before the run's end; the saturation watchdog will stop it "
+            "(use laser feedback to hold a level)")
+
+
 def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None = None) -> Prepared:
     """Build everything the loop needs (setup).
 
@@ -139,6 +173,9 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
             f"{cfg.source or 'config'}: the {art.kind} controller does not stabilize the loop {via}: "
             f"max |z| = {rho:.6f}"
         )
+    hold = _hold_note(material, cfg)
+    if hold:
+        notes.append(hold)
     ref = build_reference(cfg.reference, cfg.rate_hz)
     wd = cfg.watchdog
     period = ref.period_s

@@ -57,3 +57,39 @@ def test_pi_with_ieap_feedback_is_marginal_and_says_so(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     prep = prepare(_cfg(tmp_path, "ipmc2", "pi", "ieap"), sim=True, pacing="free", seed=1)
     assert len(prep.notes) == 1 and "marginally stable" in prep.notes[0]
+
+
+def _step_cfg(tmp_path, feedback, duration_s, kind="step"):
+    p = tmp_path / f"hold_{feedback}_{kind}.yaml"
+    ref = ("{kind: step, amplitude_mm: 1.0, start_s: 0.5}" if kind == "step"
+           else "{kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0}")
+    p.write_text(f"material: ipmc2\nfeedback: {feedback}\ncontroller: {{type: hinf}}\nreference: {ref}\n"
+                 f"duration_s: {duration_s}\n")
+    return load_experiment(p)
+
+
+def test_ieap_feedback_holding_a_step_says_when_it_saturates(tmp_path, monkeypatch):
+    """The note's time agrees with the loop run on the simulated plant (ideal sensor, no drift)."""
+    from ieap_rt.rt.loop import build_loop, run_plan
+    from ieap_rt.rt.ring import CH, Ring
+    from ieap_rt.rt.setup import ieap_hold_s
+
+    from ._plans import IDEAL, make_sim
+
+    monkeypatch.chdir(tmp_path)
+    prep = prepare(_step_cfg(tmp_path, "ieap", 8.0), sim=True, pacing="free", seed=1)
+    hold = ieap_hold_s(prep.material, prep.cfg)
+    assert hold is not None and 3.0 < hold < 5.0
+    assert len(prep.notes) == 1 and "forgets a static deflection" in prep.notes[0] and f"{hold:.1f} s" in prep.notes[0]
+    n = prep.plan.n_samples
+    plan = dataclasses.replace(prep.plan, sat_window=10**9)  # run on through the limit
+    be = make_sim(prep.material, prep.cfg.lab, **IDEAL)
+    ring = Ring(n + 256)
+    fn, _ = build_loop(plan)
+    run_plan(fn, plan, be, ring)
+    u = np.abs(ring.data[:n, CH["u_v"]])
+    first = np.flatnonzero(u >= 3.5 * (1 - 1e-9))[0] * prep.cfg.dt_s
+    assert first - 0.5 == pytest.approx(hold, rel=0.05)
+    # laser feedback holds it; a sine is not a held level; a short run ends first: no note
+    for cfg in (_step_cfg(tmp_path, "laser", 8.0), _step_cfg(tmp_path, "ieap", 8.0, "sine"), _step_cfg(tmp_path, "ieap", 3.0)):
+        assert not any("static deflection" in x for x in prepare(cfg, sim=True, pacing="free", seed=1).notes)
