@@ -126,8 +126,12 @@ def _hold_note(material: Material, cfg: ExperimentConfig) -> str | None:
     if start + hold >= cfg.duration_s:
         return None
     ref = cfg.reference
+    level = f"{ref.amplitude_mm + ref.offset_mm:g} mm"
+    if hold == 0.0:
+        return (f"holding {level} needs more than {cfg.u_max_v:g} V even at rest (G(0) of the model); "
+                "the saturation watchdog will stop the run")
     return (f"IEAP feedback forgets a static deflection (estimator leak {cfg.estimator.leak_hz:g} Hz): holding "
-            f"{ref.amplitude_mm + ref.offset_mm:g} mm needs |u| to ramp and reaches {cfg.u_max_v:g} V about "
+            f"{level} needs |u| to ramp and reaches {cfg.u_max_v:g} V about "
             f"{hold:.1f} s after the reference is set, before the run's end; the saturation watchdog will stop it "
             "(use laser feedback to hold a level)")
 
