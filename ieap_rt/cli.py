@@ -1,7 +1,7 @@
 """The ``ieap-rt`` command: argument parsing only; the work is done in the rest of the package.
 
 Exit codes: 0 success; 2 a user error (bad config, design failure, missing driver, unwritable
-output) with one line on stderr; the run's own codes for ``run`` (see :mod:`ieap_rt.rt.exitcodes`).
+output) with one line on stderr; the run's own codes for ``run`` (see :mod:`ieap_rt.runner.exitcodes`).
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return design_command(args.config, out=args.out, as_json=args.json)
     if args.command == "run":
-        from .rt.command import run_command
+        from .runner.command import run_command
 
         return run_command(
             args.config,

@@ -9,7 +9,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ..rt.ring import FLAG_LATE, FLAG_NAMES
+from ..shm.ring import FLAG_LATE, FLAG_NAMES
 from .reader import Run, open_run
 
 __all__ = ["info_command", "summarize", "format_summary"]

@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 
 from ..errors import RecorderError
-from ..rt.ring import CHANNELS
+from ..shm.ring import CHANNELS
 from .runfile import FILLS, REQUIRED_META, is_fill, one_line
 
 __all__ = ["open_run", "Run", "Column"]

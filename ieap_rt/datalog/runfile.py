@@ -39,7 +39,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import RecorderError
-from ..rt.ring import CHANNELS, FLAG_NAMES
+from ..shm.ring import CHANNELS, FLAG_NAMES
 from .space import SpaceReserve
 
 __all__ = [

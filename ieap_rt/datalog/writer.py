@@ -2,7 +2,7 @@
 
 The supervisor forks this process (multiprocessing's ``fork`` context) before the loop starts and
 runs :func:`writer_main` in it. The loop only ever writes to shared memory; this process does all
-the disk work. Protocol, through the ring's header (see :mod:`ieap_rt.rt.ring`):
+the disk work. Protocol, through the ring's header (see :mod:`ieap_rt.shm.ring`):
 
 - create the run file; on failure set the writer error and ``H_WRITER_STATE = DONE``, return 2;
 - ``H_WRITER_STATE = RUNNING`` (the supervisor should start the loop only after this);
@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RecorderError
-from ..rt.ring import (
+from ..shm.ring import (
     STOP_TERMINATE,
     STOP_WRITER,
     H_LATE,
@@ -58,7 +58,7 @@ from ..rt.ring import (
     STATE_RUNNING,
     Ring,
 )
-from ..rt.stats import RunStats
+from ..shm.stats import RunStats
 from .runfile import RunFileWriter, one_line
 
 __all__ = [

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..experiment import load_experiment
-from . import ring as R
+from ..shm import ring as R
 from .loop import build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
 from .setup import prepare, replace_plan

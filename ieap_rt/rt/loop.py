@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import ring as R
+from ..shm import ring as R
 from .kernel import compile_source, sparse_realization, ss_fragments
 
 __all__ = [
@@ -72,7 +72,7 @@ END_REASONS = {
     END_PARENT: "error:supervisor-died",
 }
 
-from .ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER  # noqa: E402 - re-exported for the loop's users
+from ..shm.ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER  # noqa: E402 - re-exported for the loop's users
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The loop process: configure the backend, run the compiled loop, and always end at 0 V.
 
-Forked by the supervisor (:mod:`ieap_rt.rt.command`) after setup, so it inherits the compiled loop,
+Forked by the supervisor (:mod:`ieap_rt.runner.run`) after setup, so it inherits the compiled loop,
 the plan and the shared ring without pickling. SIGINT is ignored here (the supervisor turns a
 Ctrl-C into the ring's stop word, so all processes stop in order); SIGTERM sets the stop word
 directly. Every way out — completion, a watchdog, a stop, an exception — passes through
@@ -14,7 +14,7 @@ import signal
 import sys
 import traceback
 
-from . import ring as R
+from ..shm import ring as R
 from .loop import END_REASONS, END_STOPPED, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
 

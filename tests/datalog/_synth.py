@@ -11,7 +11,7 @@ import numpy as np
 
 from ieap_rt.rt.loop import END_STOPPED
 from ieap_rt.rt.process import reason_for
-from ieap_rt.rt.ring import (
+from ieap_rt.shm.ring import (
     CH,
     CHANNELS,
     H_LATE,

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ieap_rt.datalog import RunFileWriter
 from ieap_rt.datalog.writer import start_writer_process
-from ieap_rt.rt.ring import H_WRITER_STATE, STATE_RUNNING, Ring
+from ieap_rt.shm.ring import H_WRITER_STATE, STATE_RUNNING, Ring
 
 from ._synth import RATE_HZ, Producer, controller, expected, meta, wait_for
 

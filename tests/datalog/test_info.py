@@ -10,7 +10,7 @@ import numpy as np
 from ieap_rt.cli import main
 from ieap_rt.datalog import RunFileWriter
 from ieap_rt.datalog.info import info_command
-from ieap_rt.rt.ring import CH, FLAG_LATE
+from ieap_rt.shm.ring import CH, FLAG_LATE
 
 from ._synth import controller, expected, meta
 

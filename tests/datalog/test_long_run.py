@@ -16,7 +16,7 @@ import pytest
 from ieap_rt.datalog import open_run
 from ieap_rt.datalog.runfile import ROW_BYTES
 from ieap_rt.datalog.writer import start_writer_process
-from ieap_rt.rt.ring import H_READ, H_WRITER_STATE, STATE_RUNNING, Ring
+from ieap_rt.shm.ring import H_READ, H_WRITER_STATE, STATE_RUNNING, Ring
 
 from ._synth import RATE_HZ, Producer, check_rows, controller, meta, rss_bytes, wait_for
 

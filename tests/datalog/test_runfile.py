@@ -16,7 +16,7 @@ from ieap_rt.datalog import RunFileWriter, open_run, run_file_path
 from ieap_rt.datalog import runfile as runfile_mod
 from ieap_rt.datalog.runfile import DTYPES, UNITS
 from ieap_rt.errors import RecorderError
-from ieap_rt.rt.ring import CHANNELS
+from ieap_rt.shm.ring import CHANNELS
 
 from ._synth import RATE_HZ, check_rows, controller, expected, meta
 

@@ -16,7 +16,7 @@ import pytest
 from ieap_rt.datalog import open_run
 from ieap_rt.datalog.writer import ORPHAN_WAIT_S, start_writer_process
 from ieap_rt.rt.loop import STOP_TERMINATE, STOP_WRITER
-from ieap_rt.rt.ring import (
+from ieap_rt.shm.ring import (
     CH,
     H_READ,
     H_STOP,

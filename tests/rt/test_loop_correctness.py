@@ -13,7 +13,7 @@ from scipy.signal import dlsim
 
 from ieap_rt.experiments.references import ReferenceConfig
 from ieap_rt.rt.loop import END_COMPLETED, build_loop, run_plan
-from ieap_rt.rt.ring import CH, Ring
+from ieap_rt.shm.ring import CH, Ring
 
 from ._plans import DT, IDEAL, make_plan, make_sim
 

@@ -29,7 +29,7 @@ def test_fast_controller_with_ieap_feedback_on_cpc1_is_refused(tmp_path, monkeyp
 def test_refusal_agrees_with_the_loop_itself(tmp_path, monkeypatch):
     """The same controller run anyway (laser feedback setup, then IEAP plan) diverges on the ideal plant."""
     from ieap_rt.rt.loop import build_loop, run_plan
-    from ieap_rt.rt.ring import CH, Ring
+    from ieap_rt.shm.ring import CH, Ring
 
     from ._plans import IDEAL, make_sim
 
@@ -71,7 +71,7 @@ def _step_cfg(tmp_path, feedback, duration_s, kind="step"):
 def test_ieap_feedback_holding_a_step_says_when_it_saturates(tmp_path, monkeypatch):
     """The note's time agrees with the loop run on the simulated plant (ideal sensor, no drift)."""
     from ieap_rt.rt.loop import build_loop, run_plan
-    from ieap_rt.rt.ring import CH, Ring
+    from ieap_rt.shm.ring import CH, Ring
     from ieap_rt.rt.setup import ieap_hold_s
 
     from ._plans import IDEAL, make_sim

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from ieap_rt.experiments.references import ReferenceConfig
-from ieap_rt.rt import ring as R
+from ieap_rt.shm import ring as R
 from ieap_rt.rt.loop import (END_LATE, END_NONFINITE, END_OVERRUN, END_PARENT, END_RANGE, END_SATURATION,
                              END_STOPPED, STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan)
 from ieap_rt.rt.process import loop_main, reason_for

@@ -1,4 +1,8 @@
-"""``ieap-rt run``: the supervisor process of a run.
+"""One run, start to end: the supervisor process that forks the loop and the writer.
+
+This is the one place that starts runs: ``ieap-rt run``, the campaign and the identification sweep
+call :func:`run_experiment` (a prepared experiment) or :func:`run_config` (a loaded config) and get
+a :class:`RunResult` back.
 
 Processes of a run (all forked from this one after setup, so nothing is pickled)::
 
@@ -6,7 +10,7 @@ Processes of a run (all forked from this one after setup, so nothing is pickled)
      ├── writer         drains the ring into the run file (ieap_rt.datalog.writer)
      └── loop           the 10 kHz loop (ieap_rt.rt.process); owns the backend
 
-They share one :class:`~ieap_rt.rt.ring.Ring`. SIGINT/SIGTERM here set the ring's stop word; the loop
+They share one :class:`~ieap_rt.shm.ring.Ring`. SIGINT/SIGTERM here set the ring's stop word; the loop
 ramps to 0 V and ends with ``interrupted``; the writer then closes the file. If the loop process
 dies, the supervisor records ``error:loop-died`` so the writer can finish; if the writer dies, the
 loop is told to stop; if the supervisor dies, both children notice within 1 s (parent pid check).
@@ -27,21 +31,28 @@ from pathlib import Path
 
 from .. import __version__
 from ..config import dump_yaml
-from ..errors import ConfigError, RecorderError, RunAborted
-from ..experiment import load_experiment
-from . import ring as R
+from ..datalog.runfile import run_file_path
+from ..datalog.writer import writer_main
+from ..errors import RecorderError, RunAborted
+from ..experiment import ExperimentConfig
+from ..rt.process import fork_child, loop_main
+from ..rt.setup import Prepared, prepare
+from ..shm import ring as R
+from ..shm.ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER
+from ..shm.stats import RunStats
 from .exitcodes import exit_code_for
-from .loop import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER
-from .process import fork_child, loop_main
-from .setup import Prepared, prepare
-from .stats import RunStats
 
-__all__ = ["run_command", "run_experiment", "RunResult"]
+__all__ = ["run_experiment", "run_config", "RunResult"]
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class RunResult:
-    """What a run ended with."""
+    """What a run ended with.
+
+    ``reason`` is the end reason recorded in the run file (``completed``, ``interrupted``,
+    ``watchdog:...``, ``error:...``), ``exit_code`` the code ``ieap-rt run`` exits with for it
+    (:mod:`.exitcodes`), ``path`` the run file (None without one).
+    """
 
     reason: str
     exit_code: int
@@ -50,6 +61,18 @@ class RunResult:
     rms_err_m: float
     peak_u_v: float
     path: Path | None
+    rate_hz: float = 0.0
+    seed: int | None = None
+
+    @property
+    def completed(self) -> bool:
+        """The run ended as planned (not stopped by a signal, a watchdog or an error)."""
+        return self.reason == "completed"
+
+    @property
+    def duration_s(self) -> float:
+        """Time covered by the recorded samples."""
+        return self.samples / self.rate_hz if self.rate_hz > 0 else 0.0
 
 
 class _Signals:
@@ -151,9 +174,6 @@ def run_experiment(
     # signals first: a Ctrl-C while the writer starts is a safe stop too (the loop sees the stop word)
     with _Signals(ring) as sigs:
         if out_dir is not None:
-            from ..datalog.runfile import run_file_path
-            from ..datalog.writer import writer_main
-
             try:
                 out_dir.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
@@ -232,50 +252,40 @@ def run_experiment(
         rms_err_m=rms,
         peak_u_v=peak,
         path=path,
+        rate_hz=float(cfg.rate_hz),
+        seed=prep.backend_setup.seed,
     )
     return result
 
 
-def run_command(
-    config: str,
-    *,
-    sim: bool,
-    duration_s: float | None,
-    realtime: bool | None,
-    out_dir: str | None,
-    seed: int | None,
-    record: bool,
-) -> int:
-    """The ``run`` sub-command: load, set up, run, summarize; returns the exit code."""
-    cfg = load_experiment(config)
-    if duration_s is not None:
-        if not (math.isfinite(duration_s) and duration_s > 0):
-            raise ConfigError(f"--duration: must be a finite number > 0 s, got {duration_s:g}")
-        if duration_s * cfg.rate_hz < 1.0:
-            raise ConfigError(f"--duration: must last at least one sample ({1 / cfg.rate_hz:g} s), got {duration_s:g}")
-        cfg = cfg.with_changes(duration_s=float(duration_s))
+def prepare_run(cfg: ExperimentConfig, *, sim: bool, seed: int | None = None, realtime: bool | None = None) -> Prepared:
+    """Set up one run of ``cfg`` (setup only, nothing starts).
+
+    ``sim``: the simulated plant instead of ``cfg.backend.driver``; ``seed`` of its noise and drift
+    (None: a fresh one, recorded in the run file); ``realtime`` paces at the loop rate (None: paced
+    on the rig, free-running in simulation).
+    """
     if seed is None and sim:
         seed = secrets.randbits(31)  # recorded in the run file and printed, so any run can be repeated
     if realtime is None:
         realtime = not sim
-    prep = prepare(cfg, sim=sim, pacing=("hardware" if not sim else "clock") if realtime else "free", seed=seed)
-    out = None
-    if record and cfg.record.enabled:
-        out = Path(out_dir) if out_dir else Path(cfg.record.out_dir)
-    print(
-        f"ieap-rt run {cfg.name}: {prep.material.name}, {prep.controller.kind} controller, {cfg.feedback} feedback, "
-        f"{cfg.duration_s:g} s at {cfg.rate_hz:g} Hz, {'paced' if realtime else 'free-running'}, backend "
-        f"{'sim' if sim else cfg.backend.driver}" + (f" (seed {seed})" if sim else "")
-        + f"\n  controller {prep.controller_source}"
-    )
-    for note in prep.notes:
-        print(f"ieap-rt: warning: {note}", file=sys.stderr)
-    res = run_experiment(prep, out_dir=out, live=True)
-    where = f"; run file {res.path}" if res.path else ""
-    line = (
-        f"{res.reason} after {res.samples / cfg.rate_hz:.3f} s ({res.samples} samples): rms error "
-        f"{res.rms_err_m * 1e3:.4f} mm, peak |u| {res.peak_u_v:.3f} V, late samples {res.late_samples}{where}"
-    )
-    print(line if res.exit_code == 0 else f"ieap-rt: run stopped: {line}", file=sys.stdout if res.exit_code == 0 else sys.stderr)
-    return res.exit_code
+    pacing = ("hardware" if not sim else "clock") if realtime else "free"
+    return prepare(cfg, sim=sim, pacing=pacing, seed=seed)
 
+
+def run_config(
+    cfg: ExperimentConfig,
+    *,
+    sim: bool,
+    out_dir: Path | None,
+    seed: int | None = None,
+    realtime: bool | None = None,
+    live: bool = False,
+) -> RunResult:
+    """Set up and run one experiment; the entry point of the campaign and the identification sweep.
+
+    Raises an :class:`~ieap_rt.errors.IeapError` for a problem found at setup (nothing ran); a
+    problem during the run is the result's ``reason``/``exit_code``. Safe to call from a process of
+    a process pool (the run's processes are forked from the calling one, its main thread).
+    """
+    return run_experiment(prepare_run(cfg, sim=sim, seed=seed, realtime=realtime), out_dir=out_dir, live=live)

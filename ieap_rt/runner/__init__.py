@@ -1,0 +1,21 @@
+"""The run's orchestration, above the loop (:mod:`ieap_rt.rt`) and the recorder (:mod:`ieap_rt.datalog`).
+
+Everything that starts runs (``ieap-rt run``, the campaign, the identification sweep) starts them
+here::
+
+    from ieap_rt.runner import run_config
+    res = run_config(cfg, sim=True, out_dir=Path("runs"), seed=1)
+    res.reason, res.exit_code, res.path, res.rms_err_m
+
+Layers (each imports only downwards; ``tests/test_layers.py`` enforces it)::
+
+    cli, runner          orchestration: fork the loop and the writer, supervise, live view
+    rt      datalog      the loop and its backends | the recorder (neither imports the other)
+    shm                  the shared ring and the statistics read from it
+    config, errors, ...  the base
+"""
+
+from .exitcodes import exit_code_for
+from .run import RunResult, prepare_run, run_config, run_experiment
+
+__all__ = ["RunResult", "run_config", "run_experiment", "prepare_run", "exit_code_for"]
