@@ -30,6 +30,13 @@ each model's own permittivity; r0 and r2' are used in the units Table 1 gives (O
 the paper's (alpha0_a < 0 < alpha0_s for the shipped materials). They make G(0) > 0 and, at low
 frequency, H(s) ~ +C (l3 / K) (L^2 / 2) s with a positive coefficient (l1 < 0 and l3 > 0): the current
 leads the position by +90 deg.
+
+Model uncertainty (one definition for the simulated plant's mismatch and the design's robustness
+evaluation): a :class:`Perturbation` scales the actuation model's mechanics and gain,
+``wn -> freq wn``, ``xi -> damping xi``, p(s)'s slow pole ``-> slow_pole x`` (p(0) kept) and the
+whole DC gain ``-> gain x``; :func:`perturbed_actuation_tf` and ``sensor_actuation_ss(m, pert)``
+apply it (the sensing model is left as it is, so the sensor current is that of the perturbed motion).
+The set of perturbations a design must survive is :class:`ieap_rt.uncertainty.UncertaintySet`.
 """
 
 from __future__ import annotations
@@ -40,6 +47,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from .config import param
 from .errors import ModelError
 from .materials import Material
 
@@ -51,6 +59,9 @@ __all__ = [
     "actuation_p",
     "actuation_q",
     "actuation_tf",
+    "Perturbation",
+    "NOMINAL",
+    "perturbed_actuation_tf",
     "sensing_tf",
     "sensor_actuation_ss",
     "inverse_sensing_ss",
@@ -124,28 +135,96 @@ def actuation_constants(m: Material) -> ActuationConstants:
     return ActuationConstants(K, gamma, p0, slow, fast)
 
 
+@dataclass(frozen=True, kw_only=True)
+class Perturbation:
+    """Multiplicative factors on the actuation model G(s) = p(s) q(s) (1.0 everywhere: the model).
+
+    ``freq`` scales the resonance wn = 2 pi f0 with q(0) kept, ``damping`` the damping ratio xi,
+    ``slow_pole`` the magnitude of p(s)'s slow pole with p(0) kept, ``gain`` the whole DC gain:
+    G'(0) = gain G(0) whatever the other factors. Each factor moves one feature of the response and
+    nothing else. The fast electrical pole of p(s) and the sensing model H(s) are not perturbed.
+    With w_s = |slow pole|, w_n' = freq wn, xi' = damping xi, w_s' = slow_pole w_s::
+
+        G'(s) = gain p0 w_s' / (s + w_s') * (Le / (Ixx wn^2)) wn'^2 / (s^2 + 2 xi' wn' s + wn'^2)
+
+    (reduced; the full form has the fast pole's unit-DC-gain lag as well). A stiffness change at
+    fixed inertia, which moves wn *and* scales q(0) by 1/freq^2, is ``Perturbation(freq=f,
+    gain=g / f**2)``.
+    """
+
+    freq: float = param(1.0, gt=0, doc="factor on the natural frequency wn")
+    gain: float = param(1.0, gt=0, doc="factor on the DC gain G(0)")
+    damping: float = param(1.0, gt=0, doc="factor on the damping ratio xi")
+    slow_pole: float = param(1.0, gt=0, doc="factor on p(s)'s slow pole magnitude (p(0) kept)")
+
+    def __post_init__(self) -> None:
+        for name in ("freq", "gain", "damping", "slow_pole"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ModelError(f"perturbation: {name} must be a finite number > 0, got {v!r}")
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        """(freq, gain, damping, slow_pole)."""
+        return (self.freq, self.gain, self.damping, self.slow_pole)
+
+    def describe(self) -> str:
+        """One line, e.g. ``freq 0.93 gain 1.12 damping 0.81 slow_pole 1.05``."""
+        return " ".join(f"{k} {v:.4g}" for k, v in zip(("freq", "gain", "damping", "slow_pole"), self.as_tuple()))
+
+
+NOMINAL = Perturbation()
+
+
+@dataclass(frozen=True)
+class _Mechanics:
+    """The numbers G(s) is built from, after a perturbation."""
+
+    p0_nm_v: float
+    slow_rad_s: float  # magnitude of the slow pole of p(s)
+    fast_rad_s: float  # magnitude of the fast pole of p(s)
+    wn_rad_s: float
+    xi: float
+    b: float  # Le / Ixx * (wn' / wn)^2: q(0) = Le / (Ixx wn^2) kept
+
+
+def _mechanics(m: Material, pert: Perturbation) -> _Mechanics:
+    c = actuation_constants(m)
+    return _Mechanics(
+        p0_nm_v=pert.gain * c.p0_nm_v,
+        slow_rad_s=pert.slow_pole * -c.slow_pole_rad_s,
+        fast_rad_s=-c.fast_pole_rad_s,
+        wn_rad_s=pert.freq * 2.0 * math.pi * m.natural_frequency_hz,
+        xi=pert.damping * m.damping_ratio,
+        b=pert.freq**2 * m.elongation_length_m / m.inertia_kg_m2,
+    )
+
+
+def _p_tf(k: _Mechanics, reduced: bool) -> ct.TransferFunction:
+    if reduced:
+        return ct.tf([k.p0_nm_v * k.slow_rad_s], [1.0, k.slow_rad_s])
+    # monic: coefficients spanning 1e-17..1e3 (the paper's polynomial) are poor for later algebra
+    ws, wf = k.slow_rad_s, k.fast_rad_s
+    return ct.tf([k.p0_nm_v * ws * wf], [1.0, ws + wf, ws * wf])
+
+
+def _q_tf(k: _Mechanics) -> ct.TransferFunction:
+    return ct.tf([k.b], [1.0, 2.0 * k.xi * k.wn_rad_s, k.wn_rad_s**2])
+
+
 def actuation_p(m: Material, reduced: bool = False) -> ct.TransferFunction:
     """p(s): actuator voltage [V] -> bending moment [N m].
 
     With ``reduced=True`` the very fast electrical pole (~1e7-1e8 rad/s, far above anything the
     10 kHz loop can see) is dropped and the DC gain p(0) kept: p_r(s) = p(0) |s_slow| / (s + |s_slow|).
+    The full p(s) is written through its two real poles (computed without cancellation, see
+    :func:`actuation_constants`): p(0) |s_s| |s_f| / ((s + |s_s|)(s + |s_f|)).
     """
-    c = actuation_constants(m)
-    if reduced:
-        return ct.tf([c.p0_nm_v * -c.slow_pole_rad_s], [1.0, -c.slow_pole_rad_s])
-    ke = m.permittivity_actuator_f_m
-    h = m.half_thickness_m
-    r2 = m.through_resistance_ohm_m
-    num = m.coupling_actuator_j_c * ke * c.K_1_s * m.actuator_width_m * h * (1.0 - c.gamma)
-    den = [c.gamma * ke * r2, c.gamma * (h + ke * c.K_1_s * r2), c.K_1_s * h]
-    # normalise to a monic denominator: coefficients spanning 1e-17..1e3 are poor for later algebra
-    return ct.tf([num / den[0]], [1.0, den[1] / den[0], den[2] / den[0]])
+    return _p_tf(_mechanics(m, NOMINAL), reduced)
 
 
 def actuation_q(m: Material) -> ct.TransferFunction:
     """q(s): bending moment [N m] -> tip position [m], the rigid link's passive dynamics."""
-    wn = 2.0 * math.pi * m.natural_frequency_hz
-    return ct.tf([m.elongation_length_m / m.inertia_kg_m2], [1.0, 2.0 * m.damping_ratio * wn, wn * wn])
+    return _q_tf(_mechanics(m, NOMINAL))
 
 
 def actuation_tf(m: Material, reduced: bool = False) -> ct.TransferFunction:
@@ -159,7 +238,17 @@ def actuation_tf(m: Material, reduced: bool = False) -> ct.TransferFunction:
         Drop p(s)'s fast electrical pole, keeping the DC gain (order 3 instead of 4); use this model
         for controller design and discretization.
     """
-    return actuation_p(m, reduced) * actuation_q(m)
+    return perturbed_actuation_tf(m, NOMINAL, reduced)
+
+
+def perturbed_actuation_tf(m: Material, pert: Perturbation, reduced: bool = True) -> ct.TransferFunction:
+    """G(s) of the material with the model perturbation ``pert`` applied (see :class:`Perturbation`).
+
+    ``perturbed_actuation_tf(m, NOMINAL, r)`` is ``actuation_tf(m, r)``. Default ``reduced=True``:
+    the design model's structure, as the robustness evaluation uses it.
+    """
+    k = _mechanics(m, pert)
+    return _p_tf(k, reduced) * _q_tf(k)
 
 
 def sensing_constants(m: Material) -> SensingConstants:
@@ -257,8 +346,11 @@ def _real_cascade(
     return A, B, dc_gain * u_row, np.array([[dc_gain * u_d]])
 
 
-def sensor_actuation_ss(m: Material) -> ct.StateSpace:
+def sensor_actuation_ss(m: Material, pert: Perturbation = NOMINAL) -> ct.StateSpace:
     """The plant as the rig sees it: actuator voltage [V] -> [tip position [m], sensor current [A]].
+
+    With ``pert`` the actuation part is that of :func:`perturbed_actuation_tf` (``reduced=False``)
+    and the current is that of the perturbed motion through the unperturbed sensing model.
 
     One proper state-space realization of [G(s); H(s) G(s)] that shares G's states, so the sensor
     current is that of the simulated motion (the full G, fast pole included: it is discretized
@@ -285,18 +377,15 @@ def sensor_actuation_ss(m: Material) -> ct.StateSpace:
     on this realization; that is the evaluator, not the model. The states are kept in physical units,
     unscaled: a diagonal balancing did not improve the direct solve and made ``sys(1j*w)`` worse.
     """
-    a = actuation_constants(m)
+    k = _mechanics(m, pert)
     c = sensing_constants(m)
-    wf, ws = -a.fast_pole_rad_s, -a.slow_pole_rad_s
-    wn = 2.0 * math.pi * m.natural_frequency_hz
-    xi = m.damping_ratio
-    b = m.elongation_length_m / m.inertia_kg_m2
+    wf, ws, wn, xi, b = k.fast_rad_s, k.slow_rad_s, k.wn_rad_s, k.xi, k.b
     K = c.K_1_s
     l1, l2, l3 = c.lambdas
     A = np.zeros((7, 7))
     B = np.zeros((7, 1))
     A[0, 0], B[0, 0] = -wf, wf  # u_f' = wf (V - u_f)
-    A[1, 1], A[1, 0] = -ws, ws * a.p0_nm_v  # M' = ws (p0 u_f - M)
+    A[1, 1], A[1, 0] = -ws, ws * k.p0_nm_v  # M' = ws (p0 u_f - M)
     A[2, 3] = 1.0  # x' = v
     A[3, 1], A[3, 2], A[3, 3] = b, -wn * wn, -2.0 * xi * wn  # v' = a
     A[4, 3], A[4, 4] = 1.0, -K  # e' = v - K e
