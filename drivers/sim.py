@@ -26,7 +26,9 @@ generator whose local variables hold the plant's states (no attribute look-ups, 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
+from typing import Any
 
 import control as ct
 import numpy as np
@@ -98,7 +100,8 @@ class SimBackend(Backend):
             drift = DEFAULT_DRIFT.get(getattr(setup.material, "name", ""), 2e-14)
         self.drift_a_per_sqrt_s = float(drift)
         self._raw = [0.0, 0.0, 0.0]
-        self._gen = None
+        self._gen: Generator[Any, float, Any] | None = None
+        self._factory: Callable[..., Generator[Any, float, Any]] | None = None
         self.write = self._not_armed  # type: ignore[method-assign]
 
     # ------------------------------------------------------------------ setup
@@ -124,7 +127,7 @@ class SimBackend(Backend):
         lsb_adc = 2.0 * lab.adc_range_v / 2**lab.adc_bits
         lsb_dac = 2.0 * lab.dac_range_v / 2**lab.dac_bits
         noisy = (o.laser_noise_m > 0) or (o.sensor_noise_a > 0) or (self.drift_a_per_sqrt_s > 0)
-        L = []
+        L: list[str] = []
         a = L.append
         a("def _plant(raw, mv, refill, floor):")
         for x in xs:
@@ -183,7 +186,7 @@ class SimBackend(Backend):
         self.source = "\n".join(L) + "\n"
         self._factory = compile_source(self.source, "_plant", {}, "<ieap_rt sim plant>")
         self._noise = np.zeros(3 * _NOISE_BLOCK)
-        self._noise_mv = memoryview(self._noise)
+        self._noise_mv = self._noise.data  # a memoryview of the block
         self._rng = np.random.default_rng(self.setup.seed)
 
     def _refill(self) -> None:
@@ -193,9 +196,12 @@ class SimBackend(Backend):
     def arm(self) -> None:
         """Setup: start the plant at rest with 0 V; ``write`` becomes the generator's ``send``."""
         self._refill()
-        self._gen = self._factory(self._raw, self._noise_mv, self._refill, math.floor)
-        next(self._gen)
-        self.write = self._gen.send  # type: ignore[method-assign]
+        if self._factory is None:
+            raise RuntimeError("sim backend: arm() before configure()")
+        gen = self._factory(self._raw, self._noise_mv, self._refill, math.floor)
+        next(gen)
+        self._gen = gen
+        self.write = gen.send  # type: ignore[method-assign,assignment]
 
     # ------------------------------------------------------------------ realtime
     def read(self) -> list[float]:

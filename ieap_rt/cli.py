@@ -18,8 +18,8 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 import traceback  # noqa: E402
 
-from . import __version__
-from .errors import IeapError
+from . import __version__  # noqa: E402
+from .errors import IeapError  # noqa: E402
 
 __all__ = ["main", "build_parser"]
 

@@ -137,7 +137,7 @@ def read_yaml(path: str | Path) -> dict:
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
     try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader derives from SafeLoader
+        data = yaml.load(text, Loader=_Loader)  # _Loader derives from SafeLoader
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
@@ -260,20 +260,21 @@ def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypat
             )
         return value
     if origin is tuple:
-        args = get_args(tp)
+        targs = get_args(tp)
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: expected {_describe(tp)}, got {_show(value)}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            item_types = [args[0]] * len(value)
+        item_types: list[Any]
+        if len(targs) == 2 and targs[1] is Ellipsis:
+            item_types = [targs[0]] * len(value)
         else:
-            item_types = list(args)
-            if len(value) != len(args):
-                raise ConfigError(f"{where}: expected a list of {len(args)} values, got {len(value)}")
+            item_types = list(targs)
+            if len(value) != len(targs):
+                raise ConfigError(f"{where}: expected a list of {len(targs)} values, got {len(value)}")
         return tuple(
             _convert(t, v, meta, f"{where}[{i}]", source, f"{keypath}[{i}]")
             for i, (t, v) in enumerate(zip(item_types, value))
         )
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return parse(tp, value, source=source, path=keypath)
     if tp is dict or origin is dict:
         if not isinstance(value, dict):
@@ -315,7 +316,7 @@ def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") 
     where = f"{source}: {path}" if path else source
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: expected a mapping (section), got {_show(data)}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     hints = _hints(cls)
     for key in data:
         if key not in fields:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from .config import FieldError, param, parse, read_yaml
 from .design.config import ControllerConfig
@@ -169,7 +169,7 @@ class ExperimentConfig:
         if self.u_max_v > self.lab.dac_range_v * self.lab.amplifier_gain_v_per_v:
             raise FieldError("u_max_v", "is beyond what the DAC range times the amplifier gain can reach")
 
-    def with_changes(self, **changes: object) -> "ExperimentConfig":
+    def with_changes(self, **changes: Any) -> "ExperimentConfig":
         """A copy with top-level fields replaced (CLI overrides such as --duration)."""
         return dataclasses.replace(self, **changes)
 

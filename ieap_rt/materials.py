@@ -22,6 +22,7 @@ import dataclasses
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from .config import load as _load_config
 from .config import param
@@ -67,7 +68,7 @@ class Material:
         """Absolute temperature T = t + 273.15 [K]."""
         return self.room_temperature_c + 273.15
 
-    def replace(self, **changes: float) -> "Material":
+    def replace(self, **changes: Any) -> "Material":
         """A copy with some parameters changed (identification, sensitivity studies)."""
         return dataclasses.replace(self, **changes)
 

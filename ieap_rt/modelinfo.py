@@ -150,8 +150,10 @@ def format_figures(fig: ModelFigures) -> str:
     """The figures as the text ``ieap-rt model`` prints (roots in rad/s)."""
     lines = [
         f"material {fig.material}",
-        f"  actuation (ke_a): K = {fig.K_act_1_s:.4g} 1/s, gamma = {fig.gamma_act:.4g}, "
-        f"p(0) = {fig.p0_nm_v:.4g} N m/V",
+        (
+            f"  actuation (ke_a): K = {fig.K_act_1_s:.4g} 1/s, gamma = {fig.gamma_act:.4g}, "
+            f"p(0) = {fig.p0_nm_v:.4g} N m/V"
+        ),
         f"  sensing   (ke_s): K = {fig.K_sens_1_s:.4g} 1/s, gamma = {fig.gamma_sens:.4g}",
         "G(s) = X/V  voltage -> tip position (roots in rad/s)",
         f"  poles (full):     {_roots_text(fig.poles_G)}",
@@ -168,8 +170,10 @@ def format_figures(fig: ModelFigures) -> str:
         f"  sensor gain at 1 Hz: {fig.sensor_gain_a_mm_1hz:.4g} A/mm",
         f"F(s) = estimator x_est/i  (leaky integrator corner {fig.leak_hz:g} Hz)",
         f"  poles:  {_roots_text(fig.poles_F)}",
-        f"  error over {fig.band_hz[0]:g}-{fig.band_hz[1]:g} Hz: max deviation of |F H| from 0 dB = "
-        f"{fig.inverse_max_db:.3f} dB, worst phase {fig.inverse_worst_phase_deg:.1f} deg",
+        (
+            f"  error over {fig.band_hz[0]:g}-{fig.band_hz[1]:g} Hz: max deviation of |F H| from 0 dB = "
+            f"{fig.inverse_max_db:.3f} dB, worst phase {fig.inverse_worst_phase_deg:.1f} deg"
+        ),
     ]
     return "\n".join(lines)
 

@@ -319,10 +319,10 @@ def _real_cascade(
     # pair each zero with the nearest pole (by log-magnitude); the rest are pure lags
     pairs: list[tuple[float | None, float]] = []
     free = list(ps)
-    for z in zs:
-        p = min(free, key=lambda p: abs(math.log(abs(p) / abs(z))))
+    for zero in zs:
+        p = min(free, key=lambda p: abs(math.log(abs(p) / abs(zero))))
         free.remove(p)
-        pairs.append((z, p))
+        pairs.append((zero, p))
     pairs += [(None, p) for p in free]
     n = len(pairs)
     A = np.zeros((n, n))
@@ -443,8 +443,8 @@ def inverse_sensing_ss(m: Material, leak_hz: float = 0.02) -> ct.StateSpace:
     if not (z_r > 0 > z_l):
         raise ModelError(f"sensing model: expected one RHP and one LHP zero of f(s), got {zf}")
     eps = 2.0 * math.pi * leak_hz
-    zeros = [-K, *_real_roots2(*gden, "sensing model g(s) poles")]
-    poles = [-eps, -z_r, z_l, *_real_roots2(*gnum, "sensing model g(s) zeros")]
+    zeros = [-K, *_real_roots2(gden[0], gden[1], gden[2], "sensing model g(s) poles")]
+    poles = [-eps, -z_r, z_l, *_real_roots2(gnum[0], gnum[1], gnum[2], "sensing model g(s) zeros")]
     # F(0) = K g_d(0) / (k eps (-z_r) (-z_l) g_n(0))
     dc = K * gden[2] / (gain * eps * (-z_r) * (-z_l) * gnum[2])
     A, B, C, D = _real_cascade(dc, zeros, poles)

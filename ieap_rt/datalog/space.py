@@ -16,12 +16,14 @@ from __future__ import annotations
 import ctypes
 import errno
 import os
+from typing import Any
 
 __all__ = ["SpaceReserve"]
 
 _FALLOC_FL_KEEP_SIZE = 1
 _NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
 
+_fallocate: Any
 try:
     _libc = ctypes.CDLL(None, use_errno=True)
     _fallocate = _libc.fallocate

@@ -58,7 +58,7 @@ class ControllerArtifact:
         _check(self.A, self.B, self.C, self.D, self.L, self.dt_s, self.kind, where)
 
 
-def _check(A, B, C, D, L, dt_s, kind, where: str) -> None:  # noqa: ANN001 - arrays of unknown shape
+def _check(A, B, C, D, L, dt_s, kind, where: str) -> None:  # arrays of unknown shape
     if kind not in _KINDS:
         raise ArtifactError(f"{where}: kind must be one of {', '.join(_KINDS)}, got {kind!r}")
     for name, x in (("A", A), ("B", B), ("C", C), ("D", D), ("L", L)):

@@ -131,7 +131,8 @@ def _design_pi(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
             f"best ones verified at the loop rate)"
         )
     else:
-        kp, ki = p.kp_v_per_m, p.ki_v_per_m_s
+        kp = p.kp_v_per_m
+        ki = p.ki_v_per_m_s if p.ki_v_per_m_s is not None else 0.0  # the config gives both or neither
         how = "from the config"
     if not (kp > 0 and ki > 0):
         raise DesignError(f"PI gains must be positive (kp {kp:g} V/m, ki {ki:g} V/(m s))")

@@ -164,7 +164,7 @@ def _hinf_norm(sys: ct.StateSpace, w: np.ndarray, grid_resp: np.ndarray | None =
             val = float(ct.norm(sys, p="inf", method="slycot"))
         if math.isfinite(val):
             return max(val, grid), "SLICOT AB13DD"
-    except Exception:  # noqa: BLE001 - any failure of the optional routine falls back to the grid
+    except Exception:  # any failure of the optional routine falls back to the grid
         pass
     return grid, "peak over a dense frequency grid"
 

@@ -79,8 +79,10 @@ def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str
     lf = ev.loop
     lines = [
         f"design {cfg.name}: material {art.material}, {cfg.feedback} feedback, {cfg.rate_hz:g} Hz, |u| <= {cfg.u_max_v:g} V",
-        f"  controller    {_NAMES[art.kind]}, order {art.order}, discretized "
-        f"{cfg.controller.discretization} at {cfg.rate_hz:g} Hz (state space)",
+        (
+            f"  controller    {_NAMES[art.kind]}, order {art.order}, discretized "
+            f"{cfg.controller.discretization} at {cfg.rate_hz:g} Hz (state space)"
+        ),
         *res.details,
     ]
     if res.deviation is not None:

@@ -123,9 +123,9 @@ def weight_tf(w: WeightConfig, name: str) -> ct.StateSpace:
                 f"{name} has a pole at s = 0 (wb A = {w.wb_rad_s * w.a:g}); use a small A > 0 for near-integral action"
             )
         n = w.order
-        num = np.poly1d([1.0 / w.m ** (1.0 / n), w.wb_rad_s]) ** n
-        den = np.poly1d([1.0, w.wb_rad_s * w.a ** (1.0 / n)]) ** n
-        num, den = np.asarray(num.coeffs, float), np.asarray(den.coeffs, float)
+        num_p = np.poly1d([1.0 / w.m ** (1.0 / n), w.wb_rad_s]) ** n
+        den_p = np.poly1d([1.0, w.wb_rad_s * w.a ** (1.0 / n)]) ** n
+        num, den = np.asarray(num_p.coeffs, float), np.asarray(den_p.coeffs, float)
     poles = np.roots(den)
     scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
     if poles.size and np.any(np.abs(poles.real) <= 1e-12 * scale):
@@ -138,8 +138,9 @@ def weight_tf(w: WeightConfig, name: str) -> ct.StateSpace:
 def describe_weight(w: WeightConfig) -> str:
     """One line: the formula with its numbers."""
     if w.num is not None:
-        if len(w.num) == 1 and len(w.den or ()) == 1 and w.den[0] != 0 and w.num[0] != 0:
-            k = w.num[0] / w.den[0]
+        wden = w.den or ()
+        if len(w.num) == 1 and len(wden) == 1 and wden[0] != 0 and w.num[0] != 0:
+            k = w.num[0] / wden[0]
             return f"constant {k:.4g}   (1/|W| = {1 / abs(k):.4g} at all frequencies)"
         return f"num {list(w.num)} / den {list(w.den or ())}"
     if w.bessel_order is not None:
@@ -147,6 +148,8 @@ def describe_weight(w: WeightConfig) -> str:
             f"(1 - T)^-1 x shelf, T the order-{w.bessel_order} Bessel at {w.wb_rad_s:.4g} rad/s   "
             f"(M {w.m:.4g} above {w.wh_rad_s:.4g} rad/s, A {w.a:.3g} at DC)"
         )
+    if w.m is None or w.wb_rad_s is None or w.a is None:
+        return "incomplete (needs m, wb_rad_s and a)"
     n = w.order
     base = f"(s/{w.m ** (1 / n):.4g} + {w.wb_rad_s:.4g}) / (s + {w.wb_rad_s * w.a ** (1 / n):.4g})"
     text = base if n == 1 else f"[{base}]^2"

@@ -22,9 +22,13 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from ..errors import DriverError, DriverNotFound
+
+if TYPE_CHECKING:
+    from ..experiment import LabConfig
+    from ..materials import Material
 
 __all__ = ["Backend", "BackendSetup", "load_backend", "available_backends", "ENTRY_POINT_GROUP"]
 
@@ -50,8 +54,8 @@ class BackendSetup:
     """
 
     rate_hz: float
-    lab: Any
-    material: Any
+    lab: LabConfig
+    material: Material
     seed: int | None = None
     source: str = "<config>"
 

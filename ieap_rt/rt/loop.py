@@ -28,12 +28,17 @@ Anti-windup, the same as the design's limited simulation: x <- A x + B e + L (u_
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..shm import ring as R
 from .kernel import compile_source, sparse_realization, ss_fragments
+
+if TYPE_CHECKING:
+    from .backend import Backend
 
 __all__ = [
     "LoopPlan",
@@ -74,6 +79,9 @@ END_REASONS = {
 
 from ..shm.ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER  # noqa: E402 - re-exported for the loop's users
 
+#: What the generated loop returns: (end code, samples, trip sample or -1, late samples, stop word).
+LoopEnd = tuple[int, int, int, int, int]
+
 
 @dataclass(frozen=True)
 class LoopPlan:
@@ -110,7 +118,7 @@ class LoopPlan:
     late_ns: int = 50_000
 
 
-def _late_count(a, condition: str) -> None:
+def _late_count(a: Callable[[str], None], condition: str) -> None:
     """Lines that flag a late sample, count it (also in the ring header, for the live view) and
     keep the run of late samples in a row."""
     a(f"        if {condition}:")
@@ -132,7 +140,7 @@ def _generate(plan: LoopPlan) -> str:
     est = ss_fragments("xq", Ae, Be, Ce, De, ["sensor_a"], ["est"])
     nc = len(ctl.states)
     period_ns = int(round(plan.dt_s * 1e9))
-    L = []
+    L: list[str] = []
     a = L.append
     a("def _loop(n, read, write, wait, pack, buf, hv, clock, sleep, head, cyc, getppid, ppid, off0, rowb, cap):")
     for line in ctl.init + est.init:
@@ -279,7 +287,7 @@ def _generate(plan: LoopPlan) -> str:
     return "\n".join(L) + "\n"
 
 
-def build_loop(plan: LoopPlan):
+def build_loop(plan: LoopPlan) -> tuple[Callable[..., LoopEnd], str]:
     """Compile the loop of ``plan``; returns ``(function, source)`` (setup).
 
     The function's signature is ``_loop(n, read, write, wait, pack, buf, hv, clock, sleep, head, cyc,
@@ -290,8 +298,17 @@ def build_loop(plan: LoopPlan):
     return fn, src
 
 
-def run_plan(fn, plan: LoopPlan, backend, ring: R.Ring, *, clock=time.perf_counter_ns, sleep=time.sleep,
-             getppid=None, ppid: int | None = None):
+def run_plan(
+    fn: Callable[..., LoopEnd],
+    plan: LoopPlan,
+    backend: Backend,
+    ring: R.Ring,
+    *,
+    clock: Callable[[], int] = time.perf_counter_ns,
+    sleep: Callable[[float], None] = time.sleep,
+    getppid: Callable[[], int] | None = None,
+    ppid: int | None = None,
+) -> LoopEnd:
     """Run a compiled loop against a backend and a ring (in the calling process).
 
     ``clock`` and ``sleep`` are injectable for tests of the pacing logic. Returns the loop's tuple.

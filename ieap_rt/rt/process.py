@@ -13,10 +13,15 @@ import os
 import signal
 import sys
 import traceback
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from ..shm import ring as R
 from .loop import END_REASONS, END_STOPPED, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
+
+if TYPE_CHECKING:
+    from .setup import Prepared
 
 __all__ = ["loop_main", "reason_for", "fork_child"]
 
@@ -29,11 +34,11 @@ def reason_for(end_code: int, stopword: int, ring: R.Ring) -> str:
     return END_REASONS.get(end_code, f"error:unknown-end-{end_code}")
 
 
-def loop_main(prep, ring: R.Ring, parent_pid: int) -> int:
+def loop_main(prep: Prepared, ring: R.Ring, parent_pid: int) -> int:
     """Body of the loop process; returns its exit status (the reason is in the ring)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-    def _term(signum, frame):  # async-signal context: only touch shared memory
+    def _term(signum: int, frame: object) -> None:  # async-signal context: only touch shared memory
         if not ring.header[R.H_STOP]:
             ring.header[R.H_STOP] = STOP_TERMINATE
 
@@ -79,7 +84,7 @@ def loop_main(prep, ring: R.Ring, parent_pid: int) -> int:
     return status
 
 
-def fork_child(target, *args) -> int:
+def fork_child(target: Callable[..., int | None], *args: Any) -> int:
     """Fork a child that runs ``target(*args)`` and exits with its status (never returns in the child)."""
     sys.stdout.flush()
     sys.stderr.flush()

@@ -46,7 +46,7 @@ class Prepared:
     notes: list = dataclasses.field(default_factory=list)  # warnings for the user, one line each
 
 
-def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, ...]:
+def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The inverse sensing model F(s) discretized at the loop rate, as (A, B, C, D).
 
     ZOH is the default: F's far poles (up to ~1e6 rad/s, e.g. ipmc3) would land near z = -1 with

@@ -28,6 +28,7 @@ import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 from .. import __version__
 from ..config import dump_yaml
@@ -81,19 +82,19 @@ class _Signals:
     def __init__(self, ring: R.Ring) -> None:
         self.ring = ring
         self.name = ""
-        self._old = {}
+        self._old: dict[int, Any] = {}
 
     def __enter__(self) -> "_Signals":
         for sig in (signal.SIGINT, signal.SIGTERM):
             self._old[sig] = signal.signal(sig, self._handle)
         return self
 
-    def _handle(self, signum, frame) -> None:
+    def _handle(self, signum: int, frame: object) -> None:
         if not self.ring.header[R.H_STOP]:
             self.ring.header[R.H_STOP] = STOP_INTERRUPT if signum == signal.SIGINT else STOP_TERMINATE
             self.name = signal.Signals(signum).name
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
 
@@ -181,7 +182,7 @@ def run_experiment(
             path = run_file_path(out_dir, cfg.name, start)
             ctrl = {"A": prep.controller.A, "B": prep.controller.B, "C": prep.controller.C, "D": prep.controller.D,
                     "L": prep.controller.L, "dt_s": float(prep.controller.dt_s)}
-            est = dict(zip("ABCD", prep.estimator))
+            est: dict[str, Any] = dict(zip("ABCD", prep.estimator))
             est["dt_s"] = cfg.dt_s
             writer_pid = fork_child(writer_main, ring, path, _meta(prep, backend_desc, start), ctrl, est,
                                     cfg.record.flush_s, me)

@@ -152,7 +152,7 @@ def test_kill_9_of_the_main_process(long_run):
     r.proc.wait(10)
     for pid in kids:  # every process of the run notices and ends
         # the spec: the others notice within 1 s; 3 s leaves room for a loaded CI machine
-        wait_for(lambda: not alive(pid), timeout_s=3, what=f"process {pid} of the killed run to exit")
+        wait_for(lambda pid=pid: not alive(pid), timeout_s=3, what=f"process {pid} of the killed run to exit")
     with open_run(r.path) as run:  # no h5clear, not modified
         assert run.end_reason is None or run.end_reason.startswith("error:"), run.end_reason
         print(f"\nmain killed: end_reason {run.end_reason!r}, {run.n_samples} samples (live read {n_before})")

@@ -68,7 +68,7 @@ def test_backend_conformance(name):
     be.arm()
     raw = be.read()
     assert isinstance(raw, list) and len(raw) == 3 and all(isinstance(v, float) for v in raw)
-    for k in range(2000):
+    for _ in range(2000):
         be.write(0.5)
         assert be.read() is raw, "read() returns the same preallocated list every sample"
     assert all(np.isfinite(raw))

@@ -95,7 +95,7 @@ def test_anti_windup_term_matches_reference_implementation():
     xp = np.zeros((Ap.shape[0], 1))
     xc = np.zeros((1, 1))
     us_all = []
-    for k in range(n):
+    for _ in range(n):
         x = (Cp[0:1] @ xp).item()
         e = 3e-3 - x
         u = (Cc @ xc).item() + Dc.item() * e
