@@ -54,6 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="directory of the run file (default: record.out_dir)")
     p.add_argument("--seed", type=int, default=None, help="seed of the simulated noise and drift")
     p.add_argument("--no-record", action="store_true", help="do not write a run file")
+    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="also write the generated loop's source beside the run file (NAME.loop.py); tracebacks")
 
     p = sub.add_parser("bench", help="per-sample compute time of the full closed loop (simulated plant)")
     p.add_argument("--config", default=None, help="experiment YAML (default: the shipped hinf_ipmc2)")
@@ -89,6 +91,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             out_dir=args.out,
             seed=args.seed,
             record=not args.no_record,
+            debug=args.debug,
         )
     if args.command == "bench":
         from .rt.bench import bench_command
@@ -104,6 +107,8 @@ def _dispatch(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
     args = build_parser().parse_args(argv)
+    if args.debug:  # the loop and writer processes print their tracebacks too
+        os.environ.setdefault("IEAP_RT_DEBUG", "1")
     try:
         return _dispatch(args)
     except IeapError as exc:

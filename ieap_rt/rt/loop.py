@@ -1,13 +1,16 @@
 """The sample-by-sample loop, generated at setup as one straight-line Python function.
 
-Per sample, in this order (STYLE.md's one-way data flow)::
+Per sample, in this order (STYLE.md's one-way data flow), one generator stage each (:data:`STAGES`)::
 
-    [pace] -> backend.read -> scale to SI -> estimator output -> reference -> error -> controller
-    -> limit to +-u_max -> watchdogs -> backend.write -> state updates (anti-windup) -> ring record
+    pacing -> read/scale to SI -> estimate -> reference -> control -> limit to +-u_max -> watchdogs
+    -> write -> state updates (estimator, controller with anti-windup) -> ring record
 
-The controller, the estimator and the reference are compiled into the function as literal
-constants and local variables (:mod:`ieap_rt.rt.kernel`): the loop allocates nothing, does no I/O,
-no logging and no formatting. It returns a status; exceptions escape only for bugs, and the caller
+The estimator and the controller are compiled into the function by the emitter of their kind
+(:data:`ESTIMATORS`, :data:`CONTROLLERS`) as literal constants and local variables
+(:mod:`ieap_rt.rt.kernel`): the loop allocates nothing, does no I/O, no logging and no formatting.
+A literal that is not finite is refused at generation (:class:`~ieap_rt.errors.DesignError`
+naming it). The source is registered with :mod:`linecache`, so a traceback from the loop shows its
+line. The loop returns a status; exceptions escape only for bugs, and the caller
 (:mod:`ieap_rt.rt.process`) then forces the output to 0 V.
 
 Watchdogs (a trip ramps the command linearly to 0 V over ``ramp_s``, then the loop ends):
@@ -27,6 +30,7 @@ Anti-windup, the same as the design's limited simulation: x <- A x + B e + L (u_
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,14 +38,20 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..errors import DesignError
 from ..shm import ring as R
-from .kernel import compile_source, sparse_realization, ss_fragments
+from .kernel import Fragments, check_finite, compile_source, sparse_realization, ss_fragments
 
 if TYPE_CHECKING:
     from .backend import Backend
 
 __all__ = [
     "LoopPlan",
+    "LoopGen",
+    "STAGES",
+    "ESTIMATORS",
+    "CONTROLLERS",
+    "generate",
     "build_loop",
     "END_COMPLETED",
     "END_SATURATION",
@@ -114,186 +124,374 @@ class LoopPlan:
     laser_range_m: float | None  # None: no range watchdog
     # pacing: "free" | "clock" | "hardware"
     pacing: str = "free"
-    spin_ns: int = 60_000
+    spin_ns: int = 20_000  # the config's realtime.spin_us default
     late_ns: int = 50_000
+    # stage kinds (ESTIMATORS, CONTROLLERS) and the estimator's inputs, as roles of LoopGen.var
+    estimator_kind: str = "linear"
+    est_inputs: tuple[str, ...] = ("sensor",)
+    controller_kind: str = "ss"
 
 
-def _late_count(a: Callable[[str], None], condition: str) -> None:
-    """Lines that flag a late sample, count it (also in the ring header, for the live view) and
-    keep the run of late samples in a row."""
-    a(f"        if {condition}:")
-    a(f"            late = {R.FLAG_LATE}")
-    a("            late_run += 1")
-    a("            late_total += 1")
-    a(f"            hv[{R.H_LATE}] = late_total")
-    a("        else:")
-    a("            late = 0")
-    a("            late_run = 0")
+# ---------------------------------------------------------------------------------------------------
+# The generator, by stage.
+#
+# Each stage is a function ``stage(g)`` that appends source lines to the generator ``g``: to
+# ``g.init`` (before the loop), ``g.body`` (per sample, in stage order) and ``g.post`` (per sample,
+# after the write: the state updates, emitted by the "state updates" stage in the order the stages
+# queued them). Stages talk to each other only through ``g.var`` (role -> variable name of the
+# generated code), ``g.finite`` (values the non-finite watchdog checks), ``g.checks`` (extra
+# watchdog conditions) and ``g.record`` (ring channel -> expression, for channels whose value is not
+# the default). A new estimator or controller kind is one entry in ESTIMATORS or CONTROLLERS.
+# ---------------------------------------------------------------------------------------------------
 
 
-def _generate(plan: LoopPlan) -> str:
-    Ac, Bc, Cc, Dc, T = sparse_realization(*plan.ctrl)
-    # the anti-windup gain in the new coordinates: x_old = T x_new, so L_new = T^-1 L_old
-    Lc = np.linalg.solve(T, np.asarray(plan.ctrl_L, float).reshape(-1, 1)) if T.size else plan.ctrl_L
-    Ae, Be, Ce, De, _ = sparse_realization(*plan.est)
-    ctl = ss_fragments("xc", Ac, Bc, Cc, Dc, ["e"], ["u"])
-    est = ss_fragments("xq", Ae, Be, Ce, De, ["sensor_a"], ["est"])
-    nc = len(ctl.states)
-    period_ns = int(round(plan.dt_s * 1e9))
-    L: list[str] = []
-    a = L.append
-    a("def _loop(n, read, write, wait, pack, buf, hv, clock, sleep, head, cyc, getppid, ppid, off0, rowb, cap):")
-    for line in ctl.init + est.init:
-        a("    " + line)
-    a("    k = 0")
-    a("    mode = 0")
-    a("    stopword = 0")
-    a("    ramp_left = 0")
-    a("    u_hold = 0.0")
-    a("    u_prev = 0.0")
-    a("    trip_k = -1")
-    a("    satrun = 0")
-    a("    late_run = 0")
-    a("    late_total = 0")
-    a("    lat = 0")
-    a("    late = 0")
-    a("    off = off0")
-    a("    end = off0 + cap * rowb")
-    a(f"    safe_until = cap - {max(plan.ramp_n, 1) + 1}")
-    a("    nh = len(head)")
-    a("    ncyc = len(cyc)")
-    a("    jc = 0")
-    a(f"    deadline = clock() + {period_ns}")
-    a("    while True:")
-    # ---- pacing
-    if plan.pacing == "clock":
-        a("        now = clock()")
-        a("        rem = deadline - now")
-        a(f"        if rem > {plan.spin_ns}:")
-        a(f"            sleep((rem - {plan.spin_ns}) * 1e-9)")
-        a("        while clock() < deadline:")
-        a("            pass")
-        a("        t_start = clock()")
-        a("        lat = t_start - deadline")
-        a(f"        deadline += {period_ns}")
-        _late_count(a, f"lat > {plan.late_ns}")
-    elif plan.pacing == "hardware":
+class LoopGen:
+    """The generated loop function under construction (setup only)."""
+
+    def __init__(self, plan: LoopPlan):
+        self.plan = plan
+        self.init: list[str] = []
+        self.body: list[str] = []
+        self.post: list[str] = []
+        self.start: list[str] = []  # the last lines before the loop (the first deadline)
+        #: role -> variable of the generated code. Roles: laser, sensor, i_act (read/scale), est,
+        #: fb (estimate), ref (what the error uses and ``ref_m`` records), ref_raw (the reference as
+        #: sampled), u (the controller's command), u_applied (after the limiter and the watchdogs:
+        #: the voltage the actuator gets; known from the write on).
+        self.var: dict[str, str] = {"u_applied": "us"}  # assigned by the limiter, known after the write
+        self.finite: list[str] = []
+        #: extra watchdogs: (condition, end code); checked after the plant's own, before the stop word
+        self.checks: list[tuple[str, int]] = []
+        #: ring channel -> expression, overriding the default of :func:`stage_record`
+        self.record: dict[str, str] = {}
+
+    def lit(self, value: float, what: str) -> str:
+        """A float literal of the generated code; a non-finite value is refused here, by name."""
+        v = float(value)
+        if not math.isfinite(v):
+            raise DesignError(f"loop generation: {what} is {v!r}, not a finite number")
+        return repr(v)
+
+    def int_lit(self, value: float, what: str) -> str:
+        """An integer literal (rounded), refused like :meth:`lit` when not finite."""
+        return str(int(round(float(self.lit(value, what)))))
+
+    def a(self, line: str, indent: int = 2) -> None:
+        """One per-sample line (``indent`` levels inside the function)."""
+        self.body.append("    " * indent + line)
+
+    def source(self) -> str:
+        head = ("def _loop(n, read, write, wait, pack, buf, hv, clock, sleep, head, cyc, getppid, ppid, off0, rowb,"
+                " cap):")
+        return "\n".join([head, *("    " + s for s in self.init + self.start), "    while True:", *self.body,
+                          "    return mode, k, trip_k, late_total, stopword"]) + "\n"
+
+
+#: A stage (or an estimator/controller kind's emitter): appends its lines to the generator.
+Stage = Callable[[LoopGen], None]
+
+
+def _state(what: str, prefix: str, sys: tuple, inputs: list[str], outputs: list[str], known: set[str]
+           ) -> tuple[Fragments, np.ndarray]:
+    """State-space fragments of ``sys`` (modal realization), refusing an output that feeds through an
+    input not yet ``known`` when the output is computed. Returns (fragments, T)."""
+    check_finite(what, **dict(zip("ABCD", sys)))
+    A, B, C, D, T = sparse_realization(*sys)
+    n = np.atleast_2d(A).shape[0] if np.size(A) else 0
+    if (n and np.size(B) != n * len(inputs)) or np.size(D) != len(outputs) * len(inputs):
+        raise DesignError(f"loop generation: {what}: B {np.shape(B)} / D {np.shape(D)} do not fit the inputs {inputs}")
+    D = np.asarray(D, float).reshape(len(outputs), len(inputs))
+    for j, name in enumerate(inputs):
+        if name not in known and np.any(D[:, j] != 0.0):
+            raise DesignError(f"loop generation: {what}: its output feeds through {name}, which is not known yet")
+    return ss_fragments(prefix, A, B, C, D, inputs, outputs, what=what), T
+
+
+def _emit_kind(g: LoopGen, registry: dict, kind: str, what: str) -> None:
+    if kind not in registry:
+        raise DesignError(f"loop generation: no emitter for {what} kind {kind!r} (known: {', '.join(registry)})")
+    registry[kind](g)
+
+
+# ---- pacing ----------------------------------------------------------------------------------------
+
+def _late_count(g: LoopGen, condition: str) -> None:
+    """Flag a late sample, count it (also in the ring header, for the live view) and keep the run of
+    late samples in a row."""
+    g.a(f"if {condition}:")
+    g.a(f"late = {R.FLAG_LATE}", 3)
+    g.a("late_run += 1", 3)
+    g.a("late_total += 1", 3)
+    g.a(f"hv[{R.H_LATE}] = late_total", 3)
+    g.a("else:")
+    g.a("late = 0", 3)
+    g.a("late_run = 0", 3)
+
+
+def stage_pacing(g: LoopGen) -> None:
+    p = g.plan
+    period_ns = g.int_lit(float(g.lit(p.dt_s, "dt_s")) * 1e9, "dt_s")
+    g.init += ["late_run = 0", "late_total = 0", "lat = 0", "late = 0"]
+    g.start.append(f"deadline = clock() + {period_ns}")
+    if p.pacing == "clock":
+        g.a("now = clock()")
+        g.a("rem = deadline - now")
+        g.a(f"if rem > {g.int_lit(p.spin_ns, 'spin_ns')}:")
+        g.a(f"sleep((rem - {g.int_lit(p.spin_ns, 'spin_ns')}) * 1e-9)", 3)
+        g.a("while clock() < deadline:")
+        g.a("pass", 3)
+        g.a("t_start = clock()")
+        g.a("lat = t_start - deadline")
+        g.a(f"deadline += {period_ns}")
+        _late_count(g, f"lat > {g.int_lit(p.late_ns, 'late_ns')}")
+    elif p.pacing == "hardware":
         # DAQmx reports only whether the sample is late (isLate); lateness_ns stays 0 on hardware
-        _late_count(a, "wait()")
-        a("        t_start = clock()")
+        _late_count(g, "wait()")
+        g.a("t_start = clock()")
+    elif p.pacing == "free":
+        g.a("t_start = clock()")
     else:
-        a("        t_start = clock()")
-    # ---- read and scale
-    a("        raw = read()")
-    a(f"        laser_m = (raw[0] - {plan.laser_offset_v!r}) * {1.0 / plan.laser_v_per_m!r}")
-    a(f"        sensor_a = raw[1] * {1.0 / plan.sensor_v_per_a!r}")
-    a(f"        i_act = raw[2] * {1.0 / plan.imon_v_per_a!r}")
-    # ---- estimate, reference, error, controller
-    for line in est.output:
-        a("        " + line)
-    a("        fb = laser_m" if plan.feedback == "laser" else "        fb = est")
-    a("        if k < nh:")
-    a("            r = head[k]")
-    a("        else:")
-    a("            r = cyc[jc]")
-    a("            jc += 1")
-    a("            if jc == ncyc:")
-    a("                jc = 0")
-    a("        e = r - fb")
+        raise DesignError(f"loop generation: unknown pacing {p.pacing!r}")
+
+
+# ---- read and scale to SI --------------------------------------------------------------------------
+
+def stage_read(g: LoopGen) -> None:
+    p = g.plan
+    g.a("raw = read()")
+    g.a(f"laser_m = (raw[0] - {g.lit(p.laser_offset_v, 'laser_offset_v')}) * {g.lit(1.0 / p.laser_v_per_m, '1/laser_v_per_m')}")
+    g.a(f"sensor_a = raw[1] * {g.lit(1.0 / p.sensor_v_per_a, '1/sensor_v_per_a')}")
+    g.a(f"i_act = raw[2] * {g.lit(1.0 / p.imon_v_per_a, '1/imon_v_per_a')}")
+    g.var.update(laser="laser_m", sensor="sensor_a", i_act="i_act")
+    g.finite += ["laser_m", "sensor_a", "i_act"]
+
+
+# ---- estimate (kinds) ------------------------------------------------------------------------------
+
+MEASURED = ("laser", "sensor", "i_act")  # roles known when the estimate is computed
+
+
+def estimator_linear(g: LoopGen) -> None:
+    """A discrete linear estimator ``plan.est`` with inputs ``plan.est_inputs`` (roles): its output is
+    computed from the measured inputs (a feedthrough of a later one, e.g. the applied voltage, is
+    refused), its state updated after the write, when the applied voltage is known."""
+    p = g.plan
+    inputs = [g.var.get(role, role) for role in p.est_inputs]
+    known = {g.var[r] for r in MEASURED if r in g.var}
+    frags, _T = _state("estimator", "xq", p.est, inputs, ["est"], known)
+    g.init += frags.init
+    for line in frags.output:
+        g.a(line)
+    g.post += frags.update
+
+
+ESTIMATORS: dict[str, Stage] = {"linear": estimator_linear}
+
+
+def stage_estimate(g: LoopGen) -> None:
+    _emit_kind(g, ESTIMATORS, g.plan.estimator_kind, "estimator")
+    g.var["est"] = "est"
+    g.finite.append("est")
+    g.var["fb"] = "laser_m" if g.plan.feedback == "laser" else "est"
+    g.a(f"fb = {g.var['fb']}")
+    g.var["fb"] = "fb"
+
+
+# ---- reference -------------------------------------------------------------------------------------
+
+def stage_reference(g: LoopGen) -> None:
+    """The sampled reference: the head once, then the cycle repeated (no allocation, no modulo)."""
+    g.init += ["nh = len(head)", "ncyc = len(cyc)", "jc = 0"]
+    g.a("if k < nh:")
+    g.a("r = head[k]", 3)
+    g.a("else:")
+    g.a("r = cyc[jc]", 3)
+    g.a("jc += 1", 3)
+    g.a("if jc == ncyc:", 3)
+    g.a("jc = 0", 4)
+    g.var.update(ref="r", ref_raw="r")
+
+
+# ---- control (kinds) -------------------------------------------------------------------------------
+
+def controller_ss(g: LoopGen) -> None:
+    """A discrete state-space controller on the error ``ref - fb``, with back-calculation anti-windup
+    x <- A x + B e + L (u_sat - u) when the command was limited."""
+    p = g.plan
+    check_finite("controller", L=p.ctrl_L)
+    ctl, T = _state("controller", "xc", p.ctrl, ["e"], ["u"], {"e"})
+    # the anti-windup gain in the new coordinates: x_old = T x_new, so L_new = T^-1 L_old
+    Lc = np.linalg.solve(T, np.asarray(p.ctrl_L, float).reshape(-1, 1)) if T.size else p.ctrl_L
+    g.a(f"e = {g.var['ref']} - {g.var['fb']}")
+    g.init += ctl.init
     for line in ctl.output:
-        a("        " + line)
-    # ---- limit (never silently: flagged, counted, watched)
-    umax = float(plan.u_max_v)
-    a("        flags = late")
-    a(f"        if u > {umax!r}:")
-    a(f"            us = {umax!r}")
-    a("            flags |= 1")
-    a("            satrun += 1")
-    a(f"        elif u < {-umax!r}:")
-    a(f"            us = {-umax!r}")
-    a("            flags |= 1")
-    a("            satrun += 1")
-    a("        else:")
-    a("            us = u")
-    a("            satrun = 0")
-    # ---- watchdogs
-    a("        if not mode:")
-    a("            s = laser_m + sensor_a + est + u + i_act")
-    a("            if s - s:")  # NaN or inf anywhere: s - s is NaN (truthy); finite: 0.0
-    a(f"                mode = {END_NONFINITE}")
-    a(f"            elif satrun > {plan.sat_window}:")
-    a(f"                mode = {END_SATURATION}")
-    if plan.laser_range_m is not None:
-        rng = float(plan.laser_range_m)
-        a(f"            elif laser_m >= {rng!r} or laser_m <= {-rng!r}:")
-        a(f"                mode = {END_RANGE}")
-    if plan.pacing != "free":
-        a(f"            elif late_run >= {plan.late_max}:")
-        a(f"                mode = {END_LATE}")
-    a(f"            elif hv[{R.H_STOP}]:")
-    a(f"                mode = {END_STOPPED}")
-    a(f"                stopword = hv[{R.H_STOP}]")
+        g.a(line)
+    nc = len(ctl.states)
+    if nc:
+        g.post += ctl.update
+        terms = [(i, g.lit(Lc[i, 0], f"controller: anti-windup L[{i}]")) for i in range(nc) if float(Lc[i, 0]) != 0.0]
+        if terms:
+            g.post.append("if flags & 1:")
+            g.post.append(f"    d = {g.var['u_applied']} - u")
+            g.post += [f"    xc{i} += {c} * d" for i, c in terms]
+
+
+CONTROLLERS: dict[str, Stage] = {"ss": controller_ss}
+
+
+def stage_control(g: LoopGen) -> None:
+    _emit_kind(g, CONTROLLERS, g.plan.controller_kind, "controller")
+    g.var["u"] = "u"
+    g.finite.append("u")
+
+
+# ---- limit (never silently: flagged, counted, watched) ---------------------------------------------
+
+def stage_limit(g: LoopGen) -> None:
+    umax = g.lit(g.plan.u_max_v, "u_max_v")
+    mumax = g.lit(-float(g.plan.u_max_v), "u_max_v")
+    g.init.append("satrun = 0")
+    g.a("flags = late")
+    g.a(f"if u > {umax}:")
+    g.a(f"us = {umax}", 3)
+    g.a("flags |= 1", 3)
+    g.a("satrun += 1", 3)
+    g.a(f"elif u < {mumax}:")
+    g.a(f"us = {mumax}", 3)
+    g.a("flags |= 1", 3)
+    g.a("satrun += 1", 3)
+    g.a("else:")
+    g.a("us = u", 3)
+    g.a("satrun = 0", 3)
+
+
+# ---- watchdogs -------------------------------------------------------------------------------------
+
+def stage_watchdogs(g: LoopGen) -> None:
+    """The first condition that holds trips: the plant's (non-finite, saturation, range, late, then
+    the stages' own ``g.checks``), then the run's (stop word, recorder overrun, supervisor died)."""
+    p = g.plan
+    ramp = max(int(g.int_lit(p.ramp_n, "ramp_n")), 1)
+    g.init += ["k = 0", "mode = 0", "stopword = 0", "ramp_left = 0", "u_hold = 0.0", "u_prev = 0.0", "trip_k = -1",
+               f"safe_until = cap - {ramp + 1}"]
+    conds: list[tuple[str, int, list[str]]] = []  # after the non-finite check: (condition, end code, lines)
+    conds.append((f"satrun > {g.int_lit(p.sat_window, 'sat_window')}", END_SATURATION, []))
+    if p.laser_range_m is not None:
+        rng = float(p.laser_range_m)
+        conds.append((f"laser_m >= {g.lit(rng, 'laser_range_m')} or laser_m <= {g.lit(-rng, 'laser_range_m')}",
+                      END_RANGE, []))
+    if p.pacing != "free":
+        conds.append((f"late_run >= {g.int_lit(p.late_max, 'late_max')}", END_LATE, []))
+    conds += [(c, m, []) for c, m in g.checks]
+    conds.append((f"hv[{R.H_STOP}]", END_STOPPED, [f"stopword = hv[{R.H_STOP}]"]))
     # recorder overrun: trip while the ring still has room for the whole ramp (reserve), so that no
     # record the writer has not consumed is ever overwritten, whatever ends the run
-    a("            elif k >= safe_until:")
-    a(f"                safe_until = hv[{R.H_READ}] + cap - {max(plan.ramp_n, 1) + 1}")
-    a("                if k >= safe_until:")
-    a(f"                    mode = {END_OVERRUN}")
-    a("            elif not (k & 1023) and getppid() != ppid:")
-    a(f"                mode = {END_PARENT}")
-    a("            if mode:")
-    a("                trip_k = k")
-    a(f"                ramp_left = {max(plan.ramp_n, 1)}")
-    a(f"                if mode == {END_NONFINITE}:")
-    a("                    u_hold = u_prev")
-    a("                else:")
-    a("                    u_hold = us")
-    a("        if mode:")
-    a(f"            flags |= {R.FLAG_STOPPING} if mode == {END_STOPPED} else {R.FLAG_WATCHDOG}")
-    a(f"            if mode == {END_NONFINITE}:")
-    a(f"                flags |= {R.FLAG_NONFINITE}")
-    a(f"            elif mode == {END_RANGE}:")
-    a(f"                flags |= {R.FLAG_LASER_RANGE}")
-    a("            ramp_left -= 1")
-    a(f"            us = u_hold * ramp_left * {1.0 / max(plan.ramp_n, 1)!r}")
-    # ---- write as early as possible
-    a(f"        write(us * {1.0 / plan.amp_v_per_v!r})")
-    # ---- state updates
-    for line in est.update:
-        a("        " + line)
-    if nc:
-        for line in ctl.update:
-            a("        " + line)
-        a("        if flags & 1:")
-        a("            d = us - u")
-        for i in range(nc):
-            if float(Lc[i, 0]) != 0.0:
-                a(f"            xc{i} += {float(Lc[i, 0])!r} * d")
-    # ---- record
-    a("        t_end = clock()")
-    a(f"        pack(buf, off, k * {plan.dt_s!r}, r, laser_m, sensor_a, est, fb, us, i_act, flags, t_end - t_start, lat)")
-    a("        k += 1")
-    a(f"        hv[{R.H_WRITE}] = k")
-    a("        off += rowb")
-    a("        if off >= end:")
-    a("            off = off0")
-    a("        u_prev = us")
-    a("        if mode:")
-    a("            if ramp_left <= 0:")
-    a("                break")
-    a("        elif k >= n:")
-    a("            break")
-    a("    return mode, k, trip_k, late_total, stopword")
-    return "\n".join(L) + "\n"
+    conds.append(("k >= safe_until", 0, [f"safe_until = hv[{R.H_READ}] + cap - {ramp + 1}", "if k >= safe_until:",
+                                          f"    mode = {END_OVERRUN}"]))
+    conds.append(("not (k & 1023) and getppid() != ppid", END_PARENT, []))
+    g.a("if not mode:")
+    g.a(f"s = {' + '.join(g.finite)}", 3)
+    g.a("if s - s:", 3)  # NaN or inf anywhere: s - s is NaN (truthy); finite: 0.0
+    g.a(f"mode = {END_NONFINITE}", 4)
+    for cond, mode, extra in conds:
+        g.a(f"elif {cond}:", 3)
+        if mode:
+            g.a(f"mode = {mode}", 4)
+        for line in extra:
+            g.a(line, 4)
+    g.a("if mode:", 3)
+    g.a("trip_k = k", 4)
+    g.a(f"ramp_left = {ramp}", 4)
+    g.a(f"if mode == {END_NONFINITE}:", 4)
+    g.a("u_hold = u_prev", 5)
+    g.a("else:", 4)
+    g.a("u_hold = us", 5)
+    g.a("if mode:")
+    g.a(f"flags |= {R.FLAG_STOPPING} if mode == {END_STOPPED} else {R.FLAG_WATCHDOG}", 3)
+    g.a(f"if mode == {END_NONFINITE}:", 3)
+    g.a(f"flags |= {R.FLAG_NONFINITE}", 4)
+    g.a(f"elif mode == {END_RANGE}:", 3)
+    g.a(f"flags |= {R.FLAG_LASER_RANGE}", 4)
+    g.a("ramp_left -= 1", 3)
+    g.a(f"us = u_hold * ramp_left * {g.lit(1.0 / ramp, 'ramp')}", 3)
+
+
+# ---- write, as early as possible -------------------------------------------------------------------
+
+def stage_write(g: LoopGen) -> None:
+    g.a(f"write(us * {g.lit(1.0 / g.plan.amp_v_per_v, '1/amp_v_per_v')})")
+
+
+# ---- state updates (queued by the stages above, in their order) ------------------------------------
+
+def stage_state_updates(g: LoopGen) -> None:
+    for line in g.post:
+        g.a(line)
+
+
+# ---- record, and the loop's bookkeeping -------------------------------------------------------------
+
+def stage_record(g: LoopGen) -> None:
+    """One ring row per sample, every channel of :data:`ring.CHANNELS` in order."""
+    v = g.var
+    default = {
+        "t_s": f"k * {g.lit(g.plan.dt_s, 'dt_s')}", "ref_m": v["ref"], "ref_raw_m": v["ref_raw"], "laser_m": v["laser"],
+        "sensor_a": v["sensor"], "est_m": v["est"], "fb_m": v["fb"], "u_v": v["u_applied"], "i_act_a": v["i_act"],
+        "flags": "flags", "compute_ns": "t_end - t_start", "lateness_ns": "lat",
+    }
+    values = []
+    for ch in R.CHANNELS:
+        expr = g.record.get(ch, default.get(ch))
+        if expr is None:
+            raise DesignError(f"loop generation: no stage gives the ring channel {ch!r} a value")
+        values.append(expr)
+    g.init += ["off = off0", "end = off0 + cap * rowb"]
+    g.a("t_end = clock()")
+    g.a(f"pack(buf, off, {', '.join(values)})")
+    g.a("k += 1")
+    g.a(f"hv[{R.H_WRITE}] = k")
+    g.a("off += rowb")
+    g.a("if off >= end:")
+    g.a("off = off0", 3)
+    g.a("u_prev = us")
+    g.a("if mode:")
+    g.a("if ramp_left <= 0:", 3)
+    g.a("break", 4)
+    g.a("elif k >= n:")
+    g.a("break", 3)
+
+
+#: The stages, in the order of a sample (STYLE.md's one-way data flow).
+STAGES: tuple[Stage, ...] = (
+    stage_pacing,
+    stage_read,
+    stage_estimate,
+    stage_reference,
+    stage_control,
+    stage_limit,
+    stage_watchdogs,
+    stage_write,
+    stage_state_updates,
+    stage_record,
+)
+
+
+def generate(plan: LoopPlan, stages: tuple[Stage, ...] = STAGES) -> str:
+    """The loop's source (setup)."""
+    g = LoopGen(plan)
+    for stage in stages:
+        stage(g)
+    return g.source()
 
 
 def build_loop(plan: LoopPlan) -> tuple[Callable[..., LoopEnd], str]:
     """Compile the loop of ``plan``; returns ``(function, source)`` (setup).
 
     The function's signature is ``_loop(n, read, write, wait, pack, buf, hv, clock, sleep, head, cyc,
-    getppid, ppid, off0, rowb, cap) -> (end_code, samples, trip_sample, late_total, stop_word)``.
+    getppid, ppid, off0, rowb, cap) -> (end_code, samples, trip_sample, late_total, stop_word)``. Its
+    source is registered with :mod:`linecache`, so a traceback from the loop shows the line.
     """
-    src = _generate(plan)
+    src = generate(plan)
     fn = compile_source(src, "_loop", {}, "<ieap_rt loop>")
     return fn, src
 

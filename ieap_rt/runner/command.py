@@ -22,6 +22,7 @@ def run_command(
     out_dir: str | None,
     seed: int | None,
     record: bool,
+    debug: bool = False,
 ) -> int:
     """The ``run`` sub-command: load, set up, run, summarize; returns the exit code."""
     cfg = load_experiment(config)
@@ -46,7 +47,9 @@ def run_command(
     )
     for note in prep.notes:
         print(f"ieap-rt: warning: {note}", file=sys.stderr)
-    res = run_experiment(prep, out_dir=out, live=True)
+    if debug and out is None:
+        print("ieap-rt: warning: --debug: no run file, so the loop's source is not written", file=sys.stderr)
+    res = run_experiment(prep, out_dir=out, live=True, debug=debug)
     where = f"; run file {res.path}" if res.path else ""
     line = (
         f"{res.reason} after {res.samples / cfg.rate_hz:.3f} s ({res.samples} samples): rms error "

@@ -36,6 +36,7 @@ from ..datalog.runfile import run_file_path
 from ..datalog.writer import writer_main
 from ..errors import RecorderError, RunAborted
 from ..experiment import ExperimentConfig
+from ..rt.loop import generate
 from ..rt.process import fork_child, loop_main
 from ..rt.setup import Prepared, prepare
 from ..shm import ring as R
@@ -158,10 +159,12 @@ def run_experiment(
     out_dir: Path | None,
     live: bool,
     poll_s: float = 0.05,
+    debug: bool = False,
 ) -> RunResult:
     """Run a prepared experiment in its processes; returns when all of them are done.
 
-    ``out_dir`` None: no run file (the supervisor drains the ring itself).
+    ``out_dir`` None: no run file (the supervisor drains the ring itself). ``debug``: write the
+    generated loop's source beside the run file (``NAME.loop.py``).
     """
     cfg = prep.cfg
     capacity = max(1024, int(cfg.record.ring_s * cfg.rate_hz))
@@ -180,6 +183,8 @@ def run_experiment(
             except OSError as exc:
                 raise RecorderError(f"{out_dir}: cannot create the output directory: {exc.strerror or exc}") from None
             path = run_file_path(out_dir, cfg.name, start)
+            if debug:
+                write_loop_source(prep, path)
             ctrl = {"A": prep.controller.A, "B": prep.controller.B, "C": prep.controller.C, "D": prep.controller.D,
                     "L": prep.controller.L, "dt_s": float(prep.controller.dt_s)}
             est: dict[str, Any] = dict(zip("ABCD", prep.estimator))
@@ -257,6 +262,21 @@ def run_experiment(
         seed=prep.backend_setup.seed,
     )
     return result
+
+
+def loop_source_path(run_path: Path) -> Path:
+    """Where ``--debug`` writes the generated loop's source: beside the run file."""
+    return run_path.with_name(run_path.stem + ".loop.py")
+
+
+def write_loop_source(prep: Prepared, run_path: Path) -> Path:
+    """Write the generated loop's source beside the run file (setup; ``--debug``)."""
+    dest = loop_source_path(run_path)
+    try:
+        dest.write_text(generate(prep.plan))
+    except OSError as exc:
+        raise RecorderError(f"{dest}: cannot write the loop's source: {exc.strerror or exc}") from None
+    return dest
 
 
 def prepare_run(cfg: ExperimentConfig, *, sim: bool, seed: int | None = None, realtime: bool | None = None) -> Prepared:
