@@ -64,7 +64,60 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("info", help="one-screen summary of a run file")
     p.add_argument("run", help="run file (.h5)")
+
+    _identify_parser(sub)
     return ap
+
+
+def _identify_parser(sub) -> None:
+    """``ieap-rt identify youngs|freeosc|sweep|fit`` (ieap_rt.identify)."""
+    ident = sub.add_parser("identify", help="from bench measurements to a material file (paper section 2.5)")
+    isub = ident.add_subparsers(dest="identify_command", required=True, metavar="STEP")
+    p = isub.add_parser("youngs", help="Young's modulus from a force-deflection CSV (force_n, deflection_m)")
+    p.add_argument("csv")
+    p.add_argument("--length-mm", type=float, required=True, help="free length l of the strip")
+    p.add_argument("--width-mm", type=float, required=True, help="width w of the strip")
+    p.add_argument("--thickness-um", type=float, required=True, help="thickness 2h of the strip")
+    p.add_argument("--length-std-mm", type=float, default=0.0)
+    p.add_argument("--width-std-mm", type=float, default=0.0)
+    p.add_argument("--thickness-std-um", type=float, default=0.0)
+    p = isub.add_parser("freeosc", help="natural frequency and damping from a free oscillation (run file or CSV t_s, x_m)")
+    p.add_argument("record", help="run file (.h5) or CSV")
+    p.add_argument("--start", type=float, default=None, metavar="S", help="the free response starts here [s]")
+    p.add_argument("--baseline", choices=("auto", "constant", "exponential"), default="auto")
+    p = isub.add_parser("sweep", help="frequency responses by open-loop sines (or a multisine)")
+    p.add_argument("config", help="experiment YAML with controller {type: open_loop} and a sweep section")
+    p.add_argument("--sim", action="store_true", help="the simulated plant instead of the rig")
+    p.add_argument("--out", metavar="DIR", default=None, help="directory of the sweep file and its runs")
+    p.add_argument("--seed", type=int, default=None, help="seed of the simulated noise")
+    p.add_argument("--force", action="store_true", help="overwrite an existing sweep file")
+    p = isub.add_parser("fit", help="fit d, a0, ke, C-, r2' to a sweep; write a material file and a Bode plot")
+    p.add_argument("sweep", help="sweep file (YAML, from identify sweep)")
+    p.add_argument("--material", metavar="START.yaml", default=None, help="start values and measured values")
+    p.add_argument("--out", metavar="FITTED.yaml", required=True)
+    p.add_argument("--plot", metavar="FILE.png", default=None, help="default: FITTED.png")
+    p.add_argument("--free-oscillation", metavar="RECORD", default=None, help="take f0 and xi from this record")
+    p.add_argument("--starts", type=int, default=6)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+
+
+def _identify(args: argparse.Namespace) -> int:
+    from .identify import command as C
+
+    step = args.identify_command
+    if step == "youngs":
+        return C.youngs_command(args.csv, length_mm=args.length_mm, width_mm=args.width_mm,
+                                thickness_um=args.thickness_um, length_std_mm=args.length_std_mm,
+                                width_std_mm=args.width_std_mm, thickness_std_um=args.thickness_std_um)
+    if step == "freeosc":
+        return C.freeosc_command(args.record, start_s=args.start, baseline=args.baseline)
+    if step == "sweep":
+        from .identify.sweep import sweep_command
+
+        return sweep_command(args.config, sim=args.sim, out_dir=args.out, seed=args.seed, force=args.force)
+    return C.fit_command(args.sweep, out=args.out, material=args.material, plot=args.plot,
+                         freeosc=args.free_oscillation, starts=args.starts, seed=args.seed, force=args.force)
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -101,6 +154,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         from .datalog.info import info_command
 
         return info_command(args.run)
+    if args.command == "identify":
+        return _identify(args)
     raise AssertionError(args.command)
 
 

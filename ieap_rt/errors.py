@@ -10,6 +10,7 @@
     ├── DriverError(OSError)           a backend failed to load, configure, read or write
     │   └── DriverNotFound             no plugin of that name is installed
     ├── RecorderError(OSError)         the run file cannot be written or read
+    ├── IdentifyError(ValueError)      measurements unusable for identification, or a fit that fails
     └── RunAborted(RuntimeError)       the loop stopped early; ``reason`` is the run file's end_reason
 
 Every user-facing error is one of these; the CLI prints ``str(exc)`` on one line and exits 2
@@ -27,6 +28,7 @@ __all__ = [
     "DriverError",
     "DriverNotFound",
     "RecorderError",
+    "IdentifyError",
     "RunAborted",
 ]
 
@@ -71,6 +73,11 @@ class DriverNotFound(DriverError):
 
 class RecorderError(IeapError, OSError):
     """The run file cannot be written (disk full, unwritable directory) or read."""
+
+
+class IdentifyError(IeapError, ValueError):
+    """Measurements cannot be used for identification (a sweep that saturated or tripped, too few
+    points), or a fit did not converge."""
 
 
 class RunAborted(IeapError, RuntimeError):

@@ -1,0 +1,191 @@
+"""``ieap-rt identify ...``: the identification commands (what the CLI calls).
+
+- ``youngs CSV --length-mm L --width-mm W --thickness-um T``: Young's modulus (eq. 11)
+- ``freeosc RUN.h5|CSV [--start S]``: natural frequency and damping ratio
+- ``sweep CONFIG [--sim] [--out DIR]``: frequency responses (:mod:`.sweep`)
+- ``fit SWEEP [--material START.yaml] --out FITTED.yaml``: the model's parameters (:mod:`.fit`)
+
+Every user mistake is one line and exit 2; nothing is overwritten without ``--force``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from datetime import datetime, timezone
+from pathlib import Path
+
+from ..errors import ConfigError, IdentifyError
+from ..materials import Material
+from ..materials import load as load_material
+from .fit import LITERATURE, SYMBOLS, FitResult, fit_sweep, misfit_figures
+from .freeosc import FreeOscillation, free_oscillation_from_file
+from .materialfile import material_yaml, write_new
+from .sweepfile import SweepFile, load_sweep
+from .youngs import youngs_from_csv
+
+__all__ = ["youngs_command", "freeosc_command", "fit_command", "format_fit", "format_freeosc", "fitted_material_text",
+           "start_material"]
+
+
+def _positive(value: float | None, flag: str, scale: float) -> float:
+    if value is None or not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{flag}: must be a finite number > 0, got {value}")
+    return value * scale
+
+
+def youngs_command(csv: str, *, length_mm: float, width_mm: float, thickness_um: float,
+                   length_std_mm: float = 0.0, width_std_mm: float = 0.0, thickness_std_um: float = 0.0) -> int:
+    """Print Y with its uncertainty; returns 0."""
+    r = youngs_from_csv(
+        csv, length_m=_positive(length_mm, "--length-mm", 1e-3), width_m=_positive(width_mm, "--width-mm", 1e-3),
+        thickness_m=_positive(thickness_um, "--thickness-um", 1e-6), length_std_m=length_std_mm * 1e-3,
+        width_std_m=width_std_mm * 1e-3, thickness_std_m=thickness_std_um * 1e-6,
+    )
+    print(
+        f"{csv}: Young's modulus Y = {r.youngs_modulus_pa / 1e6:.4g} MPa +- {r.std_pa / 1e6:.2g} MPa (1 sd; 95 %: "
+        f"{r.ci95_pa[0] / 1e6:.4g}-{r.ci95_pa[1] / 1e6:.4g} MPa)\n"
+        f"  {r.n_points} points: stiffness P/sigma = {r.stiffness_n_m:.5g} +- {r.stiffness_std_n_m:.2g} N/m, "
+        f"intercept {r.intercept_n * 1e3:.3g} mN, R^2 = {r.r_squared:.5f}; I_y = {r.area_moment_m4:.4g} m^4\n"
+        f"  material file: youngs_modulus_pa: {r.youngs_modulus_pa:.4g}"
+    )
+    return 0
+
+
+def format_freeosc(path: str, r: FreeOscillation) -> str:
+    """The free-oscillation figures as the lab reads them."""
+    check = "agrees" if r.agree else "DISAGREES (> 20 %): check the record (noise, a drifting baseline, too few periods)"
+    return (
+        f"{path}: free oscillation from {r.start_s:.4g} s ({r.n_samples} samples, {r.baseline} baseline)\n"
+        f"  natural frequency f0 = {r.natural_frequency_hz:.4g} +- {r.natural_frequency_std_hz:.2g} Hz, damping ratio "
+        f"xi = {r.damping_ratio:.4g} +- {r.damping_ratio_std:.2g} (damped {r.damped_frequency_hz:.4g} Hz, "
+        f"amplitude {r.amplitude_m * 1e3:.3g} mm, residual {r.residual_rms_m * 1e6:.3g} um rms)\n"
+        f"  logarithmic decrement over {r.n_peaks} maxima: xi = {r.logdec_damping_ratio:.4g}, f0 = "
+        f"{r.logdec_natural_frequency_hz:.4g} Hz: {check}\n"
+        f"  material file: natural_frequency_hz: {r.natural_frequency_hz:.4g}, damping_ratio: {r.damping_ratio:.4g}"
+    )
+
+
+def freeosc_command(path: str, *, start_s: float | None = None, baseline: str = "auto") -> int:
+    """Print f0 and xi of a free response; returns 0."""
+    if start_s is not None and not math.isfinite(start_s):
+        raise ConfigError(f"--start: must be a finite number of seconds, got {start_s}")
+    r = free_oscillation_from_file(path, start_s=start_s, baseline=baseline)  # type: ignore[arg-type]
+    print(format_freeosc(path, r))
+    return 0
+
+
+def start_material(sw: SweepFile, material: str | None) -> tuple[Material, str]:
+    """The fit's start: ``material`` (measured and start values), else the sweep's material's measured
+    values with the literature start values of :data:`~ieap_rt.identify.fit.LITERATURE`."""
+    if material:
+        return load_material(material), f"start values from {material}"
+    base = load_material(sw.material)
+    return base.replace(**LITERATURE), f"measured values from {sw.material}, start values from the literature (fit.LITERATURE)"
+
+
+def fitted_material_text(res: FitResult, *, name: str, sweep_path: str, start_where: str,
+                         freeosc: tuple[str, FreeOscillation] | None, misfit: dict) -> str:
+    """The fitted material file's text: complete, with provenance in comments."""
+    m = res.material
+    now = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    (ga, gp), (ha, hp) = misfit["actuation"], misfit["sensing"]
+    header = [
+        f"Material parameter set {name}: identified by ieap-rt identify fit on {now}.",
+        f"Fitted to the sweep {sweep_path}: {len(res.names)} parameters by Nelder-Mead (log-parameters, "
+        f"{res.n_starts} starts, {res.n_evaluations} evaluations);",
+        f"worst misfit: actuation {ga:.3g} dB / {gp:.3g} deg, sensing {ha:.3g} dB / {hp:.3g} deg.",
+        f"{start_where}.",
+        "Not every fitted parameter is determined by the data (see each line); the responses are.",
+    ]
+    notes = {}
+    for d in res.determination:
+        start = getattr(res.start, d.name)
+        notes[d.name] = (f"FITTED (start {start:.4g}; sd {_pct(d.sd_free)} with the others free, "
+                         f"{_pct(d.sd_fixed)} alone: {d.verdict})")
+    if freeosc is not None:
+        src, fo = freeosc
+        notes["natural_frequency_hz"] = f"MEASURED: free oscillation {src} (+- {fo.natural_frequency_std_hz:.2g} Hz)"
+        notes["damping_ratio"] = f"MEASURED: free oscillation {src} (+- {fo.damping_ratio_std:.2g}; log decrement {fo.logdec_damping_ratio:.4g})"
+    for f in dataclasses.fields(Material):
+        if f.name not in notes and f.name not in ("name", "description", "source"):
+            notes[f.name] = "carried over from the start material"
+    mm = m.replace(name=name, description=(m.description or m.name) + " (identified)",  # type: ignore[arg-type]
+                   source=f"ieap-rt identify fit {sweep_path}")  # type: ignore[arg-type]
+    return material_yaml(mm, header, notes)
+
+
+def _pct(sd: float) -> str:
+    if not math.isfinite(sd) or sd > 5:
+        return "> x100"
+    return f"{100 * (math.exp(sd) - 1):.2g} %"
+
+
+def format_fit(res: FitResult, sw: SweepFile, sweep_path: str, start_misfit: dict, misfit: dict) -> str:
+    """The fit's report: misfit, parameters, what the data determine."""
+    f = sw.freqs_hz
+    lines = [
+        f"ieap-rt identify fit {sweep_path}: {len(f)} frequencies {f[0]:.3g}-{f[-1]:.3g} Hz ({sw.backend or 'backend ?'})",
+        f"  Nelder-Mead over {', '.join(SYMBOLS[n] for n in res.names)}: {res.n_starts} starts, {res.n_evaluations} "
+        f"evaluations, {res.seconds:.1f} s, cost {res.start_cost:.4g} -> {res.cost:.4g}",
+    ]
+    for key in ("actuation", "sensing"):
+        (a0, p0), (a1, p1) = start_misfit[key], misfit[key]
+        lines.append(f"  {key:9s} worst misfit {a1:7.3f} dB {p1:7.2f} deg   (start: {a0:.3f} dB {p0:.2f} deg)")
+    lines.append(f"  residual sd {res.residual_sd:.3g} (the sweep's own scatter: {res.scatter_sd:.3g}; nepers / radians)")
+    lines.append(f"  {'parameter':10s} {'start':>11s} {'fitted':>11s} {'sd, others free':>16s} {'sd, alone':>10s}  verdict")
+    for d in res.determination:
+        lines.append(f"  {SYMBOLS[d.name]:10s} {getattr(res.start, d.name):11.4g} {getattr(res.material, d.name):11.4g} "
+                     f"{_pct(d.sd_free):>16s} {_pct(d.sd_fixed):>10s}  {d.verdict}")
+    lines.append(f"  the data determine {len(res.combinations)} of {len(res.names)} combinations (products of powers, to "
+                 "1 sd):")
+    lines += [f"    {c}" for c in res.combinations]
+    names = [SYMBOLS[n] for n in res.names]
+    pairs = [(abs(res.correlation[i, j]), names[i], names[j], res.correlation[i, j])
+             for i in range(len(names)) for j in range(i + 1, len(names))]
+    strong = sorted((p for p in pairs if p[0] >= 0.95), reverse=True)
+    if strong:
+        lines.append("  correlations >= 0.95: " + ", ".join(f"{a}-{b} {c:+.3f}" for _, a, b, c in strong[:8]))
+    return "\n".join(lines)
+
+
+def fit_command(sweep: str, *, out: str, material: str | None = None, plot: str | None = None,
+                freeosc: str | None = None, starts: int = 6, seed: int = 0, force: bool = False) -> int:
+    """Fit, report, write the material file and its Bode plot; returns 0.
+
+    The outputs are checked before the fit (so a refusal costs nothing) and written after it.
+    """
+    out_p = Path(out)
+    if out_p.suffix.lower() not in (".yaml", ".yml"):
+        raise ConfigError(f"--out {out}: expected a .yaml material file")
+    plot_p = Path(plot) if plot else out_p.with_suffix(".png")
+    for p in (out_p, plot_p):
+        if p.exists() and not force:
+            raise ConfigError(f"{p}: exists; not overwritten (use --force)")
+    if not 1 <= starts <= 100:
+        raise ConfigError(f"--starts: must be between 1 and 100, got {starts}")
+    sw = load_sweep(sweep)
+    start, start_where = start_material(sw, material)
+    fo = None
+    if freeosc:
+        r = free_oscillation_from_file(freeosc)
+        fo = (freeosc, r)
+        start = start.replace(natural_frequency_hz=r.natural_frequency_hz, damping_ratio=r.damping_ratio)
+        start_where += f"; f0 and xi from the free oscillation {freeosc}"
+    start_misfit = misfit_figures(start, sw)
+    res = fit_sweep(sw, start, n_starts=starts, seed=seed)
+    if not res.converged:
+        raise IdentifyError(
+            f"fit: Nelder-Mead did not converge (cost {res.cost:.4g} after {res.n_evaluations} evaluations); "
+            "try another --material start or more --starts"
+        )
+    misfit = misfit_figures(res.material, sw)
+    text = fitted_material_text(res, name=out_p.stem, sweep_path=sweep, start_where=start_where, freeosc=fo,
+                                misfit=misfit)
+    write_new(out_p, text, force=force, what="material file")
+    from .plot import plot_fit
+
+    plot_fit(sw, [("start", start), ("fitted", res.material)], plot_p)
+    print(format_fit(res, sw, sweep, start_misfit, misfit))
+    print(f"wrote {out_p} (material {out_p.stem}) and {plot_p}")
+    return 0
