@@ -97,8 +97,9 @@ def _identify_parser(sub) -> None:
     p.add_argument("--out", metavar="FITTED.yaml", required=True)
     p.add_argument("--plot", metavar="FILE.png", default=None, help="default: FITTED.png")
     p.add_argument("--free-oscillation", metavar="RECORD", default=None, help="take f0 and xi from this record")
-    p.add_argument("--starts", type=int, default=6)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--starts", type=int, default=6, help="Nelder-Mead starts (the start material and draws around it)")
+    p.add_argument("--max-evaluations", type=int, default=6000, metavar="N", help="per Nelder-Mead round")
+    p.add_argument("--seed", type=int, default=0, help="seed of the extra starts")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
 
 
@@ -117,7 +118,8 @@ def _identify(args: argparse.Namespace) -> int:
 
         return sweep_command(args.config, sim=args.sim, out_dir=args.out, seed=args.seed, force=args.force)
     return C.fit_command(args.sweep, out=args.out, material=args.material, plot=args.plot,
-                         freeosc=args.free_oscillation, starts=args.starts, seed=args.seed, force=args.force)
+                         freeosc=args.free_oscillation, starts=args.starts, seed=args.seed, force=args.force,
+                         max_evaluations=args.max_evaluations)
 
 
 def _dispatch(args: argparse.Namespace) -> int:

@@ -150,7 +150,8 @@ def format_fit(res: FitResult, sw: SweepFile, sweep_path: str, start_misfit: dic
 
 
 def fit_command(sweep: str, *, out: str, material: str | None = None, plot: str | None = None,
-                freeosc: str | None = None, starts: int = 6, seed: int = 0, force: bool = False) -> int:
+                freeosc: str | None = None, starts: int = 6, seed: int = 0, force: bool = False,
+                max_evaluations: int = 6000) -> int:
     """Fit, report, write the material file and its Bode plot; returns 0.
 
     The outputs are checked before the fit (so a refusal costs nothing) and written after it.
@@ -164,6 +165,8 @@ def fit_command(sweep: str, *, out: str, material: str | None = None, plot: str 
             raise ConfigError(f"{p}: exists; not overwritten (use --force)")
     if not 1 <= starts <= 100:
         raise ConfigError(f"--starts: must be between 1 and 100, got {starts}")
+    if not 1 <= max_evaluations <= 10_000_000:
+        raise ConfigError(f"--max-evaluations: must be between 1 and 10000000, got {max_evaluations}")
     sw = load_sweep(sweep)
     start, start_where = start_material(sw, material)
     fo = None
@@ -173,7 +176,7 @@ def fit_command(sweep: str, *, out: str, material: str | None = None, plot: str 
         start = start.replace(natural_frequency_hz=r.natural_frequency_hz, damping_ratio=r.damping_ratio)
         start_where += f"; f0 and xi from the free oscillation {freeosc}"
     start_misfit = misfit_figures(start, sw)
-    res = fit_sweep(sw, start, n_starts=starts, seed=seed)
+    res = fit_sweep(sw, start, n_starts=starts, seed=seed, max_fev=max_evaluations)
     if not res.converged:
         raise IdentifyError(
             f"fit: Nelder-Mead did not converge (cost {res.cost:.4g} after {res.n_evaluations} evaluations); "

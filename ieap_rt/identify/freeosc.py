@@ -190,7 +190,9 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
     if t.size < 20:
         raise ConfigError(f"{where}: the free response after {t_s[0] + (t_s[min(k0, len(t_s) - 1)] - t_s[0]):g} s has "
                           f"too few samples ({t.size}), need at least 20")
-    scale = float(np.max(np.abs(x - np.median(x))) or 1.0)
+    if np.ptp(x) == 0:
+        raise ConfigError(f"{where}: the position is constant after {float(t_s[k0]):g} s: no oscillation in the record")
+    scale = float(np.max(np.abs(x - np.median(x))))
     xs = x / scale
     sigma0, wd0 = _initial(t, xs, where)
     fits = {}
@@ -201,23 +203,31 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
         ts, xss = t[::step], xs[::step]
         for lam in lam_grid:
             def res(q, lam=lam):
-                return _vp_residual(ts, xss, math.exp(q[0]), math.exp(q[1]), None if lam is None else math.exp(q[2]))[0]
+                e = np.exp(np.clip(q, -50.0, 30.0))  # a wandering step cannot overflow
+                return _vp_residual(ts, xss, e[0], e[1], None if lam is None else e[2])[0]
             q0 = [math.log(sigma0), math.log(wd0)] + ([] if lam is None else [math.log(lam)])
             try:
-                r = optimize.least_squares(res, q0, method="lm", max_nfev=400)
-            except (ValueError, np.linalg.LinAlgError):
+                with np.errstate(all="ignore"):
+                    r = optimize.least_squares(res, q0, method="lm", max_nfev=400)
+            except (ValueError, np.linalg.LinAlgError, OverflowError):
                 continue
             if best is None or r.cost < best.cost:
                 best = r
         if best is None or not np.isfinite(best.cost):
             continue
-        sigma, wd = math.exp(best.x[0]), math.exp(best.x[1])
-        lam = None if kind == "constant" else math.exp(best.x[2])
+        e = np.exp(np.clip(best.x, -50.0, 30.0))
+        sigma, wd = float(e[0]), float(e[1])
+        lam = None if kind == "constant" else float(e[2])
         _, coef = _vp_residual(t, xs, sigma, wd, lam)
         p = np.r_[coef[:3], sigma, wd] if lam is None else np.r_[coef[:3], sigma, wd, coef[3], lam]
         with_exp = lam is not None
-        full = optimize.least_squares(lambda p: _model(t, p, with_exp) - xs, p, method="lm", max_nfev=200)
-        fits[kind] = full
+        try:
+            with np.errstate(all="ignore"):
+                full = optimize.least_squares(lambda p: _model(t, p, with_exp) - xs, p, method="lm", max_nfev=200)
+        except (ValueError, np.linalg.LinAlgError, OverflowError):
+            continue
+        if np.all(np.isfinite(full.x)) and np.isfinite(full.cost):
+            fits[kind] = full
     if not fits:
         raise ConfigError(f"{where}: the damped-sinusoid fit did not converge")
     kind = "constant"
