@@ -92,8 +92,8 @@ def fitted_material_text(res: FitResult, *, name: str, sweep_path: str, start_wh
     (ga, gp), (ha, hp) = misfit["actuation"], misfit["sensing"]
     header = [
         f"Material parameter set {name}: identified by ieap-rt identify fit on {now}.",
-        f"Fitted to the sweep {sweep_path}: {len(res.names)} parameters by Nelder-Mead (log-parameters, "
-        f"{res.n_starts} starts, {res.n_evaluations} evaluations);",
+        (f"Fitted to the sweep {sweep_path}: {len(res.names)} parameters by Nelder-Mead (log-parameters, "
+        f"{res.n_starts} starts, {res.n_evaluations} evaluations);"),
         f"worst misfit: actuation {ga:.3g} dB / {gp:.3g} deg, sensing {ha:.3g} dB / {hp:.3g} deg.",
         f"{start_where}.",
         "Not every fitted parameter is determined by the data (see each line); the responses are.",
@@ -110,8 +110,8 @@ def fitted_material_text(res: FitResult, *, name: str, sweep_path: str, start_wh
     for f in dataclasses.fields(Material):
         if f.name not in notes and f.name not in ("name", "description", "source"):
             notes[f.name] = "carried over from the start material"
-    mm = m.replace(name=name, description=(m.description or m.name) + " (identified)",  # type: ignore[arg-type]
-                   source=f"ieap-rt identify fit {sweep_path}")  # type: ignore[arg-type]
+    mm = dataclasses.replace(m, name=name, description=(m.description or m.name) + " (identified)",
+                             source=f"ieap-rt identify fit {sweep_path}")
     return material_yaml(mm, header, notes)
 
 
@@ -126,8 +126,8 @@ def format_fit(res: FitResult, sw: SweepFile, sweep_path: str, start_misfit: dic
     f = sw.freqs_hz
     lines = [
         f"ieap-rt identify fit {sweep_path}: {len(f)} frequencies {f[0]:.3g}-{f[-1]:.3g} Hz ({sw.backend or 'backend ?'})",
-        f"  Nelder-Mead over {', '.join(SYMBOLS[n] for n in res.names)}: {res.n_starts} starts, {res.n_evaluations} "
-        f"evaluations, {res.seconds:.1f} s, cost {res.start_cost:.4g} -> {res.cost:.4g}",
+        (f"  Nelder-Mead over {', '.join(SYMBOLS[n] for n in res.names)}: {res.n_starts} starts, {res.n_evaluations} "
+        f"evaluations, {res.seconds:.1f} s, cost {res.start_cost:.4g} -> {res.cost:.4g}"),
     ]
     for key in ("actuation", "sensing"):
         (a0, p0), (a1, p1) = start_misfit[key], misfit[key]

@@ -80,6 +80,16 @@ def _vp_residual(t: np.ndarray, x: np.ndarray, sigma: float, wd: float, lam: flo
     return x - M @ coef, coef
 
 
+def _vp_fun(q: np.ndarray, t: np.ndarray, x: np.ndarray, with_exp: bool) -> np.ndarray:
+    """Residual of the projected problem in log-parameters (sigma, wd[, lambda])."""
+    e = np.exp(np.clip(q, -50.0, 30.0))  # a wandering step cannot overflow
+    return _vp_residual(t, x, float(e[0]), float(e[1]), float(e[2]) if with_exp else None)[0]
+
+
+def _full_fun(p: np.ndarray, t: np.ndarray, x: np.ndarray, with_exp: bool) -> np.ndarray:
+    return _model(t, p, with_exp) - x
+
+
 def _model(t: np.ndarray, p: np.ndarray, with_exp: bool) -> np.ndarray:
     c, a, b, sigma, wd = p[:5]
     y = c + np.exp(-sigma * t) * (a * np.cos(wd * t) + b * np.sin(wd * t))
@@ -202,13 +212,10 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
         step = max(1, t.size // 3000)  # the search on at most ~3000 samples; the final fit on all
         ts, xss = t[::step], xs[::step]
         for lam in lam_grid:
-            def res(q, lam=lam):
-                e = np.exp(np.clip(q, -50.0, 30.0))  # a wandering step cannot overflow
-                return _vp_residual(ts, xss, e[0], e[1], None if lam is None else e[2])[0]
             q0 = [math.log(sigma0), math.log(wd0)] + ([] if lam is None else [math.log(lam)])
             try:
                 with np.errstate(all="ignore"):
-                    r = optimize.least_squares(res, q0, method="lm", max_nfev=400)
+                    r = optimize.least_squares(_vp_fun, q0, args=(ts, xss, lam is not None), method="lm", max_nfev=400)
             except (ValueError, np.linalg.LinAlgError, OverflowError):
                 continue
             if best is None or r.cost < best.cost:
@@ -223,7 +230,7 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
         with_exp = lam is not None
         try:
             with np.errstate(all="ignore"):
-                full = optimize.least_squares(lambda p: _model(t, p, with_exp) - xs, p, method="lm", max_nfev=200)
+                full = optimize.least_squares(_full_fun, p, args=(t, xs, with_exp), method="lm", max_nfev=200)
         except (ValueError, np.linalg.LinAlgError, OverflowError):
             continue
         if np.all(np.isfinite(full.x)) and np.isfinite(full.cost):

@@ -75,7 +75,7 @@ def read_columns(path: str | Path, required: tuple[str, ...], *, min_rows: int,
             raise ConfigError(
                 f"{p}: missing column {' or '.join(repr(a) for a in alts)} (header has: {', '.join(header) or 'nothing'})"
             )
-    data = {name: [] for name in required}
+    data: dict[str, list[float]] = {name: [] for name in required}
     for (lineno, _), row in zip(lines[1:], rows[1:]):
         for name, (col, factor) in index.items():
             if col >= len(row):
