@@ -66,6 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run", help="run file (.h5)")
 
     _identify_parser(sub)
+
+    p = sub.add_parser("report", help="the paper's metrics and figures from run files")
+    p.add_argument("runs", nargs="+", metavar="RUN.h5", help="run files")
+    p.add_argument("--out", metavar="DIR", help="directory of the figures (default: report/)")
+    p.add_argument("--json", action="store_true", help="one JSON object per run, in an array, on stdout")
     return ap
 
 
@@ -148,6 +153,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         return info_command(args.run)
     if args.command == "identify":
         return _identify(args)
+
+    if args.command == "report":
+        from .report.command import report_command
+
+        return report_command(args.runs, out=args.out, as_json=args.json)
     raise AssertionError(args.command)
 
 

@@ -1,7 +1,16 @@
-"""Step-response figures from sampled data (the paper's Tables 2 and 3), pure numpy.
+"""The paper's figures of merit from sampled data: step responses (Tables 2, 3), sine tracking
+(Table 4), random tracking (Table 5), long runs (Table 6, Figs. 16-17), pure numpy.
 
-The figures are measured from the step time ``t0`` and relative to the reference height ``h``
-(not to the final value, which a drifting or not yet settled response may miss)::
+Two levels:
+
+- :func:`step_metrics`, :func:`sine_fit`, :func:`window_rms` work on arrays (the design's simulations
+  use :func:`step_metrics` too);
+- :func:`analyze` works on one run: its root attributes and its ``/samples`` columns (anything that
+  slices like ``col[a:b] -> ndarray``: the run file's lazy columns, or plain arrays), reading long
+  runs block by block. It knows nothing of files (``ieap_rt.report`` opens them).
+
+Step figures, measured from the step time ``t0`` and relative to the reference height ``h`` (not to
+the final value, which a drifting or not yet settled response may miss)::
 
     td  delay time       first time y reaches 50 % of h
     tr  rise time        from 10 % to 90 % of h (first crossings)
@@ -12,8 +21,7 @@ The figures are measured from the step time ``t0`` and relative to the reference
                          the record; NaN when the last sample is outside the band
 
 Crossing times are interpolated linearly between samples, so the figures are not quantized to the
-sample period. A negative step is measured on the mirrored response. Works on any sampled record:
-the design's simulations and the campaign's run files alike.
+sample period. A negative step is measured on the mirrored response.
 
 Examples
 --------
@@ -26,12 +34,33 @@ Examples
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
+import yaml
 
-__all__ = ["StepMetrics", "step_metrics"]
+from ..errors import ConfigError
+from .references import ReferenceConfig, build_reference
+from ..config import parse
+
+__all__ = [
+    "StepMetrics",
+    "step_metrics",
+    "settling_time",
+    "sine_fit",
+    "window_rms",
+    "RunAnalysis",
+    "analyze",
+    "run_kind",
+    "LONG_RUN_S",
+    "RANDOM_WINDOW_S",
+    "STEP_WINDOW_S",
+    "JSON_KEYS",
+]
 
 
 @dataclass(frozen=True)
@@ -136,3 +165,390 @@ def step_metrics(
             frac = (e0 - band * h) / (e0 - e1) if e0 != e1 else 1.0
             ts = float(t[k] + min(max(frac, 0.0), 1.0) * (t[k + 1] - t[k]))
     return StepMetrics(td_s=td, tr_s=tr, tp_s=tp, po_pct=po, ts_s=ts, peak=sign * peak)
+
+
+def settling_time(t: np.ndarray, y: np.ndarray, height: float, bands: tuple[float, ...] = (0.05, 0.10)) -> tuple[float, float | None]:
+    """Settling time for the first band of ``bands`` the response ends inside, and that band.
+
+    ``(ts_s, band)``; ``(nan, None)`` when the record ends outside every band. The paper gives the
+    10 % band, flagged, where the 5 % band is never reached (Table 2, PI/laser #3). ``t`` from the
+    step, ``y`` relative to the level before it, mirrored for a negative step (as in
+    :func:`step_metrics`).
+    """
+    for band in bands:
+        m = step_metrics(t, y, height, band=band)
+        if math.isfinite(m.ts_s):
+            return m.ts_s, band
+    return math.nan, None
+
+
+def sine_fit(y: np.ndarray, r: np.ndarray, period_samples: int) -> tuple[float, float]:
+    """Gain and phase of ``y`` relative to ``r`` at the frequency of one period of ``period_samples``.
+
+    Both are projected on exp(-j 2 pi i / P) over the whole periods they hold (a trailing partial
+    period is dropped, so the mean and the other harmonics fall out exactly):
+    ``Y / R = gain * exp(j phase)``. Returns ``(gain, phase_rad)``, phase in (-pi, pi], negative when
+    ``y`` lags. NaN when there is not one whole period.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> i = np.arange(3000); r = np.sin(2 * np.pi * i / 1000); y = 0.5 * np.sin(2 * np.pi * i / 1000 - 0.3)
+    >>> [round(v, 6) for v in sine_fit(y, r, 1000)]
+    [0.5, -0.3]
+    """
+    m = min(len(y), len(r)) // period_samples
+    if m == 0:
+        return math.nan, math.nan
+    ph = np.exp(-2j * math.pi * np.arange(period_samples) / period_samples)
+    Y = np.asarray(y[: m * period_samples], float).reshape(m, period_samples) @ ph
+    R = np.asarray(r[: m * period_samples], float).reshape(m, period_samples) @ ph
+    ratio = Y.sum() / R.sum()
+    return float(abs(ratio)), float(np.angle(ratio))
+
+
+def window_rms(e: np.ndarray, window: int) -> np.ndarray:
+    """RMS of ``e`` over consecutive whole windows of ``window`` samples (a partial tail is dropped);
+    non-finite samples are left out of their window (NaN for a window without any)."""
+    e = np.asarray(e, float)
+    m = e.size // window
+    seg = e[: m * window].reshape(m, window)
+    fin = np.isfinite(seg)
+    n = fin.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(np.where(fin, seg * seg, 0.0).sum(axis=1) / n)
+
+
+# --------------------------------------------------------------------------------------------------
+# One run
+
+#: a sine planned longer than this is a long run (Table 6: 30 min and 2 h; Table 4's runs: 30 s)
+LONG_RUN_S = 60.0
+#: Fig. 14: the random runs' RMS error over each 0.5 s
+RANDOM_WINDOW_S = 0.5
+#: step figures read at most this much of a step run (the paper's runs: 15 s)
+STEP_WINDOW_S = 120.0
+#: samples read at a time from a run file (8 MiB per channel)
+BLOCK_SAMPLES = 1 << 20
+#: the metrics ``ieap-rt report --json`` gives for each kind (the campaign tables use them too)
+JSON_KEYS: dict[str, tuple[str, ...]] = {
+    "step": ("td_s", "tr_s", "tp_s", "po_pct", "ts_s"),
+    "sine": ("amplitude_pct", "phase_deg", "rms_error_pct"),
+    "random": ("rms_error_mm",),
+    "long": ("duration_s", "cycles"),
+    "constant": (),
+}
+
+
+class ColumnLike(Protocol):
+    def __getitem__(self, index: slice) -> np.ndarray: ...
+
+
+@dataclass
+class RunAnalysis:
+    """What :func:`analyze` found in one run.
+
+    ``metrics`` (numbers, None where not defined; see :func:`analyze` for each definition),
+    ``marks`` (metric -> the paper's note: ``a`` overdamped, ``b`` following failed before the
+    intended end, ``10%`` settling time for the 10 % band), ``notes`` (one line each, for a reader),
+    ``series`` (small arrays for the figures).
+    """
+
+    kind: str
+    end_reason: str | None
+    material: str
+    controller: str
+    feedback: str
+    label: str
+    backend: str
+    plant_profile: str
+    reference: dict[str, Any]
+    metrics: dict[str, Any] = field(default_factory=dict)
+    marks: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def end_text(self) -> str:
+        """``completed``, ``aborted at 17.0 s (watchdog:saturation)`` or ``unfinished ...``."""
+        at = self.metrics.get("aborted_at_s")
+        if self.end_reason is None:
+            return f"unfinished (no end reason: killed?) after {self.metrics.get('recorded_s', 0.0):.3g} s"
+        if self.end_reason == "completed":
+            return "completed"
+        return f"aborted at {at:.3g} s ({self.end_reason})" if at is not None else self.end_reason
+
+    def json_metrics(self) -> dict[str, Any]:
+        """The kind's keys first (``JSON_KEYS``), then every other metric; NaN as None."""
+        keys = list(JSON_KEYS.get(self.kind, ())) + [k for k in self.metrics if k not in JSON_KEYS.get(self.kind, ())]
+        return {k: _jsonable(self.metrics.get(k)) for k in keys}
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def run_kind(definition: Mapping[str, Any], planned_s: float) -> str:
+    """``step``, ``sine``, ``random``, ``long`` (a sine planned longer than :data:`LONG_RUN_S`) or
+    ``constant``."""
+    kind = str(definition.get("kind"))
+    if kind == "sine" and planned_s > LONG_RUN_S:
+        return "long"
+    return kind
+
+
+def _config(meta: Mapping[str, Any]) -> dict[str, Any]:
+    try:
+        cfg = yaml.safe_load(str(meta.get("config_yaml", ""))) or {}
+    except yaml.YAMLError:
+        cfg = {}
+    return cfg if isinstance(cfg, dict) else {}
+
+
+def _definition(meta: Mapping[str, Any], cfg: Mapping[str, Any], rate_hz: float, planned_n: int) -> dict[str, Any]:
+    """The reference's definition: the run file's ``reference`` attribute, or (older files) rebuilt
+    from the reference section of ``config_yaml``."""
+    if "reference" in meta:
+        return dict(json.loads(str(meta["reference"])))
+    section = cfg.get("reference") or {}
+    rc = parse(ReferenceConfig, {k: v for k, v in section.items() if v is not None}, source="run file config_yaml",
+               path="reference")
+    return build_reference(rc, rate_hz, planned_n if rc.kind == "random" else 0).definition
+
+
+def _plant_profile(meta: Mapping[str, Any], cfg: Mapping[str, Any]) -> str:
+    if meta.get("plant_profile"):
+        return str(meta["plant_profile"])
+    backend = str(meta.get("backend", ""))
+    if not backend.startswith("sim"):
+        return "rig"
+    sim = cfg.get("sim") or {}
+    return str(sim.get("profile", "ideal")) if isinstance(sim, dict) else "ideal"
+
+
+class _Scan:
+    """Sums over samples [a, b) and over its whole windows of ``w`` samples (anchored at a), in one
+    pass, block by block: squared tracking error (ref - laser), squared estimate error (est - laser),
+    actuator power (u i), and the projections of position and reference on one period's phasor."""
+
+    def __init__(self, cols: Mapping[str, ColumnLike], ref: str, a: int, b: int, w: int, *,
+                 fourier: bool = False, est: bool = False, power: bool = False) -> None:
+        self.m = m = max(0, (b - a) // w)
+        self.e2 = np.zeros(m)
+        self.ne = np.zeros(m)
+        self.p = np.full(m, np.nan)
+        self.Y = np.zeros(m, complex)
+        self.R = np.zeros(m, complex)
+        self.se2 = self.n_e = self.sest = self.n_est = 0.0
+        ph = np.exp(-2j * math.pi * np.arange(w) / w) if fourier else None
+        step = max(1, BLOCK_SAMPLES // w) * w
+        i = 0
+        for s in range(a, b, step):
+            e = min(s + step, b)
+            y = np.asarray(cols["laser_m"][s:e], float)
+            r = np.asarray(cols[ref][s:e], float)
+            err = r - y
+            fin = np.isfinite(err)
+            err0 = np.where(fin, err, 0.0)
+            self.se2 += float(err0 @ err0)
+            self.n_e += int(fin.sum())
+            if est:
+                de = np.asarray(cols["est_m"][s:e], float) - y
+                fd = np.isfinite(de)
+                de = np.where(fd, de, 0.0)
+                self.sest += float(de @ de)
+                self.n_est += int(fd.sum())
+            nw = (e - s) // w
+            if nw == 0:
+                continue
+            k = nw * w
+            self.e2[i : i + nw] = (err0[:k] * err0[:k]).reshape(nw, w).sum(axis=1)
+            self.ne[i : i + nw] = fin[:k].reshape(nw, w).sum(axis=1)
+            if ph is not None:
+                self.Y[i : i + nw] = np.where(np.isfinite(y[:k]), y[:k], 0.0).reshape(nw, w) @ ph
+                self.R[i : i + nw] = np.where(np.isfinite(r[:k]), r[:k], 0.0).reshape(nw, w) @ ph
+            if power:
+                pw = (np.asarray(cols["u_v"][s : s + k], float) * np.asarray(cols["i_act_a"][s : s + k], float)).reshape(nw, w)
+                with np.errstate(invalid="ignore"):
+                    self.p[i : i + nw] = np.nanmean(np.where(np.isfinite(pw), pw, np.nan), axis=1) if pw.size else np.nan
+            i += nw
+
+    def rms(self) -> float:
+        """RMS tracking error over [a, b) [m]."""
+        return math.sqrt(self.se2 / self.n_e) if self.n_e else math.nan
+
+    def rms_windows(self) -> np.ndarray:
+        """RMS tracking error of each whole window [m]."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.sqrt(self.e2 / self.ne)
+
+    def est_rms(self) -> float:
+        return math.sqrt(self.sest / self.n_est) if self.n_est else math.nan
+
+
+def analyze(meta: Mapping[str, Any], samples: Mapping[str, ColumnLike], n_samples: int) -> RunAnalysis:
+    """The paper's figures of one run, from its root attributes and ``/samples`` columns.
+
+    Position is always the laser's (``laser_m``), also in IEAP-feedback runs, as the paper measured.
+    The reference is ``ref_raw_m`` when the file has it (the reference the user asked for, before a
+    2-DOF prefilter), else ``ref_m``. Metrics are taken over the samples the run *followed* its
+    reference: up to the watchdog trip or stop (``trip_t_s``; the ramp to 0 V after it is left
+    out), else every sample in the file (a killed run: up to its last flush).
+
+    Every run:
+        ``end_reason`` (None: unfinished), ``aborted_at_s`` (the trip or stop time, or the last
+        sample of an unfinished file; None when completed), ``recorded_s``, ``followed_s``,
+        ``late_samples`` (the loop's count; flagged samples in an unfinished file), ``peak_u_v``,
+        ``rms_error_mm`` (ref - laser over the followed samples), and with IEAP feedback
+        ``est_rms_error_mm`` (RMS of est - laser: the estimator's error as the laser saw it).
+    step (Table 2):
+        ``td_s, tr_s, tp_s, po_pct, ts_s`` of :func:`step_metrics` on the laser's response from the
+        step (at most :data:`STEP_WINDOW_S`), relative to the step height, from the level before it.
+        ``tp_s`` None and mark ``a`` when the response never passes the reference (overdamped;
+        ``po_pct`` is then 0). ``ts_s`` for the 5 % band, else the 10 % band with mark ``10%``
+        (``ts_band_pct`` says which), None when the run ended before its planned end (mark ``b``:
+        following failed before the intended end) or never settled within 10 %.
+    sine (Table 4, Figs. 12-13):
+        ``amplitude_pct`` and ``phase_deg`` of the laser's position relative to the reference at the
+        reference frequency, by :func:`sine_fit` over the whole periods from the sine's start;
+        ``rms_error_pct``: RMS of ref - laser from the sine's start, in % of the amplitude; per
+        period in ``series["rms_per_period_pct"]``.
+    random (Table 5, Figs. 14-15):
+        ``rms_error_mm`` over the run; per 0.5 s in ``series["rms_per_window_mm"]``.
+    long (Table 6, Figs. 16-17):
+        ``duration_s`` (how long it followed: the planned duration when completed, the trip time
+        otherwise), ``cycles`` (whole periods completed), RMS error per period [mm] and the
+        actuators' mean power per period (u_v x i_act_a, [W]) in ``series``, ``mean_power_w``,
+        ``amplitude_pct``, ``phase_deg``, ``rms_error_pct`` as for a sine.
+    """
+    rate = float(meta["rate_hz"])
+    cfg = _config(meta)
+    planned_s = float(cfg.get("duration_s", n_samples / rate) or n_samples / rate)
+    planned_n = int(round(planned_s * rate))
+    end_reason = meta.get("end_reason")
+    notes: list[str] = []
+    try:
+        definition = _definition(meta, cfg, rate, planned_n)
+    except (ConfigError, ValueError, KeyError, TypeError) as exc:
+        definition = {"kind": "unknown"}
+        notes.append(f"reference not rebuilt ({exc}): only the figures of every run")
+    kind = run_kind(definition, planned_s)
+    a = RunAnalysis(
+        kind=kind, end_reason=end_reason, material=str(meta.get("material", "?")),
+        controller=str(meta.get("controller", "?")), feedback=str(meta.get("feedback", "?")),
+        label=str(meta.get("config_name", "?")), backend=str(meta.get("backend", "?")),
+        plant_profile=_plant_profile(meta, cfg), reference=definition, notes=notes,
+    )
+    M = a.metrics
+    trip = meta.get("trip_t_s")
+    k_end = n_samples
+    if trip is not None and math.isfinite(float(trip)):
+        k_end = min(n_samples, max(0, int(round(float(trip) * rate))))
+    early = end_reason != "completed" or k_end < planned_n
+    M["end_reason"] = end_reason
+    M["aborted_at_s"] = (k_end / rate) if early else None
+    M["recorded_s"] = n_samples / rate
+    M["followed_s"] = k_end / rate
+    M["planned_s"] = planned_s
+    if meta.get("late_samples") is not None:
+        M["late_samples"] = int(meta["late_samples"])
+    elif "flags" in samples:
+        M["late_samples"] = int(sum(np.count_nonzero(np.asarray(samples["flags"][s:min(s + BLOCK_SAMPLES, n_samples)]) & 2)
+                                    for s in range(0, n_samples, BLOCK_SAMPLES)))
+    ref = "ref_raw_m" if "ref_raw_m" in samples else "ref_m"
+    if "laser_m" not in samples or ref not in samples:
+        a.notes.append("no laser_m or ref_m channel: no tracking figures")
+        return a
+    ieap = a.feedback == "ieap" and "est_m" in samples
+    period = int(definition.get("period_samples") or 0)
+    k0 = int(definition.get("start_sample") or 0)
+    if kind in ("sine", "long") and period >= 2:
+        amp_m = abs(float(definition.get("amplitude_mm", 0.0))) * 1e-3
+        sc = _Scan(samples, ref, min(k0, k_end), k_end, period, fourier=True, est=ieap, power=(kind == "long"))
+        pre = _Scan(samples, ref, 0, min(k0, k_end), max(1, k0), est=ieap) if k0 else None
+        Ysum, Rsum = sc.Y.sum(), sc.R.sum()
+        ok = sc.m > 0 and abs(Rsum) > 0
+        ratio = Ysum / Rsum if ok else complex(math.nan, math.nan)
+        M["amplitude_pct"] = 100.0 * abs(ratio) if ok else math.nan
+        M["phase_deg"] = math.degrees(float(np.angle(ratio))) if ok else math.nan
+        M["rms_error_pct"] = 100.0 * sc.rms() / amp_m if amp_m else math.nan
+        M["periods"] = sc.m
+        M["frequency_hz"] = rate / period
+        per = sc.rms_windows()
+        a.series["rms_per_period_mm"] = per * 1e3
+        a.series["rms_per_period_pct"] = 100.0 * per / amp_m if amp_m else per * np.nan
+        tot_e2 = sc.se2 + (pre.se2 if pre else 0.0)
+        tot_n = sc.n_e + (pre.n_e if pre else 0.0)
+        M["rms_error_mm"] = 1e3 * math.sqrt(tot_e2 / tot_n) if tot_n else math.nan
+        if ieap:
+            s2, n2 = sc.sest + (pre.sest if pre else 0.0), sc.n_est + (pre.n_est if pre else 0.0)
+            M["est_rms_error_mm"] = 1e3 * math.sqrt(s2 / n2) if n2 else math.nan
+        if kind == "long":
+            M["duration_s"] = k_end / rate
+            M["cycles"] = sc.m
+            a.series["power_per_period_w"] = sc.p
+            M["mean_power_w"] = float(np.nanmean(sc.p)) if sc.m and np.isfinite(sc.p).any() else math.nan
+        else:
+            j0 = int(round(2.0 * rate))  # Fig. 13: the period beginning at 2 s
+            if j0 + period <= k_end:
+                a.series["period_t_s"] = np.arange(j0, j0 + period) / rate
+                a.series["period_ref_mm"] = np.asarray(samples[ref][j0 : j0 + period], float) * 1e3
+                a.series["period_pos_mm"] = np.asarray(samples["laser_m"][j0 : j0 + period], float) * 1e3
+    else:
+        w = int(round(RANDOM_WINDOW_S * rate)) if kind == "random" else max(1, k_end)
+        sc = _Scan(samples, ref, 0, k_end, w, est=ieap)
+        M["rms_error_mm"] = 1e3 * sc.rms()
+        if ieap:
+            M["est_rms_error_mm"] = 1e3 * sc.est_rms()
+        if kind == "random":
+            a.series["rms_per_window_mm"] = sc.rms_windows() * 1e3
+            j1 = min(k_end, int(round(2.0 * rate)))  # Fig. 15: the first 2 s
+            a.series["first_t_s"] = np.arange(j1) / rate
+            a.series["first_ref_mm"] = np.asarray(samples[ref][0:j1], float) * 1e3
+            a.series["first_pos_mm"] = np.asarray(samples["laser_m"][0:j1], float) * 1e3
+        if kind == "step":
+            _step(a, samples, ref, definition, rate, k_end, early)
+    if "u_v" in samples:
+        M["peak_u_v"] = max((float(np.nanmax(np.abs(np.asarray(samples["u_v"][s:min(s + BLOCK_SAMPLES, k_end)]))))
+                             for s in range(0, k_end, BLOCK_SAMPLES)), default=math.nan)
+    return a
+
+
+def _step(a: RunAnalysis, samples: Mapping[str, ColumnLike], ref: str, d: Mapping[str, Any], rate: float,
+          k_end: int, early: bool) -> None:
+    M = a.metrics
+    k0 = int(d.get("start_sample") or 0)
+    height = float(d.get("amplitude_mm", 0.0)) * 1e-3
+    level0 = float(d.get("offset_mm", 0.0)) * 1e-3
+    k1 = min(k_end, k0 + int(round(STEP_WINDOW_S * rate)))
+    j3 = min(k_end, int(round(3.0 * rate)))  # Fig. 10: tracking error over the first 3 s
+    a.series["first_t_s"] = np.arange(j3) / rate
+    a.series["error_mm"] = (np.asarray(samples[ref][0:j3], float) - np.asarray(samples["laser_m"][0:j3], float)) * 1e3
+    for key in JSON_KEYS["step"]:
+        M[key] = math.nan
+    M["ts_band_pct"] = None
+    if height == 0.0 or k1 - k0 < 2:
+        a.notes.append("no step response to measure (zero height, or the run ended at the step)")
+        return
+    y = np.asarray(samples["laser_m"][k0:k1], float) - level0
+    fin = np.isfinite(y)
+    t = np.arange(k1 - k0)[fin] / rate
+    y = y[fin]
+    if y.size < 2:
+        return
+    m = step_metrics(t, y, height)
+    M.update(td_s=m.td_s, tr_s=m.tr_s, tp_s=m.tp_s, po_pct=m.po_pct)
+    if not math.isfinite(m.tp_s):
+        a.marks["tp_s"] = "a"
+    if early:
+        a.marks["ts_s"] = "b"
+        return
+    ts, band = settling_time(t, y, height)
+    M["ts_s"] = ts
+    M["ts_band_pct"] = None if band is None else round(100 * band)
+    if band is not None and band > 0.05:
+        a.marks["ts_s"] = "10%"

@@ -108,7 +108,7 @@ def ieap_hold_s(material: Material, cfg: ExperimentConfig) -> float | None:
     laser feedback, zero level); 0: the level needs more than u_max even at rest.
     """
     ref = cfg.reference
-    if cfg.feedback != "ieap" or ref.kind == "sine":
+    if cfg.feedback != "ieap" or ref.kind not in ("step", "constant"):
         return None
     level = abs(ref.amplitude_mm + ref.offset_mm) * 1e-3
     if level == 0.0:
@@ -180,14 +180,15 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
     hold = _hold_note(material, cfg)
     if hold:
         notes.append(hold)
-    ref = build_reference(cfg.reference, cfg.rate_hz)
+    n_samples = int(round(cfg.duration_s * cfg.rate_hz))
+    ref = build_reference(cfg.reference, cfg.rate_hz, n_samples)
     wd = cfg.watchdog
     period = ref.period_s
     sat_window_s = wd.saturation_window_s if wd.saturation_window_s is not None else (period or 1.0)
     lab = cfg.lab
     plan = LoopPlan(
         dt_s=cfg.dt_s,
-        n_samples=int(round(cfg.duration_s * cfg.rate_hz)),
+        n_samples=n_samples,
         feedback=cfg.feedback,
         u_max_v=cfg.u_max_v,
         ctrl=(np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D)),

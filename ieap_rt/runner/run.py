@@ -19,6 +19,7 @@ loop is told to stop; if the supervisor dies, both children notice within 1 s (p
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import secrets
@@ -150,6 +151,7 @@ def _meta(prep: Prepared, backend_desc: str, start: datetime) -> dict:
         "host": socket.gethostname(),
         "start_utc": start.strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
         "seed": -1 if prep.backend_setup.seed is None else int(prep.backend_setup.seed),
+        "reference": json.dumps(prep.reference.definition),  # kind, parameters, seed: a report rebuilds it
     }
 
 
