@@ -71,6 +71,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="+", metavar="RUN.h5", help="run files")
     p.add_argument("--out", metavar="DIR", help="directory of the figures (default: report/)")
     p.add_argument("--json", action="store_true", help="one JSON object per run, in an array, on stdout")
+
+    p = sub.add_parser("campaign", help="run a matrix of experiments and report them as the paper's tables")
+    p.add_argument("campaign", help="campaign YAML (configs/campaigns/)")
+    p.add_argument("--sim", action="store_true", help="simulated plant (free-running, in parallel)")
+    p.add_argument("--jobs", type=int, default=None, help="simulated runs at a time (default: the CPU count)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/campaigns/NAME)")
+    p.add_argument("--resume", action="store_true", help="continue an earlier campaign in DIR (skip finished runs)")
+    p.add_argument("--force", action="store_true", help="replace an earlier campaign's files in DIR")
+    p.add_argument("--profile", default=None, help="simulated plant profile (overrides the file's plant_profile)")
     return ap
 
 
@@ -158,6 +167,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         from .report.command import report_command
 
         return report_command(args.runs, out=args.out, as_json=args.json)
+    if args.command == "campaign":
+        from .campaign.command import campaign_command
+
+        return campaign_command(args.campaign, sim=args.sim, jobs=args.jobs, out=args.out, resume=args.resume,
+                                force=args.force, profile=args.profile)
     raise AssertionError(args.command)
 
 

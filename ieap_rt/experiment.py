@@ -23,7 +23,9 @@ Values the paper or the data sheets leave uncertain are marked *unverified* in :
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -42,6 +44,7 @@ __all__ = [
     "RealtimeConfig",
     "RecordConfig",
     "load_experiment",
+    "merge_overrides",
 ]
 
 
@@ -174,8 +177,30 @@ class ExperimentConfig:
         return dataclasses.replace(self, **changes)
 
 
-def load_experiment(path: str | Path) -> ExperimentConfig:
+def merge_overrides(data: dict, overrides: Mapping[str, object]) -> dict:
+    """``data`` with ``overrides`` applied: each key a dotted path (``controller.type``), each value
+    replacing what is there (a mapping value replaces the whole section: ``reference`` = a new
+    reference, not a blend of two kinds' keys). Returns a new mapping; ``data`` is not changed."""
+    out = copy.deepcopy(data)
+    for key, value in overrides.items():
+        node = out
+        parts = str(key).split(".")
+        for i, part in enumerate(parts[:-1]):
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = node[part] = {}
+            elif not isinstance(nxt, dict):
+                raise ConfigError(f"{key}: {'.'.join(parts[: i + 1])} is not a section")
+            node = nxt
+        node[parts[-1]] = copy.deepcopy(value)
+    return out
+
+
+def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None) -> ExperimentConfig:
     """Load and validate an experiment config; the material path is resolved against the file.
+
+    ``overrides`` (dotted key -> value, see :func:`merge_overrides`) are applied to the file's
+    mapping before it is validated (the campaign's matrix uses this).
 
     Raises
     ------
@@ -184,6 +209,8 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
     """
     p = Path(path)
     data = read_yaml(p)
+    if overrides:
+        data = merge_overrides(data, overrides)
     if "source" in data:
         raise ConfigError(f"{p}: source: unknown key (set by the loader)")
     cfg = parse(ExperimentConfig, data, source=str(p))

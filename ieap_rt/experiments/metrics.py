@@ -222,7 +222,7 @@ def window_rms(e: np.ndarray, window: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 # One run
 
-#: a sine planned longer than this is a long run (Table 6: 30 min and 2 h; Table 4's runs: 30 s)
+#: a sine planned this long or longer is a long run (Table 6: 30 min and 2 h; Table 4's runs: 30 s)
 LONG_RUN_S = 60.0
 #: Fig. 14: the random runs' RMS error over each 0.5 s
 RANDOM_WINDOW_S = 0.5
@@ -293,10 +293,10 @@ def _jsonable(v: Any) -> Any:
 
 
 def run_kind(definition: Mapping[str, Any], planned_s: float) -> str:
-    """``step``, ``sine``, ``random``, ``long`` (a sine planned longer than :data:`LONG_RUN_S`) or
+    """``step``, ``sine``, ``random``, ``long`` (a sine planned at least :data:`LONG_RUN_S`) or
     ``constant``."""
     kind = str(definition.get("kind"))
-    if kind == "sine" and planned_s > LONG_RUN_S:
+    if kind == "sine" and planned_s >= LONG_RUN_S:
         return "long"
     return kind
 

@@ -1,0 +1,36 @@
+# The paper's characterization (sections 2.6 and 3): every sample set x {PI, H-inf} x {laser, IEAP}
+# feedback x {1 mm step (Table 2), 1 mm sines at 0.5/1/2/3 Hz (Table 4), random 0.1-2/3/4 Hz (Table 5)},
+# and the long H-inf runs of Table 6 (1 Hz, 1 mm: 2 h with laser, 30 min with IEAP feedback).
+#   ieap-rt campaign configs/campaigns/paper.yaml          # on the rig: ~10 h with the pauses
+#   ieap-rt campaign configs/campaigns/paper.yaml --sim    # simulated, to plan it
+name: paper
+# each run starts from the shipped experiment config of its controller and material (its tuned
+# controller section and the simulated sensor drift of that material)
+base: "../{controller}_{material}.yaml"
+pause_s: 60          # rig: between runs, the materials relax to rest (the paper gives no figure)
+seed: 1
+matrix:
+  - materials: [cpc1, ipmc2, ipmc3]
+    controllers: [pi, hinf]
+    feedbacks: [laser, ieap]
+    references:
+      step:          {duration_s: 15, reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}}
+      sine_0.5hz:    {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 0.5, start_s: 0.0}}
+      sine_1hz:      {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}
+      sine_2hz:      {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 2.0, start_s: 0.0}}
+      sine_3hz:      {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 3.0, start_s: 0.0}}
+      # the same signals for every sample set: one seed; peak 1 mm like the other references (the
+      # paper does not give the random signals' level)
+      random_0.1-2hz: {duration_s: 30, reference: {kind: random, band_hz: [0.1, 2.0], peak_mm: 1.0, seed: 2018}}
+      random_0.1-3hz: {duration_s: 30, reference: {kind: random, band_hz: [0.1, 3.0], peak_mm: 1.0, seed: 2018}}
+      random_0.1-4hz: {duration_s: 30, reference: {kind: random, band_hz: [0.1, 4.0], peak_mm: 1.0, seed: 2018}}
+  - materials: [cpc1, ipmc2, ipmc3]
+    controllers: [hinf]
+    feedbacks: [laser]
+    references:
+      long_2h:       {duration_s: 7200, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}
+  - materials: [cpc1, ipmc2, ipmc3]
+    controllers: [hinf]
+    feedbacks: [ieap]
+    references:
+      long_30min:    {duration_s: 1800, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}

@@ -1,0 +1,26 @@
+# The paper campaign's matrix (paper.yaml) with short durations: every table and figure of the
+# report, in simulation in a few minutes (`ieap-rt campaign configs/campaigns/quick.yaml --sim`).
+# Steps 3 s, sines and random 4 s (the 0.5 Hz sine: two periods, the second one from 2 s is Fig. 13's),
+# long runs 60 s (the shortest a report counts as a long run).
+name: quick
+base: "../{controller}_{material}.yaml"
+pause_s: 10
+seed: 1
+matrix:
+  - materials: [cpc1, ipmc2, ipmc3]
+    controllers: [pi, hinf]
+    feedbacks: [laser, ieap]
+    references:
+      step:          {duration_s: 3, reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}}
+      sine_0.5hz:    {duration_s: 4, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 0.5, start_s: 0.0}}
+      sine_1hz:      {duration_s: 4, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}
+      sine_2hz:      {duration_s: 4, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 2.0, start_s: 0.0}}
+      sine_3hz:      {duration_s: 4, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 3.0, start_s: 0.0}}
+      random_0.1-2hz: {duration_s: 4, reference: {kind: random, band_hz: [0.1, 2.0], peak_mm: 1.0, seed: 2018}}
+      random_0.1-3hz: {duration_s: 4, reference: {kind: random, band_hz: [0.1, 3.0], peak_mm: 1.0, seed: 2018}}
+      random_0.1-4hz: {duration_s: 4, reference: {kind: random, band_hz: [0.1, 4.0], peak_mm: 1.0, seed: 2018}}
+  - materials: [cpc1, ipmc2, ipmc3]
+    controllers: [hinf]
+    feedbacks: [laser, ieap]
+    references:
+      long:          {duration_s: 60, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}

@@ -1,0 +1,200 @@
+"""The campaign file: a matrix of experiments over a base config (``ieap-rt campaign``).
+
+::
+
+    name: paper                              # default: the file's stem
+    base: "../{controller}_{material}.yaml"  # experiment config each run starts from, relative to
+                                             # this file; {material}/{controller} are the axes' values
+    plant_profile: null                      # --sim: the simulated plant's profile (sim.profile)
+    pause_s: 60                              # rig: pause between two runs
+    seed: 1                                  # --sim: the runs' noise seeds derive from it and the label
+    matrix:                                  # blocks; each is the product of its axes
+      - materials: [cpc1, ipmc2, ipmc3]      # the paper's four named axes...
+        controllers: [pi, hinf]
+        feedbacks: [laser, ieap]
+        references:                          # name -> duration and reference section
+          step: {duration_s: 15, reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}}
+        axes:                                # ...and any other config key (dotted) -> its values
+          estimator.leak_hz: [0.02, 0.05]
+
+A run's label is ``controller_material_feedback_reference`` (and ``key=value`` for each further
+axis); its config is the base file with ``material`` (when the base has no ``{material}``),
+``controller.type`` (likewise), ``feedback``, ``duration_s``, ``reference`` and the further axes
+replaced, validated exactly as ``ieap-rt check`` would. Every run config is loaded before anything
+runs: a typo anywhere is one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import re
+import typing
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, get_args
+
+from ..config import dump_yaml, param, parse, read_yaml
+from ..design.config import ControllerConfig
+from ..errors import ConfigError
+from ..experiment import ExperimentConfig, load_experiment
+from ..experiments.references import ReferenceConfig
+
+__all__ = ["CampaignConfig", "BlockConfig", "RunSpec", "PlannedRun", "load_campaign"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunSpec:
+    """One entry of a block's ``references``: how long, and what to follow."""
+
+    duration_s: float = param(gt=0, unit="s", doc="planned duration of the run")
+    reference: ReferenceConfig = param(doc="the experiment's reference section")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BlockConfig:
+    """One block of the matrix: every combination of its axes is a run."""
+
+    materials: tuple[str, ...] | None = param(None, doc="material names (or paths); null: the base's")
+    controllers: tuple[str, ...] | None = param(None, doc="controller types; null: the base's")
+    feedbacks: tuple[Literal["laser", "ieap"], ...] | None = param(None, doc="null: the base's")
+    references: dict = param(doc="reference name -> {duration_s, reference}")
+    axes: dict = param(default_factory=dict, doc="further axes: dotted config key -> list of values")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CampaignConfig:
+    """A campaign: a matrix of experiments over a base config."""
+
+    name: str = param("", doc="default: the file's stem")
+    base: str = param(doc="experiment config (relative to this file); may contain {material} and {controller}")
+    plant_profile: str | None = param(None, doc="--sim: the simulated plant's profile (sim.profile); null: its default")
+    pause_s: float = param(60.0, ge=0, unit="s", doc="rig: pause between two runs (the materials relax)")
+    seed: int = param(1, ge=0, doc="--sim: base of the runs' noise seeds")
+    matrix: tuple[BlockConfig, ...] = param(doc="blocks of runs")
+    source: str = param("", doc="set by the loader")
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One run of the campaign, validated."""
+
+    label: str
+    block: int
+    material: str
+    controller: str
+    feedback: str
+    reference_name: str
+    axes: tuple[tuple[str, Any], ...]
+    cfg: ExperimentConfig
+    design_name: str  # the name under which its controller is designed and cached
+
+    @property
+    def duration_s(self) -> float:
+        return self.cfg.duration_s
+
+    def seed(self, base: int) -> int:
+        """The sim noise seed of this run: the campaign's seed and the label (the same every time)."""
+        return (base * 1_000_003 + zlib.crc32(self.label.encode())) % (1 << 31)
+
+
+_SAFE = re.compile(r"[^A-Za-z0-9._=-]+")
+
+
+def _controller_types() -> tuple[str, ...]:
+    """The controller types the schema accepts (its Literal), or () when it checks them otherwise."""
+    return tuple(get_args(typing.get_type_hints(ControllerConfig).get("type", str)))
+
+
+def _known_material(name: str, where: str, base_dir: Path) -> None:
+    from ..materials import load as load_material
+
+    path = name if ("/" not in name and not name.endswith((".yaml", ".yml"))) else str(base_dir / name)
+    try:
+        load_material(path)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: unknown material {name!r} ({exc})") from None
+
+
+def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
+    """Load a campaign file and every run config it names (nothing runs).
+
+    Raises
+    ------
+    ConfigError
+        One line: an unknown material or controller, an empty matrix, a base config that does not
+        exist, a run config that does not validate (with the run's label), two runs with one label.
+    """
+    p = Path(path)
+    data = read_yaml(p)
+    if "source" in data:
+        raise ConfigError(f"{p}: source: unknown key (set by the loader)")
+    camp = parse(CampaignConfig, data, source=str(p))
+    camp = dataclasses.replace(camp, name=camp.name or p.stem, source=str(p))
+    if not camp.matrix:
+        raise ConfigError(f"{p}: matrix: empty: no experiment to run")
+    ctypes = _controller_types()
+    runs: list[PlannedRun] = []
+    seen: dict[str, int] = {}
+    templated = {"material": "{material}" in camp.base, "controller": "{controller}" in camp.base}
+    for bi, block in enumerate(camp.matrix):
+        where = f"{p}: matrix[{bi}]"
+        specs: dict[str, RunSpec] = {}
+        if not block.references:
+            raise ConfigError(f"{where}.references: empty: no experiment to run")
+        for name, spec in block.references.items():
+            specs[str(name)] = parse(RunSpec, spec, source=str(p), path=f"matrix[{bi}].references.{name}")
+        for key, values in block.axes.items():
+            if not isinstance(values, list) or not values:
+                raise ConfigError(f"{where}.axes.{key}: expected a non-empty list of values, got {values!r}")
+        for axis, values in (("materials", block.materials), ("controllers", block.controllers),
+                             ("feedbacks", block.feedbacks)):
+            if values is not None and not values:
+                raise ConfigError(f"{where}.{axis}: empty list: no experiment to run")
+        for k in ("material", "controller"):
+            if templated[k] and getattr(block, k + "s") is None:
+                raise ConfigError(f"{where}.{k}s: missing: the base {camp.base!r} needs a {k}")
+        for m in block.materials or ():
+            _known_material(m, f"{where}.materials", p.parent)
+        for c in block.controllers or ():
+            if ctypes and c not in ctypes:
+                raise ConfigError(f"{where}.controllers: unknown controller {c!r}; known: {', '.join(ctypes)}")
+        extra = list(block.axes.items())
+        for m, c, fb, (rname, spec), *vals in itertools.product(
+            block.materials or (None,), block.controllers or (None,), block.feedbacks or (None,),
+            specs.items(), *[v for _, v in extra],
+        ):
+            base = p.parent / camp.base.format(material=m or "", controller=c or "")
+            if not base.is_file():
+                raise ConfigError(f"{where}: base config {base}: no such file (material {m!r}, controller {c!r})")
+            ov: dict[str, Any] = {"duration_s": spec.duration_s,
+                                  "reference": block.references[rname]["reference"]}
+            if m is not None and not templated["material"]:
+                ov["material"] = m if "/" not in m else str((p.parent / m).resolve())
+            if c is not None and not templated["controller"]:
+                ov["controller.type"] = c
+            if fb is not None:
+                ov["feedback"] = fb
+            axes = tuple((k, v) for (k, _), v in zip(extra, vals))
+            ov.update(dict(axes))
+            try:
+                cfg = load_experiment(base, ov)
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: run {m}/{c}/{fb}/{rname}: {exc}") from None
+            mat = m or Path(cfg.material).stem
+            ctl = c or cfg.controller.type
+            label = "_".join([ctl, Path(mat).stem, cfg.feedback, rname] + [f"{k}={v}" for k, v in axes])
+            label = _SAFE.sub("-", label)
+            if label in seen:
+                raise ConfigError(f"{where}: run {label!r} is also in matrix[{seen[label]}]: labels must be unique")
+            seen[label] = bi
+            # a controller is designed once per material and controller section (and loop rate and
+            # limit), cached under ieap-rt design's name for it (runs/controllers/<ctl>_<mat>.npz)
+            design = f"{ctl}_{Path(mat).stem}"
+            if axes:
+                what = dump_yaml(cfg.controller) + repr((cfg.rate_hz, cfg.u_max_v))
+                design += f"-{zlib.crc32(what.encode()):08x}"
+            cfg = dataclasses.replace(cfg, name=label)
+            runs.append(PlannedRun(label, bi, str(mat), str(ctl), cfg.feedback, rname, axes, cfg, design))
+    return camp, runs

@@ -1,0 +1,293 @@
+"""Running a campaign's runs: in parallel processes in simulation, one after another on the rig.
+
+Each run is set up in this process (:func:`ieap_rt.rt.setup.prepare`; a controller is designed once
+per material and controller section, then loaded from the artifact cache) and run in a child process
+forked from it (which forks the run's loop and writer, as ``ieap-rt run`` does), into its own
+directory ``OUT/runs/LABEL/``. A setup failure or a failed run is an outcome, never fatal to the
+campaign. Free-running simulated runs go ``jobs`` at a time; rig runs go one at a time, paced by the
+hardware, with ``pause_s`` between them. A finished run file (it has an end reason) in a run's
+directory is that run's result: ``--resume`` skips such runs.
+
+Ctrl-C (or SIGTERM) stops the campaign safely: the runs in progress get the signal too and ramp to
+0 V (their files end ``interrupted``); no further run starts; the report covers what ran.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from ..errors import IeapError
+from .config import PlannedRun
+
+__all__ = ["Outcome", "execute", "finished_file", "Progress"]
+
+
+@dataclass
+class Outcome:
+    """What became of one planned run."""
+
+    run: PlannedRun
+    status: str  # "done" (it ran; see reason) | "setup-failed" | "not-run" | "error"
+    reason: str = ""  # the run file's end reason, or the setup error
+    path: Path | None = None
+    wall_s: float = 0.0
+    resumed: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+def run_dir(out: Path, label: str) -> Path:
+    return out / "runs" / label
+
+
+def finished_file(out: Path, label: str) -> Path | None:
+    """The newest run file of ``label`` that has an end reason (a complete run), else None."""
+    from ..datalog.reader import open_run
+
+    d = run_dir(out, label)
+    if not d.is_dir():
+        return None
+    for p in sorted(d.glob("*.h5"), reverse=True):
+        try:
+            with open_run(p) as r:
+                if r.finished:
+                    return p
+        except IeapError:
+            continue
+    return None
+
+
+def _prepare(run: PlannedRun, *, sim: bool, seed: int | None, profile: str | None):
+    """Set up one run (in this process). The controller comes from the cache under the run's
+    design name, then the config is given back its label (the run file's name)."""
+    from ..rt.setup import prepare
+
+    cfg = run.cfg
+    if sim and profile is not None:
+        cfg = dataclasses.replace(cfg, sim={**cfg.sim, "profile": profile})
+    prep = prepare(dataclasses.replace(cfg, name=run.design_name), sim=sim,
+                   pacing="free" if sim else "hardware", seed=seed)
+    return dataclasses.replace(prep, cfg=cfg)
+
+
+def _child(prep, out_dir: Path, wfd: int) -> None:
+    """In the forked child: run, report the result on the pipe, exit without cleanup handlers."""
+    code = 1
+    try:
+        from ..rt.command import run_experiment
+
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        res = run_experiment(prep, out_dir=out_dir, live=False)
+        msg = {"reason": res.reason, "path": str(res.path) if res.path else None}
+        code = 0
+    except IeapError as exc:
+        msg = {"error": " ".join(str(exc).split())}
+    except BaseException as exc:  # noqa: BLE001 - a bug: said on the pipe, the campaign goes on
+        msg = {"error": f"internal error: {type(exc).__name__}: {exc}"}
+    try:
+        os.write(wfd, json.dumps(msg).encode())
+    finally:
+        os._exit(code)
+
+
+@dataclass
+class _Active:
+    run: PlannedRun
+    pid: int
+    rfd: int
+    t0: float
+    buf: bytes = b""
+
+
+class Progress:
+    """One status line: runs done, the ones running, the time left (estimated from the simulated
+    seconds left and the wall time per simulated second so far)."""
+
+    def __init__(self, total: int, planned_s: float, jobs: int, stream: TextIO | None = None) -> None:
+        self.total, self.left_s, self.jobs = total, planned_s, max(1, jobs)
+        self.done = 0
+        self.sim_done_s = 0.0
+        self.wall_done_s = 0.0
+        self.t0 = time.monotonic()
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self._last = ""
+
+    def finish_one(self, o: Outcome) -> None:
+        self.done += 1
+        self.left_s -= o.run.duration_s
+        if o.status == "done" and not o.resumed:
+            self.sim_done_s += o.run.duration_s
+            self.wall_done_s += o.wall_s
+        if not self.tty:
+            what = o.reason if o.status == "done" else f"{o.status}: {o.reason}"
+            print(f"[{self.done}/{self.total}] {o.run.label}: {what}", file=self.stream, flush=True)
+
+    def eta_s(self, running: Sequence[_Active]) -> float:
+        if self.sim_done_s <= 0:
+            return math.nan
+        per = self.wall_done_s / self.sim_done_s
+        return max(0.0, self.left_s * per / self.jobs)
+
+    def show(self, running: Sequence[_Active], note: str = "") -> None:
+        if not self.tty:
+            return
+        width = 24
+        filled = int(width * self.done / max(1, self.total))
+        names = ", ".join(a.run.label for a in running[:1]) + (f" (+{len(running) - 1})" if len(running) > 1 else "")
+        eta = self.eta_s(running)
+        left = "?" if not math.isfinite(eta) else f"{int(eta // 60)}m{int(eta % 60):02d}s"
+        line = (f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} runs | "
+                f"{note or ('running ' + names if names else '')} | ~{left} left")
+        line = line[:160]
+        self.stream.write(line + " " * max(0, len(self._last) - len(line)))
+        self.stream.flush()
+        self._last = line
+
+    def close(self) -> None:
+        if self.tty and self._last:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def execute(
+    runs: Sequence[PlannedRun],
+    out: Path,
+    *,
+    sim: bool,
+    jobs: int,
+    pause_s: float,
+    seed: int,
+    profile: str | None,
+    resume: bool,
+    progress: Progress | None = None,
+    on_done: Callable[[Outcome], None] | None = None,
+) -> list[Outcome]:
+    """Run every planned run (or find its finished file with ``resume``); one outcome per run, in order."""
+    jobs = max(1, jobs) if sim else 1
+    outcomes: dict[str, Outcome] = {}
+    pending: list[PlannedRun] = []
+    prog = progress or Progress(len(runs), sum(r.duration_s for r in runs), jobs)
+
+    def record(o: Outcome) -> None:
+        outcomes[o.run.label] = o
+        prog.finish_one(o)
+        if on_done:
+            on_done(o)
+
+    for r in runs:
+        found = finished_file(out, r.label) if resume else None
+        if found is not None:
+            record(Outcome(r, "done", _end_reason(found), found, resumed=True))
+        else:
+            pending.append(r)
+    active: list[_Active] = []
+    stopping = False
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def stop(signum, frame) -> None:
+        nonlocal stopping
+        stopping = True
+        for a in active:  # a terminal's Ctrl-C reaches them anyway; SIGTERM may not
+            try:
+                os.kill(a.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+
+    for s in old:
+        signal.signal(s, stop)
+    last_end = None
+    try:
+        while pending or active:
+            while pending and not stopping and len(active) < jobs:
+                if not sim and last_end is not None and pause_s > 0:
+                    t_end = last_end + pause_s
+                    while time.monotonic() < t_end and not stopping:
+                        prog.show(active, f"pause {t_end - time.monotonic():.0f} s before {pending[0].label}")
+                        time.sleep(0.2)
+                    if stopping:
+                        break
+                run = pending.pop(0)
+                t0 = time.monotonic()
+                try:
+                    prep = _prepare(run, sim=sim, seed=run.seed(seed) if sim else None, profile=profile)
+                except IeapError as exc:
+                    record(Outcome(run, "setup-failed", " ".join(str(exc).split()), wall_s=time.monotonic() - t0))
+                    continue
+                notes = list(prep.notes)
+                d = run_dir(out, run.label)
+                d.mkdir(parents=True, exist_ok=True)
+                rfd, wfd = os.pipe()
+                sys.stdout.flush()
+                sys.stderr.flush()
+                pid = os.fork()
+                if pid == 0:  # pragma: no cover - the child
+                    os.close(rfd)
+                    _child(prep, d, wfd)
+                os.close(wfd)
+                del prep
+                a = _Active(run, pid, rfd, t0)
+                a.notes = notes  # type: ignore[attr-defined]
+                active.append(a)
+            for a in list(active):
+                got, status = os.waitpid(a.pid, os.WNOHANG)
+                if got == 0:
+                    continue
+                active.remove(a)
+                last_end = time.monotonic()
+                a.buf += _read_all(a.rfd)
+                os.close(a.rfd)
+                record(_outcome(a, status))
+            if stopping and not active:
+                break
+            prog.show(active)
+            time.sleep(0.05)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        for a in active:  # only when this function itself failed: do not leave children behind
+            os.waitpid(a.pid, 0)
+        prog.close()
+    for r in pending:
+        record(Outcome(r, "not-run", "the campaign was stopped before it"))
+    return [outcomes[r.label] for r in runs]
+
+
+def _read_all(fd: int) -> bytes:
+    chunks = []
+    while True:
+        b = os.read(fd, 65536)
+        if not b:
+            return b"".join(chunks)
+        chunks.append(b)
+
+
+def _outcome(a: _Active, status: int) -> Outcome:
+    wall = time.monotonic() - a.t0
+    notes = getattr(a, "notes", [])
+    try:
+        msg: dict[str, Any] = json.loads(a.buf.decode() or "{}")
+    except ValueError:
+        msg = {}
+    if "reason" in msg:
+        return Outcome(a.run, "done", msg["reason"], Path(msg["path"]) if msg.get("path") else None, wall, notes=notes)
+    if "error" in msg:
+        return Outcome(a.run, "error", msg["error"], wall_s=wall, notes=notes)
+    how = f"killed by signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.WEXITSTATUS(status)}"
+    return Outcome(a.run, "error", f"the run's process ended without a result ({how})", wall_s=wall, notes=notes)
+
+
+def _end_reason(path: Path) -> str:
+    from ..datalog.reader import open_run
+
+    with open_run(path) as r:
+        return str(r.end_reason)
