@@ -84,7 +84,7 @@ def campaign_command(path: str, *, sim: bool, jobs: int | None, out: str | None,
         profile = None  # the rig has no profile; the report says "the rig"
     if profile is not None:
         _check_profile(camp.source, profile)
-    out_dir = Path(out) if out else Path("runs") / "campaigns" / camp.name
+    out_dir = (Path(out) if out else Path("runs") / "campaigns" / camp.name).absolute()
     _check_out(out_dir, resume=resume, force=force)
     n_jobs = (jobs or os.cpu_count() or 1) if sim else 1
     started = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")

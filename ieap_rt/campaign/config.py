@@ -181,7 +181,9 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             try:
                 cfg = load_experiment(base, ov)
             except ConfigError as exc:
-                raise ConfigError(f"{where}: run {m}/{c}/{fb}/{rname}: {exc}") from None
+                what = "/".join(str(x) for x in (c, m, fb, rname, *[f"{k}={v}" for k, v in zip(block.axes, vals)])
+                                if x is not None)
+                raise ConfigError(f"{where}: run {what}: {exc}") from None
             mat = m or Path(cfg.material).stem
             ctl = c or cfg.controller.type
             label = "_".join([ctl, Path(mat).stem, cfg.feedback, rname] + [f"{k}={v}" for k, v in axes])

@@ -48,6 +48,13 @@ def _thin(*arrays: np.ndarray) -> list[np.ndarray]:
     return [np.asarray(a)[::step] for a in arrays]
 
 
+def _legend(ax) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="0.5")
+
+
 def _materials(runs: Sequence[RunAnalysis]) -> list[str]:
     names = {r.material for r in runs}
     return [m for m in MATERIAL_ORDER if m in names] + sorted(names - set(MATERIAL_ORDER))
@@ -69,7 +76,7 @@ def _panels(plt, runs: Sequence[RunAnalysis], title: str, xlabel: str, ylabel: s
         ax.set_title(mat)
         ax.set_xlabel(xlabel)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
+        _legend(ax)
     axes[0][0].set_ylabel(ylabel)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
@@ -164,7 +171,7 @@ def write_figures(runs: Sequence[RunAnalysis], out_dir: Path, *, profile: str | 
             ax.set_title(f"{fb} feedback")
             ax.set_xlabel("time / duration")
             ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=7)
+            _legend(ax)
         axes[0][0].set_ylabel(ylabel)
         fig.suptitle(f"Fig. {num}: long sine runs" + tag, fontsize=10)
         fig.tight_layout()

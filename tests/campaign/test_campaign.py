@@ -1,0 +1,165 @@
+"""``ieap-rt campaign`` for real: simulated runs in parallel processes, a run aborted by the watchdog,
+a run that fails at setup, the report and campaign.json, --resume and --force, and bad inputs."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from ieap_rt.cli import main
+from ieap_rt.datalog import open_run
+
+BASE = """\
+material: ipmc2
+controller: {type: pi}
+feedback: laser
+watchdog: {saturation_window_s: 0.3}
+"""
+CAMPAIGN = """\
+name: t
+base: base.yaml
+matrix:
+  - feedbacks: [laser]
+    references:
+      big_step: {duration_s: 2, reference: {kind: step, amplitude_mm: 5.0, start_s: 0.1}}
+      sine_1hz: {duration_s: 1.2, reference: {kind: sine, amplitude_mm: 0.5, frequency_hz: 1.0, start_s: 0}}
+  - controllers: [file]
+    axes: {controller.path: [missing.npz]}
+    references:
+      step: {duration_s: 1, reference: {kind: step}}
+"""
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    """A directory with the campaign files; also the working directory (its runs/controllers cache
+    the PI design between the tests of this module)."""
+    d = tmp_path_factory.mktemp("campaign")
+    (d / "base.yaml").write_text(BASE)
+    (d / "t.yaml").write_text(CAMPAIGN)
+    return d
+
+
+@pytest.fixture(scope="module")
+def ran(work: Path):
+    """The campaign, run once for the module."""
+    mp = pytest.MonkeyPatch()
+    mp.chdir(work)
+    try:
+        code = main(["campaign", "t.yaml", "--sim", "--jobs", "2", "--out", "out"])
+    finally:
+        mp.undo()
+    return code, work / "out"
+
+
+def _cli(work: Path, capsys, *args: str) -> tuple[int, str, str]:
+    mp = pytest.MonkeyPatch()
+    mp.chdir(work)
+    try:
+        code = main(list(args))
+    finally:
+        mp.undo()
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_campaign_writes_its_report_with_a_setup_failure_and_an_aborted_run(ran) -> None:
+    code, out = ran
+    assert code == 0
+    data = json.loads((out / "campaign.json").read_text())
+    runs = {r["label"]: r for r in data["runs"]}
+    assert set(runs) == {"pi_ipmc2_laser_big_step", "pi_ipmc2_laser_sine_1hz",
+                         "file_ipmc2_laser_step_controller.path=missing.npz"}
+    failed = runs["file_ipmc2_laser_step_controller.path=missing.npz"]
+    assert failed["status"] == "setup-failed" and "missing.npz" in failed["reason"]
+    big = runs["pi_ipmc2_laser_big_step"]
+    assert big["end_reason"] == "watchdog:saturation" and big["kind"] == "step"
+    with open_run(big["file"]) as r:  # the abort time is the watchdog's trip, as the file says
+        assert big["metrics"]["aborted_at_s"] == pytest.approx(r.meta["trip_t_s"], abs=1e-4)
+    assert big["marks"]["ts_s"] == "b" and big["metrics"]["ts_s"] is None
+    sine = runs["pi_ipmc2_laser_sine_1hz"]
+    assert sine["end_reason"] == "completed" and sine["metrics"]["amplitude_pct"] > 50
+    assert sine["plant_profile"]
+    md = (out / "report.md").read_text()
+    assert "### Table 2" in md and "### Table 4 — sine tracking, 1 Hz" in md
+    # ours beside the paper's: PI / laser / #2 in Table 4 at 1 Hz is 113 % amplitude, -4.70 deg
+    row = next(line for line in md.splitlines() if line.startswith("| PI | laser | amplitude"))
+    assert "(113)" in row
+    assert "aborted at" in md and "setup failed" in md and "missing.npz" in md
+    assert "simulated plant, profile" in md
+    assert (out / "figures" / "fig10_step_error.png").stat().st_size > 1000
+
+
+def test_report_of_a_run_aborted_by_the_watchdog(ran, work, capsys) -> None:
+    _, out = ran
+    f = next((out / "runs" / "pi_ipmc2_laser_big_step").glob("*.h5"))
+    code, text, _ = _cli(work, capsys, "report", str(f), "--json")
+    assert code == 0
+    (obj,) = json.loads(text)
+    assert obj["run"] == str(f) and obj["kind"] == "step" and obj["end_reason"] == "watchdog:saturation"
+    assert list(obj["metrics"])[:5] == ["td_s", "tr_s", "tp_s", "po_pct", "ts_s"]
+    with open_run(f) as r:
+        trip = r.meta["trip_t_s"]
+    assert obj["metrics"]["aborted_at_s"] == pytest.approx(trip, abs=1e-4)
+    code, text, _ = _cli(work, capsys, "report", str(f), "--out", str(work / "rep"))
+    assert code == 0 and f"aborted at {trip:.3g} s (watchdog:saturation)" in text
+
+
+def test_an_earlier_campaign_is_never_overwritten_without_resume_or_force(ran, work, capsys) -> None:
+    _, out = ran
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    code, _, err = _cli(work, capsys, "campaign", "t.yaml", "--sim", "--out", "out")
+    assert code == 2 and err.count("\n") == 1 and "--resume" in err and "--force" in err
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == before
+    # --resume: the finished runs are not run again (their files stay the only ones), the report is rewritten
+    code, _, _ = _cli(work, capsys, "campaign", "t.yaml", "--sim", "--out", "out", "--resume")
+    assert code == 0
+    assert len(list((out / "runs" / "pi_ipmc2_laser_sine_1hz").glob("*.h5"))) == 1
+    data = json.loads((out / "campaign.json").read_text())
+    assert {r["label"]: r["resumed"] for r in data["runs"]}["pi_ipmc2_laser_sine_1hz"] is True
+
+
+BAD = [
+    ("matrix: []", "t.yaml: matrix: empty: no experiment to run"),
+    ("matrix: [{materials: [ipmc9], references: {s: {duration_s: 1, reference: {kind: step}}}}]",
+     "t.yaml: matrix[0].materials: unknown material 'ipmc9'"),
+    ("matrix: [{controllers: [lqg], references: {s: {duration_s: 1, reference: {kind: step}}}}]",
+     "t.yaml: matrix[0].controllers: unknown controller 'lqg'"),
+    ("matrix: [{references: {}}]", "t.yaml: matrix[0].references: empty"),
+    ("matrix: [{references: {s: {duration_s: 1, reference: {kind: stp}}}}]",
+     "t.yaml: matrix[0].references.s.reference.kind: unknown reference kind 'stp'"),
+    ("matrix: [{axes: {u_max_v: [99]}, references: {s: {duration_s: 1, reference: {kind: step}}}}]",
+     "t.yaml: matrix[0]: run s/u_max_v=99: ../base.yaml: u_max_v: must be <= 20 V, got 99"),
+    ("matrix: [{materials: [ipmc2, ipmc2], references: {s: {duration_s: 1, reference: {kind: step}}}}]",
+     "is also in matrix[0]: labels must be unique"),
+]
+
+
+@pytest.mark.parametrize("matrix, message", BAD)
+def test_bad_campaigns_are_one_line_and_exit_2(work, capsys, matrix: str, message: str) -> None:
+    (work / "bad").mkdir(exist_ok=True)
+    (work / "bad" / "t.yaml").write_text(f"base: ../base.yaml\n{matrix}\n")
+    code, out, err = _cli(work / "bad", capsys, "campaign", "t.yaml", "--sim", "--out", "o")
+    assert code == 2, err
+    assert err.startswith("ieap-rt: error: ") and err.count("\n") == 1
+    assert message in err
+    assert not (work / "bad" / "o").exists()
+
+
+@pytest.mark.parametrize("what", ["directory", "not-a-run", "missing"])
+def test_report_refuses_what_is_not_a_run_file(work, capsys, what: str) -> None:
+    path = {"directory": work, "not-a-run": work / "base.yaml", "missing": work / "nope.h5"}[what]
+    code, _, err = _cli(work, capsys, "report", str(path))
+    assert code == 2 and err.startswith("ieap-rt: error: ") and err.count("\n") == 1
+
+
+def test_no_nan_in_campaign_json(ran) -> None:
+    _, out = ran
+    text = (out / "campaign.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    for r in json.loads(text)["runs"]:
+        for v in r["metrics"].values():
+            assert not (isinstance(v, float) and not math.isfinite(v))

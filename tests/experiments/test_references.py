@@ -1,0 +1,125 @@
+"""Reference kinds: the Bessel band-pass against scipy's analog design, the random signal's
+repeatability and scale, the sine's one-period table, the registry's errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from ieap_rt.config import parse
+from ieap_rt.errors import ConfigError
+from ieap_rt.experiments.references import (
+    REFERENCE_KINDS,
+    ReferenceConfig,
+    bessel_bandpass_sos,
+    build_reference,
+    rebuild_reference,
+)
+
+RATE = 10_000.0
+
+
+def ref(**kw) -> ReferenceConfig:
+    return parse(ReferenceConfig, kw, source="test")
+
+
+@pytest.mark.parametrize("hi", [2.0, 3.0, 4.0])
+def test_bessel_bandpass_matches_the_analog_design_in_frequency(hi: float) -> None:
+    """Against scipy's *analog* 4th-order Bessel band-pass (norm mag): the digital SOS filter has the
+    same response far below Nyquist (the bilinear transform's warping is < 1e-6 there), -3 dB at
+    both corners, 0 dB in the pass band and the 4th-order roll-off (80 dB/decade) on both sides."""
+    lo = 0.1
+    sos = bessel_bandpass_sos((lo, hi), RATE, 4)
+    assert sos.shape == (4, 6)  # 8 poles: the 4th-order prototype moved to a band
+    assert np.all(np.abs(np.concatenate([np.roots(s[3:]) for s in sos])) < 1.0)
+    f = np.logspace(-3, 2, 400)
+    _, h = signal.sosfreqz(sos, worN=f, fs=RATE)
+    # the analog design with the corners prewarped as the bilinear transform does
+    w_lo, w_hi = (2 * RATE * np.tan(np.pi * x / RATE) for x in (lo, hi))
+    b, a = signal.bessel(4, [w_lo, w_hi], btype="bandpass", analog=True, norm="mag")
+    _, ha = signal.freqs(b, a, worN=2 * RATE * np.tan(np.pi * f / RATE))
+    db, dba = 20 * np.log10(np.abs(h)), 20 * np.log10(np.abs(ha))
+    band = dba > -100
+    np.testing.assert_allclose(db[band], dba[band], atol=0.01)
+    _, hc = signal.sosfreqz(sos, worN=[lo, hi, math.sqrt(lo * hi)], fs=RATE)
+    np.testing.assert_allclose(20 * np.log10(np.abs(hc[:2])), -3.0103, atol=1e-3)
+    assert abs(20 * np.log10(abs(hc[2]))) < 0.1
+    # roll-off: one decade further out loses 80 dB (n = 4 poles per side, asymptotically)
+    _, hr = signal.sosfreqz(sos, worN=[hi * 20, hi * 200, lo / 20, lo / 200], fs=RATE)
+    slope_hi = 20 * np.log10(abs(hr[0]) / abs(hr[1]))
+    slope_lo = 20 * np.log10(abs(hr[2]) / abs(hr[3]))
+    assert slope_hi == pytest.approx(80.0, abs=1.0)
+    assert slope_lo == pytest.approx(80.0, abs=1.0)
+
+
+def test_random_reference_is_the_same_for_every_build_and_scaled_exactly() -> None:
+    cfg = ref(kind="random", band_hz=[0.1, 2.0], peak_mm=1.0, seed=7)
+    a = build_reference(cfg, RATE, 100_000)
+    b = build_reference(cfg, RATE, 100_000)
+    assert a.head == b.head  # bit for bit: every sample set gets the same signal
+    x = np.asarray(a.head)
+    assert x.size == 100_000 and a.cycle == [a.head[-1]]
+    assert np.max(np.abs(x)) == pytest.approx(1e-3, rel=1e-12)
+    assert abs(x[0]) < 1e-9  # filtered from rest: no jump at t = 0
+    other = build_reference(ref(kind="random", band_hz=[0.1, 2.0], peak_mm=1.0, seed=8), RATE, 100_000)
+    assert not np.allclose(np.asarray(other.head), x)
+    r = build_reference(ref(kind="random", band_hz=[0.1, 4.0], rms_mm=0.3, seed=7), RATE, 100_000)
+    assert np.sqrt(np.mean(np.square(r.head))) == pytest.approx(0.3e-3, rel=1e-12)
+    # the definition rebuilds the same table
+    again = rebuild_reference(json.dumps(a.definition))
+    assert again.head == a.head
+    assert a.definition["seed"] == 7 and a.definition["kind"] == "random"
+
+
+def test_random_reference_power_lies_in_its_band() -> None:
+    x = np.asarray(build_reference(ref(kind="random", band_hz=[0.1, 2.0], rms_mm=1.0), RATE, 600_000).head)
+    f, p = signal.welch(x, fs=RATE, nperseg=1 << 17)
+    inside = p[(f >= 0.05) & (f <= 4.0)].sum() / p.sum()
+    assert inside > 0.98
+
+
+def test_periodic_random_reference_repeats_one_table() -> None:
+    r = build_reference(ref(kind="random", band_hz=[0.1, 3.0], peak_mm=1.0, period_s=10.0), RATE, 72_000_000)
+    assert r.head == [] and len(r.cycle) == 100_000 and r.period_s == 10.0
+
+
+def test_long_sine_is_one_period_table() -> None:
+    r = build_reference(ref(kind="sine", amplitude_mm=1.0, frequency_hz=1.0, start_s=0.25), RATE, 72_000_000)
+    assert len(r.cycle) == 10_000 and len(r.head) == 2500
+    x = r.samples(40_000)
+    k = np.arange(40_000)
+    want = np.where(k < 2500, 0.0, 1e-3 * np.sin(2 * np.pi * (k - 2500) / 10_000))
+    np.testing.assert_allclose(x, want, atol=1e-15)
+    assert r.definition["period_samples"] == 10_000
+
+
+def test_sine_period_rounds_to_whole_samples_and_says_so() -> None:
+    r = build_reference(ref(kind="sine", frequency_hz=3.0), RATE, 300_000)
+    assert len(r.cycle) == 3333
+    assert r.definition["frequency_hz_played"] == pytest.approx(RATE / 3333)
+
+
+@pytest.mark.parametrize("section, message", [
+    ({"kind": "ramp"}, "reference.kind: unknown reference kind 'ramp'; known: "),
+    ({"kind": "random", "band_hz": [0.1, 2.0]}, "reference.rms_mm: a random reference needs exactly one of"),
+    ({"kind": "random", "rms_mm": 1, "peak_mm": 1}, "reference.rms_mm: a random reference needs exactly one of"),
+    ({"kind": "random", "band_hz": [3.0, 2.0], "rms_mm": 1}, "reference.band_hz: low corner must be below"),
+    ({"kind": "step", "band_hz": [0.1, 3.0]}, "reference.band_hz: not used by a 'step' reference"),
+    ({"kind": "sine"}, "reference.frequency_hz: missing"),
+    ({"kind": "sine", "frequency_hz": 1, "seed": 3}, "reference.seed: not used by a 'sine' reference"),
+])
+def test_reference_config_errors_are_one_line(section: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        parse(ReferenceConfig, section, source="x.yaml", path="reference")
+    assert str(exc.value).startswith("x.yaml: " + message)
+    assert "\n" not in str(exc.value)
+
+
+def test_every_kind_is_registered_with_its_keys() -> None:
+    assert set(REFERENCE_KINDS) >= {"step", "sine", "random", "constant"}
+    for kind in REFERENCE_KINDS.values():
+        assert set(kind.keys) <= {f for f in ReferenceConfig.__dataclass_fields__}
