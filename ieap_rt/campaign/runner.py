@@ -1,6 +1,6 @@
 """Running a campaign's runs: in parallel processes in simulation, one after another on the rig.
 
-Each run is set up in this process (:func:`ieap_rt.rt.setup.prepare`; a controller is designed once
+Each run is set up in this process (:func:`ieap_rt.runner.prepare_run`; a controller is designed once
 per material and controller section, then loaded from the artifact cache) and run in a child process
 forked from it (which forks the run's loop and writer, as ``ieap-rt run`` does), into its own
 directory ``OUT/runs/LABEL/``. A setup failure or a failed run is an outcome, never fatal to the
@@ -69,13 +69,14 @@ def finished_file(out: Path, label: str) -> Path | None:
 def _prepare(run: PlannedRun, *, sim: bool, seed: int | None, profile: str | None):
     """Set up one run (in this process). The controller comes from the cache under the run's
     design name, then the config is given back its label (the run file's name)."""
-    from ..rt.setup import prepare
+    from ..runner import prepare_run
 
     cfg = run.cfg
     if sim and profile is not None:
         cfg = dataclasses.replace(cfg, sim={**cfg.sim, "profile": profile})
-    prep = prepare(dataclasses.replace(cfg, name=run.design_name), sim=sim,
-                   pacing="free" if sim else "hardware", seed=seed)
+    # simulated: free-running (as fast as the machine goes); on the rig: paced by the hardware
+    prep = prepare_run(dataclasses.replace(cfg, name=run.design_name), sim=sim, seed=seed,
+                       realtime=None if not sim else False)
     return dataclasses.replace(prep, cfg=cfg)
 
 
@@ -83,7 +84,7 @@ def _child(prep, out_dir: Path, wfd: int) -> None:
     """In the forked child: run, report the result on the pipe, exit without cleanup handlers."""
     code = 1
     try:
-        from ..rt.command import run_experiment
+        from ..runner import run_experiment
 
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         res = run_experiment(prep, out_dir=out_dir, live=False)
@@ -91,7 +92,7 @@ def _child(prep, out_dir: Path, wfd: int) -> None:
         code = 0
     except IeapError as exc:
         msg = {"error": " ".join(str(exc).split())}
-    except BaseException as exc:  # noqa: BLE001 - a bug: said on the pipe, the campaign goes on
+    except BaseException as exc:  # a bug: said on the pipe, the campaign goes on
         msg = {"error": f"internal error: {type(exc).__name__}: {exc}"}
     try:
         os.write(wfd, json.dumps(msg).encode())
@@ -263,7 +264,7 @@ def execute(
 
 
 def _read_all(fd: int) -> bytes:
-    chunks = []
+    chunks: list[bytes] = []
     while True:
         b = os.read(fd, 65536)
         if not b:

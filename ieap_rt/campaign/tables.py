@@ -217,8 +217,9 @@ def _table6(groups: list[tuple[tuple, dict]], mats: list[str]) -> list[str]:
                 row.append(_cell(_ours(o, a, "duration_s", ".5g"), _pv(pv, ".5g") if pv is not None else "n/a") + cyc + end)
             out.append(f"| {_variant_text(variant)} | {CTRL_NAMES.get(c, c)} | {FB_NAMES.get(f, f)} | {planned} | "
                        + " | ".join(row) + " |")
-    return out + ["", "The paper planned 2 h (laser) and 30 min (IEAP); #2/laser was halted by an external "
-                  "disturbance, #1/IEAP at 300 s to protect the actuators.", ""]
+    note = ("The paper planned 2 h (laser) and 30 min (IEAP); #2/laser was halted by an external "
+            "disturbance, #1/IEAP at 300 s to protect the actuators.")
+    return [*out, "", note, ""]
 
 
 def report_markdown(camp: CampaignConfig, items: Sequence[tuple[Outcome, RunAnalysis | None]], *, sim: bool,
@@ -232,13 +233,13 @@ def report_markdown(camp: CampaignConfig, items: Sequence[tuple[Outcome, RunAnal
     L = [f"# Campaign `{camp.name}`", "",
          f"- campaign file: `{camp.source}`; base config `{camp.base}`",
          f"- runs on: **{plant}**" + ("" if sim else f"; {camp.pause_s:g} s pause between runs"),
-         f"- started {started}; {len(items)} runs: {n_done} ran ({n_completed} completed, "
-         f"{n_done - n_completed} ended early), {sum(o.status == 'setup-failed' for o, _ in items)} failed at setup, "
-         f"{sum(o.status == 'error' for o, _ in items)} errors, {sum(o.status == 'not-run' for o, _ in items)} not run; "
-         f"{wall_s:.0f} s wall",
-         "- cells: **ours (paper)**; the paper's numbers are its Tables 2, 4, 5, 6 (experimental, on the rig). "
-         "Position is the laser's in every run. Marks: a = overdamped (no peak), b = following failed before "
-         "the intended end, 10% = settling time for the 10 % band (5 % never reached).", ""]
+         (f"- started {started}; {len(items)} runs: {n_done} ran ({n_completed} completed, "
+          f"{n_done - n_completed} ended early), {sum(o.status == 'setup-failed' for o, _ in items)} failed at setup, "
+          f"{sum(o.status == 'error' for o, _ in items)} errors, {sum(o.status == 'not-run' for o, _ in items)} "
+          f"not run; {wall_s:.0f} s wall"),
+         ("- cells: **ours (paper)**; the paper's numbers are its Tables 2, 4, 5, 6 (experimental, on the rig). "
+          "Position is the laser's in every run. Marks: a = overdamped (no peak), b = following failed before "
+          "the intended end, 10% = settling time for the 10 % band (5 % never reached)."), ""]
     idx = _index(items)
     keys = sorted(idx, key=lambda k: (k[0], str(k[1])))
     for kind, variant in keys:

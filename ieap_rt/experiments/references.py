@@ -228,8 +228,11 @@ def _random(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Reference:
         )
     sos = bessel_bandpass_sos(cfg.band_hz, rate_hz, cfg.order)
     y = sosfilt(sos, np.random.default_rng(cfg.seed).standard_normal(n))
-    norm = float(np.sqrt(np.mean(y * y))) if cfg.rms_mm is not None else float(np.max(np.abs(y)))
-    target_m = (cfg.rms_mm if cfg.rms_mm is not None else cfg.peak_mm) * 1e-3
+    if cfg.rms_mm is not None:
+        norm, target_m = float(np.sqrt(np.mean(y * y))), cfg.rms_mm * 1e-3
+    else:
+        assert cfg.peak_mm is not None  # validated: exactly one of the two
+        norm, target_m = float(np.max(np.abs(y))), cfg.peak_mm * 1e-3
     scale = target_m / norm if norm > 0 else 0.0
     table = (cfg.offset_mm * 1e-3 + scale * y).tolist()
     if cfg.period_s is not None:

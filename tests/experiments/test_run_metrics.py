@@ -152,15 +152,15 @@ def test_random_run_rms_over_the_run_and_per_half_second() -> None:
 
 def test_long_run_power_cycles_and_duration() -> None:
     # u = U sin, i = I sin(. - phi): mean power U I cos(phi) / 2 in every period
-    U, I, phi = 2.0, 0.05, 0.4
+    U, I_A, phi = 2.0, 0.05, 0.4
     meta, cols, n = _run({"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 1.0, "start_s": 0.0}, 120.0,
                          lambda t, r: r, end_reason="watchdog:saturation", trip_t_s=76.82,
-                         u=lambda t: U * np.sin(2 * np.pi * t), i=lambda t: I * np.sin(2 * np.pi * t - phi))
+                         u=lambda t: U * np.sin(2 * np.pi * t), i=lambda t: I_A * np.sin(2 * np.pi * t - phi))
     a = analyze(meta, cols, n)
     assert a.kind == "long"
     assert a.metrics["duration_s"] == pytest.approx(76.82) and a.metrics["cycles"] == 76
-    np.testing.assert_allclose(a.series["power_per_period_w"], U * I * math.cos(phi) / 2, rtol=1e-9)
-    assert a.metrics["mean_power_w"] == pytest.approx(U * I * math.cos(phi) / 2, rel=1e-9)
+    np.testing.assert_allclose(a.series["power_per_period_w"], U * I_A * math.cos(phi) / 2, rtol=1e-9)
+    assert a.metrics["mean_power_w"] == pytest.approx(U * I_A * math.cos(phi) / 2, rel=1e-9)
     assert set(a.json_metrics())  >= {"duration_s", "cycles"}
     assert list(a.json_metrics())[:2] == ["duration_s", "cycles"]
 
@@ -169,7 +169,7 @@ def test_block_by_block_equals_all_at_once(monkeypatch) -> None:
     rng = np.random.default_rng(1)
     meta, cols, n = _run({"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 2.0, "start_s": 0.3}, 70.0,
                          lambda t, r: 0.8 * r + 1e-5 * rng.standard_normal(t.size), feedback="ieap",
-                         est=lambda t, y: y * 1.01, u=lambda t: np.cos(t), i=lambda t: np.sin(3 * t) + 0.1)
+                         est=lambda t, y: y * 1.01, u=np.cos, i=lambda t: np.sin(3 * t) + 0.1)
     whole = analyze(meta, cols, n)
     monkeypatch.setattr(metrics, "BLOCK_SAMPLES", 12_345)
     blocks = analyze(meta, cols, n)
