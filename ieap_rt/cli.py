@@ -162,7 +162,6 @@ def _dispatch(args: argparse.Namespace) -> int:
         return info_command(args.run)
     if args.command == "identify":
         return _identify(args)
-
     if args.command == "report":
         from .report.command import report_command
 
