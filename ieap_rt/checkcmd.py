@@ -1,4 +1,5 @@
-"""``ieap-rt check CONFIG``: validate any config file ieap-rt reads and say what it holds."""
+"""``ieap-rt check CONFIG``: validate any config file ieap-rt reads (material, experiment, rig file)
+and say what it holds."""
 
 from __future__ import annotations
 
@@ -18,6 +19,10 @@ def describe(path: str | Path) -> str:
         One line naming the file, the key path and what was expected.
     """
     data = read_yaml(path)
+    if "device" in data or "ai_laser" in data or "kepco_port" in data:
+        from .rig import describe_lab, load_lab
+
+        return describe_lab(load_lab(path), str(path))
     if "controller" in data or "feedback" in data or "reference" in data:
         from .experiment import load_experiment
 
@@ -31,7 +36,8 @@ def describe(path: str | Path) -> str:
         return (
             f"{path}: experiment {cfg.name!r}: material {Path(cfg.material).stem}, controller {ctl}, "
             f"{cfg.feedback} feedback, {ref_text}, {cfg.duration_s:g} s\n"
-            f"  loop {cfg.rate_hz:g} Hz, |u| <= {cfg.u_max_v:g} V, backend {cfg.backend.driver} (or --sim)"
+            f"  loop {cfg.rate_hz:g} Hz, |u| <= {cfg.u_max_v:g} V, backend {cfg.backend.driver} (or --sim), "
+            f"rig {cfg.rig} ({cfg.lab.device})"
         )
     from .materials import load
 

@@ -13,12 +13,14 @@
     reference: {kind: step, amplitude_mm: 1}     # see ieap_rt.experiments.references
     backend: {driver: nidaq, options: {}}        # the rig; `--sim` picks the `sim` driver
     sim: {}                                      # options of the simulated plant (sim driver)
-    lab: {}                                      # scaling of the rig's channels (defaults below)
+    rig: lab                                     # the rig file (configs/rig/lab.yaml), see ieap_rt.rig
+    lab: {}                                      # single values of the rig file overridden here
     watchdog: {}
     realtime: {}
     record: {}
 
-Values the paper or the data sheets leave uncertain are marked *unverified* in :class:`LabConfig`.
+Values the paper or the data sheets leave uncertain are marked *unverified* in the rig file
+(:class:`~ieap_rt.rig.LabConfig`, ``configs/rig/lab.yaml``).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from .config import FieldError, param, parse, read_yaml
 from .design.config import ControllerConfig
 from .errors import ConfigError
 from .experiments.references import ReferenceConfig
+from .rig import LabConfig, load_lab
 
 __all__ = [
     "ExperimentConfig",
@@ -64,35 +67,6 @@ class BackendConfig:
 
     driver: str = param("nidaq", doc="entry-point name in group ieap_rt.drivers")
     options: dict = param(default_factory=dict, doc="the driver's options")
-
-
-@dataclass(frozen=True, kw_only=True)
-class LabConfig:
-    """How the rig's physical quantities map to the DAQ's volts. The loop scales with these; the
-    simulated plant models the world with the same numbers, so both share one scaling path."""
-
-    dac_range_v: float = param(10.0, gt=0, unit="V", doc="AO range, +-")
-    dac_bits: int = param(16, ge=8, le=24)
-    adc_range_v: float = param(10.0, gt=0, unit="V", doc="AI range, +- (PCIe-6343: 10, 5, 1, 0.2)")
-    adc_bits: int = param(16, ge=8, le=24)
-    amplifier_gain_v_per_v: float = param(
-        2.0, gt=0, doc="Kepco BOP 20-10MC: +-10 V program -> +-20 V out (unverified for the 20-10MC)"
-    )
-    amplifier_limit_v: float = param(20.0, gt=0, unit="V", doc="amplifier output limit")
-    current_monitor_v_per_a: float = param(1.0, gt=0, doc="amplifier current monitor (unverified)")
-    laser_v_per_m: float = param(
-        400.0, gt=0, doc="Omron Z4M: +-4 V over +-10 mm (sibling Z4M-W40's figures; unverified for the S40)"
-    )
-    laser_offset_v: float = param(0.0, doc="laser output at the rest position [V]")
-    laser_range_m: float = param(10e-3, gt=0, unit="m", doc="measuring range, +- about the rest position")
-    laser_resolution_m: float = param(40e-6, gt=0, unit="m")
-    sensor_amp_gain_v_per_a: float = param(
-        2e10, gt=0, doc="current-to-voltage amplifier; the paper's '100 000' is ambiguous: set per rig"
-    )
-
-    def validate(self) -> None:
-        if self.laser_v_per_m * self.laser_range_m + abs(self.laser_offset_v) > self.adc_range_v:
-            raise FieldError("laser_v_per_m", "laser range does not fit the ADC range")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -151,7 +125,8 @@ class ExperimentConfig:
     reference: ReferenceConfig = param(default_factory=ReferenceConfig)
     backend: BackendConfig = param(default_factory=BackendConfig)
     sim: dict = param(default_factory=dict, doc="options of the simulated plant (sim driver)")
-    lab: LabConfig = param(default_factory=LabConfig)
+    rig: str = param("lab", doc="the rig file: a shipped name (configs/rig/NAME.yaml) or a path (relative to this file)")
+    lab: LabConfig = param(default_factory=LabConfig, doc="the rig file's values; the config's lab: overrides single ones")
     watchdog: WatchdogConfig = param(default_factory=WatchdogConfig)
     realtime: RealtimeConfig = param(default_factory=RealtimeConfig)
     record: RecordConfig = param(default_factory=RecordConfig)
@@ -213,7 +188,15 @@ def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = N
         data = merge_overrides(data, overrides)
     if "source" in data:
         raise ConfigError(f"{p}: source: unknown key (set by the loader)")
+    lab_overrides = data.pop("lab", None)
     cfg = parse(ExperimentConfig, data, source=str(p))
+    # the rig file, with this config's single-value overrides; then the checks across both again
+    lab = load_lab(cfg.rig, lab_overrides, source=str(p), relative_to=p)
+    cfg = dataclasses.replace(cfg, lab=lab)
+    try:
+        cfg.validate()
+    except FieldError as exc:
+        raise ConfigError(f"{p}: {exc.key}: {exc.message}") from None
     material = cfg.material
     if ("/" in material or material.endswith((".yaml", ".yml"))) and not Path(material).is_absolute():
         material = str((p.parent / material))
