@@ -60,11 +60,14 @@ class DriverError(IeapError, OSError):
     """A backend failed to load, configure, read or write.
 
     ``error_code`` keeps the vendor's error code (for example NI-DAQmx's) when there is one.
+    ``output_ok`` is True when raised by a backend's ``wait`` or ``read`` with its output still
+    working: the loop then ramps the command to 0 V through ``write`` before ``safe_stop``.
     """
 
-    def __init__(self, message: str, error_code: int | None = None) -> None:
+    def __init__(self, message: str, error_code: int | None = None, *, output_ok: bool = False) -> None:
         super().__init__(message)
         self.error_code = error_code
+        self.output_ok = output_ok
 
 
 class DriverNotFound(DriverError):

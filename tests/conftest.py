@@ -50,3 +50,62 @@ def _to_si(row: tuple) -> dict[str, float]:
 def table1_si() -> dict[str, dict[str, float]]:
     """Table 1 in SI units, by material name, keyed like the Material fields."""
     return {name: _to_si(row) for name, row in _TABLE1_PAPER_UNITS.items()}
+
+
+# --------------------------------------------------------------------------------------------------
+# the stub NI-DAQmx library (drivers/nidaqstub.c), built with gcc into a temporary directory
+
+
+@pytest.fixture(scope="session")
+def stub_lib_dir(tmp_path_factory):
+    """A directory holding a freshly built stub libnidaqmx.so (skips where gcc is missing)."""
+    from ieap_rt.drivers.nidaqstub import build, gcc_missing
+
+    reason = gcc_missing()
+    if reason:
+        pytest.skip(reason)
+    d = tmp_path_factory.mktemp("nidaqstub")
+    build(d)
+    return d
+
+
+@pytest.fixture
+def stub_rig(stub_lib_dir, tmp_path):
+    """A stub rig for subprocesses (``ieap-rt run``): its own state file and call log in tmp_path."""
+    from ieap_rt.drivers.nidaqstub import StubRig
+
+    return StubRig(stub_lib_dir, work=tmp_path)
+
+
+@pytest.fixture(scope="session")
+def _stub_in_process(stub_lib_dir, tmp_path_factory):
+    from ieap_rt.drivers.nidaqstub import StubRig
+
+    rig = StubRig(stub_lib_dir, work=tmp_path_factory.mktemp("nidaqstub_state"))
+    return rig, rig.activate()
+
+
+@pytest.fixture
+def stub_nidaq(_stub_in_process):
+    """This process's nidaqmx bound to the stub; faults cleared before and after the test.
+
+    Returns ``(rig, lib)``: ``rig.state()`` / ``rig.calls()`` read what the device holds and was told,
+    ``lib.StubSetFaults(b"...")`` injects faults.
+    """
+    rig, lib = _stub_in_process
+    lib.StubSetFaults(b"")
+    lib.StubFlushLog()
+    yield rig, lib
+    lib.StubSetFaults(b"")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``hardware`` need the lab rig: skipped with that reason unless IEAP_RT_HARDWARE=1."""
+    import os
+
+    if os.environ.get("IEAP_RT_HARDWARE") == "1":
+        return
+    skip = pytest.mark.skip(reason="hardware: needs the lab rig (NI PCIe-6343, Kepco BOP); set IEAP_RT_HARDWARE=1 there")
+    for item in items:
+        if "hardware" in item.keywords:
+            item.add_marker(skip)

@@ -6,12 +6,27 @@ so the simulated plant and the rig go through the same scaling code.
 
 Lifecycle (every method says whether it is *setup* or *realtime*)::
 
+    cls.preflight(setup, options)                setup, supervisor: is the hardware there? (exit 2 if not)
     backend = cls(BackendSetup(...), options)   setup: parse options, nothing opened yet
     backend.configure()                          setup: open devices, create tasks, check channels
-    backend.arm()                                setup: start tasks; the output is 0 V
+    (the loop process enters real-time mode here: GC frozen, priority, affinity, mlockall)
+    backend.arm()                                setup: start tasks (the clock runs from here); output 0 V
     loop:  [backend.wait()]  backend.read()  ...  backend.write(ao_v)     realtime
     backend.safe_stop()                          any time, any process state: output to 0 V, amplifier off
     backend.close()                              release everything (idempotent)
+    cls.emergency_stop(setup, options)           supervisor, after the loop process died: 0 V anew
+
+A backend that fails in ``configure`` or ``arm`` undoes what it did (a composite undoes its parts
+in reverse order); the loop process then calls ``safe_stop`` and ``close`` anyway.
+
+What the realtime methods may raise, and what the loop then does (:mod:`ieap_rt.rt.process`):
+
+- nothing but :class:`~ieap_rt.errors.DriverError` (with the vendor's ``error_code``);
+- from ``wait`` or ``read`` with ``output_ok=True`` (a missed clock, a read timeout: the output
+  still works): the loop ramps the command from its last recorded value to 0 V over
+  ``watchdog.ramp_s`` through ``write`` (paced by ``wait`` while that works), then ``safe_stop``;
+- from ``write`` (``output_ok=False``): straight to ``safe_stop``, which forces 0 V its own way;
+- either way the run ends with ``end_reason`` ``error:driver: <message>`` (exit code 1).
 
 Plugins register in the entry-point group ``ieap_rt.drivers``; :func:`load_backend` finds them by
 name. The core never imports a particular driver.
@@ -96,13 +111,13 @@ class Backend(abc.ABC):
     def wait(self) -> bool:
         """Realtime, allocation-free: block until the next sample clock; return True if late.
 
-        Only called when ``hardware_clock`` is True.
+        Only called when ``hardware_clock`` is True; raises only DriverError.
         """
         return False
 
     @abc.abstractmethod
     def read(self) -> list[float]:
-        """Realtime, allocation-free: sample the inputs.
+        """Realtime, allocation-free: sample the inputs (raises only DriverError, see the module doc).
 
         Returns the backend's own preallocated list ``[laser_v, sensor_v, i_mon_v]`` (volts at the
         DAQ's terminals), valid until the next :meth:`write`.
@@ -110,7 +125,8 @@ class Backend(abc.ABC):
 
     @abc.abstractmethod
     def write(self, ao_v: float) -> None:
-        """Realtime, allocation-free: set the amplifier's program voltage [V at the DAQ's AO]."""
+        """Realtime, allocation-free: set the amplifier's program voltage [V at the DAQ's AO] (raises only
+        DriverError)."""
 
     # ------------------------------------------------------------------ teardown
     @abc.abstractmethod
@@ -123,6 +139,12 @@ class Backend(abc.ABC):
     def describe(self) -> str:
         """One line for the run file and the terminal (setup)."""
         return self.name
+
+    @classmethod
+    def preflight(cls, setup: BackendSetup, options: Any) -> None:
+        """Setup, in the supervisor before any process starts: raise DriverError (one line) if the
+        backend's hardware or vendor library is missing, so the run stops with exit 2 before it begins.
+        The default (simulated backends) has nothing to check."""
 
     @classmethod
     def emergency_stop(cls, setup: BackendSetup, options: Any) -> None:

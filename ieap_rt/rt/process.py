@@ -12,10 +12,12 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
 import traceback
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from ..errors import DriverError, IeapError
 from ..shm import ring as R
 from .loop import END_REASONS, END_STOPPED, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
@@ -23,7 +25,37 @@ from .realtime import enter_realtime, leave_realtime
 if TYPE_CHECKING:
     from .setup import Prepared
 
-__all__ = ["loop_main", "reason_for", "fork_child"]
+__all__ = ["loop_main", "reason_for", "fork_child", "ramp_to_zero"]
+
+
+def ramp_to_zero(backend: Any, ring: R.Ring, prep: Prepared) -> int:
+    """After a fault of the backend's input (``DriverError.output_ok``): ramp the output from the
+    last recorded command to 0 V over ``watchdog.ramp_s`` through ``write``, paced by ``wait`` while
+    that works (else by the clock). Stops at the first failing write; returns the samples written.
+    """
+    k = int(ring.header[R.H_WRITE])
+    if k <= 0:
+        return 0
+    u_last = float(ring.peek(k - 1, k)[0, R.CH["u_v"]])
+    ao_last = u_last / prep.plan.amp_v_per_v
+    n = max(1, prep.plan.ramp_n)
+    paced_by_wait = bool(getattr(backend, "hardware_clock", False))
+    dt = prep.plan.dt_s
+    written = 0
+    for j in range(1, n + 1):
+        if paced_by_wait:
+            try:
+                backend.wait()
+            except Exception:
+                paced_by_wait = False
+        if not paced_by_wait:
+            time.sleep(dt)
+        try:
+            backend.write(ao_last * (n - j) / n)
+        except Exception:
+            break
+        written += 1
+    return written
 
 
 def reason_for(end_code: int, stopword: int, ring: R.Ring) -> str:
@@ -49,15 +81,23 @@ def loop_main(prep: Prepared, ring: R.Ring, parent_pid: int) -> int:
         fn, _src = build_loop(prep.plan)
         backend = prep.backend_cls(prep.backend_setup, prep.backend_options)
         backend.configure()
-        backend.arm()
         rt = prep.cfg.realtime
         paced = prep.plan.pacing != "free"
+        # real-time mode before arm(): once arm() starts a hardware clock, every period counts
         enter_realtime(rt.priority if paced else None, rt.cpu, rt.mlockall and paced, paced)
-        ring.header[R.H_LOOP_STATE] = R.STATE_RUNNING
         try:
-            end_code, samples, trip_k, late_total, stopword = run_plan(fn, prep.plan, backend, ring, ppid=parent_pid)
+            backend.arm()
+            ring.header[R.H_LOOP_STATE] = R.STATE_RUNNING
+            try:
+                end_code, samples, trip_k, late_total, stopword = run_plan(fn, prep.plan, backend, ring,
+                                                                           ppid=parent_pid)
+            except DriverError as exc:
+                if exc.output_ok:  # the input failed, the output works: ramp to 0 V, then safe_stop
+                    ramp_to_zero(backend, ring, prep)
+                raise
+            finally:
+                backend.safe_stop()
         finally:
-            backend.safe_stop()
             leave_realtime()
         ring.header[R.H_LATE] = late_total
         ring.header[R.H_TRIP_SAMPLE] = trip_k
@@ -66,12 +106,10 @@ def loop_main(prep: Prepared, ring: R.Ring, parent_pid: int) -> int:
     except BaseException as exc:  # any exception: 0 V first, then say why in one line
         if backend is not None:
             backend.safe_stop()
-        name = type(exc).__name__
-        from ..errors import IeapError
-
+        label = "driver" if isinstance(exc, DriverError) else type(exc).__name__
         if not isinstance(exc, IeapError) and os.environ.get("IEAP_RT_DEBUG"):
             traceback.print_exc(file=sys.stderr)  # the reason below is the one line users see
-        ring.set_reason(f"error:{name}: {exc}".replace("\n", " ")[:250])
+        ring.set_reason(f"error:{label}: {exc}".replace("\n", " ")[:250])
         status = 1
     finally:
         if backend is not None:

@@ -154,6 +154,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
 
     material = load_material(cfg.material)
     cls, bsetup, bopts = resolve_backend(cfg, material, sim, seed)
+    cls.preflight(bsetup, bopts)  # the hardware is there, or exit 2 now (not in the loop process)
     if pacing == "hardware" and not cls.hardware_clock:
         pacing = "clock"
     art, art_where = obtain_controller(cfg)

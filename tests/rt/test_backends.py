@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import re
+import tracemalloc
 from importlib.metadata import EntryPoint
 from pathlib import Path
 
@@ -11,7 +12,8 @@ import numpy as np
 import pytest
 
 import ieap_rt
-from ieap_rt.errors import DriverError, DriverNotFound
+from ieap_rt.config import parse
+from ieap_rt.errors import ConfigError, DriverError, DriverNotFound
 from ieap_rt.experiment import LabConfig
 from ieap_rt.materials import load as load_material
 from ieap_rt.rt import backend as backend_mod
@@ -50,30 +52,62 @@ def test_core_never_imports_a_particular_driver():
     assert offenders == []
 
 
+def _alloc_bytes(fn, n: int) -> int:
+    """Net bytes Python allocated (and kept) over n calls of fn, after a warm-up."""
+    for _ in range(200):
+        fn()
+    tracemalloc.start()
+    try:
+        before = tracemalloc.take_snapshot()
+        for _ in range(n):
+            fn()
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    return sum(stat.size_diff for stat in after.compare_to(before, "filename") if stat.size_diff > 0)
+
+
 @pytest.mark.parametrize("name", available_backends())
-def test_backend_conformance(name):
-    """Every registered backend: documented lifecycle, and (when it runs here) a full one."""
+def test_backend_conformance(name, request):
+    """Every registered backend (the rig's on the stub NI-DAQmx): lifecycle, options, allocation-free
+    realtime path, idempotent teardown."""
     cls = load_backend(name)
     assert issubclass(cls, Backend) and cls.name == name
     for meth, kind in (("read", "Realtime"), ("write", "Realtime"), ("wait", "Realtime"),
                        ("configure", "Setup"), ("arm", "Setup"), ("safe_stop", "eardown")):
         doc = inspect.getdoc(getattr(cls, meth)) or ""
         assert kind in doc, f"{name}.{meth} must say whether it is realtime or setup"
+    if name == "nidaq":
+        request.getfixturevalue("stub_nidaq")
+    # options go through the plugin's schema, with the project's one-line errors
+    assert cls.options_schema is not None
+    opts = parse(cls.options_schema, {}, source="x.yaml", path="backend.options")
+    with pytest.raises(ConfigError, match=r"^x.yaml: backend.options.no_such_option: unknown key"):
+        parse(cls.options_schema, {"no_such_option": 1}, source="x.yaml", path="backend.options")
     setup = BackendSetup(rate_hz=10_000.0, lab=LabConfig(), material=load_material("ipmc2"), seed=3)
-    be = cls(setup, {})
-    try:
-        be.configure()
-    except DriverError as exc:
-        pytest.skip(f"{name}: needs its hardware here: {exc}")
+    cls.preflight(setup, opts)
+    be = cls(setup, opts)
+    with pytest.raises(DriverError):
+        be.write(0.0)  # realtime calls refuse before arm()
+    be.configure()
     be.arm()
+    wait = be.wait if cls.hardware_clock else (lambda: False)
     raw = be.read()
     assert isinstance(raw, list) and len(raw) == 3 and all(isinstance(v, float) for v in raw)
-    for _ in range(2000):
-        be.write(0.5)
-        assert be.read() is raw, "read() returns the same preallocated list every sample"
+
+    def step():
+        wait()
+        assert be.read() is raw
+        be.write(0.05)
+
+    for _ in range(500):
+        step()
     assert all(np.isfinite(raw))
+    assert _alloc_bytes(step, 3000) < 2048, f"{name}: the realtime path keeps allocating"
     be.safe_stop()
     be.safe_stop()  # idempotent
     be.close()
     be.close()
+    with pytest.raises(DriverError):
+        be.write(0.0)  # and refuse again after the stop
     assert isinstance(be.describe(), str) and be.describe()

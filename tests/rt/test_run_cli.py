@@ -38,10 +38,12 @@ def test_bad_duration_is_one_line(value):
     assert p.stderr.strip().count("\n") == 0 and "ieap-rt: error: --duration: must " in p.stderr
 
 
-def test_missing_hardware_driver_is_one_line(tmp_path):
-    p = ieap("run", CFG, "--duration", "1", "--no-record")
-    assert p.returncode == 2
-    assert "ieap-rt: error: backend 'nidaq' is not installed (installed: " in p.stderr
+def test_without_ni_daqmx_the_rig_run_is_one_line_suggesting_sim(tmp_path):
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("LD_LIBRARY_PATH", "NIDAQ_STUB"))}
+    p = ieap("run", CFG, "--duration", "1", "--no-record", env=env)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.startswith("ieap-rt: error: backend nidaq: NI-DAQmx is not installed on this machine")
+    assert "--sim" in p.stderr and "Traceback" not in p.stderr
     assert p.stderr.strip().count("\n") == 0
 
 

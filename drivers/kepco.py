@@ -1,0 +1,204 @@
+"""The Kepco BOP amplifier (a rig part): analog programming model, rating, and SCPI over RS-232.
+
+The loop programs the BOP through its analog input from a DAQ AO (output = gain x program +
+offset, the rig file's ``amplifier_*`` values; rating of the 20-10MC: +-20 V, +-10 A, limits above
+it are refused when the rig file loads). SCPI over RS-232 is for setup and safety only, never
+inside the loop::
+
+    *IDN?                 -> KEPCO,BOP 20-10...   (refused if not a Kepco BOP)
+    SYST:REM ON           remote
+    FUNC:MODE VOLT        voltage mode
+    VOLT 0                the internal reference at 0
+    CURR:LIM <A>          current limit (the rig file's amplifier_current_limit_a)
+    VOLT:MODE EXT         the analog input programs the output (+-10 V -> +-rated)
+    SYST:ERR?             -> 0,"No error" (anything else is an error, all of the queue is read)
+    OUTP ON | OUTP OFF    then OUTP? -> 1 | 0 (each switch is read back)
+
+The command set is the BOP-MG family's (Kepco BOP 1K-MG operator manual, appendix B); RS-232 at
+9600 baud, 8N1, XON/XOFF flow control; replies end with CR LF. *Unverified for the 20-10MC.*
+
+Output is enabled only while the loop is armed: OFF at configure, ON at arm, OFF at every stop
+(safe_stop, the rollback of a failed start, emergency_stop from the supervisor).
+
+Transports are passed in: :class:`KepcoBOP` takes any object with pyserial's ``write``,
+``read_until`` and ``reset_input_buffer``, so tests hand it a pseudo-terminal (real pyserial, real
+bytes) or a (sent, reply) protocol list.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any, Callable
+
+from ieap_rt.errors import DriverError
+
+__all__ = ["KepcoBOP", "KepcoPart", "open_port"]
+
+_FLOW = bytes([0x11, 0x13])  # XON, XOFF: never data
+
+
+def open_port(port: str, baud: int, timeout_s: float) -> Any:
+    """Setup: open the Kepco's serial port with pyserial (a device path or a pyserial URL)."""
+    import serial
+
+    try:
+        return serial.serial_for_url(port, baudrate=baud, bytesize=8, parity="N", stopbits=1, xonxoff=True,
+                                     timeout=timeout_s, write_timeout=timeout_s)
+    except (serial.SerialException, ValueError, OSError) as exc:
+        raise DriverError(f"Kepco BOP: cannot open serial port {port}: {exc}") from exc
+
+
+class KepcoBOP:
+    """SCPI client of a Kepco BOP over a serial transport (setup and safety only)."""
+
+    def __init__(self, port: Any, *, where: str = "Kepco BOP", timeout_s: float = 1.0) -> None:
+        """Setup: keep the transport (already open)."""
+        self.port = port
+        self.where = where
+        self.timeout_s = timeout_s
+
+    def _send(self, command: str) -> None:
+        try:
+            self.port.write(command.encode("ascii") + b"\n")
+        except Exception as exc:  # SerialTimeoutException, OSError: one line, never a traceback
+            raise DriverError(f"{self.where}: cannot send {command!r}: {exc}") from exc
+
+    def write(self, command: str) -> None:
+        """Setup: send a command that has no reply."""
+        self._send(command)
+
+    def query(self, command: str) -> str:
+        """Setup: send a query and return its reply line (without CR LF)."""
+        try:
+            self.port.reset_input_buffer()
+        except Exception:
+            pass
+        self._send(command)
+        try:
+            line = self.port.read_until(b"\n")
+        except Exception as exc:
+            raise DriverError(f"{self.where}: reading the reply to {command!r} failed: {exc}") from exc
+        line = bytes(b for b in line if b not in _FLOW)
+        if not line.endswith(b"\n"):
+            got = f" (got {line[:40]!r})" if line else ""
+            raise DriverError(f"{self.where}: no reply to {command!r} within {self.timeout_s:g} s{got}; "
+                              "check the cable (null modem), the port and 9600 baud XON/XOFF")
+        try:
+            text = line.decode("ascii").strip()
+        except UnicodeDecodeError:
+            raise DriverError(f"{self.where}: garbled reply to {command!r}: {line[:40]!r}") from None
+        if not text or any(not c.isprintable() for c in text):
+            raise DriverError(f"{self.where}: garbled reply to {command!r}: {line[:40]!r}")
+        return text
+
+    def identify(self) -> str:
+        """Setup: ``*IDN?``; refuses an instrument that is not a Kepco BOP."""
+        idn = self.query("*IDN?")
+        if not idn.upper().startswith("KEPCO") or "BOP" not in idn.upper():
+            raise DriverError(f"{self.where}: *IDN? answered {idn!r}: not a Kepco BOP")
+        return idn
+
+    def errors(self) -> list[str]:
+        """Setup: read the whole error queue (``SYST:ERR?`` until ``0,...``)."""
+        found = []
+        for _ in range(32):
+            reply = self.query("SYST:ERR?")
+            code_text, _, msg = reply.partition(",")
+            try:
+                code = int(code_text)
+            except ValueError:
+                raise DriverError(f"{self.where}: SYST:ERR? answered {reply!r}, expected 'code,\"message\"'") from None
+            if code == 0:
+                return found
+            found.append(f"{code} {msg.strip().strip(chr(34))}")
+        raise DriverError(f"{self.where}: the error queue does not empty: {'; '.join(found[:3])}")
+
+    def check(self, after: str) -> None:
+        """Setup: raise if the error queue holds anything."""
+        errs = self.errors()
+        if errs:
+            raise DriverError(f"{self.where}: after {after}: {'; '.join(errs)}")
+
+    def setup(self, current_limit_a: float) -> None:
+        """Setup: remote, voltage mode, 0 V, current limit, external (analog) reference; errors checked."""
+        for command in ("SYST:REM ON", "FUNC:MODE VOLT", "VOLT 0", f"CURR:LIM {current_limit_a:.4f}", "VOLT:MODE EXT"):
+            self.write(command)
+        self.check("setup (remote, voltage mode, current limit, external reference)")
+
+    def output(self, on: bool) -> None:
+        """Setup/teardown: switch the output and read the state back."""
+        self.write("OUTP ON" if on else "OUTP OFF")
+        state = self.query("OUTP?")
+        if state not in ("0", "1") or (state == "1") != on:
+            raise DriverError(f"{self.where}: output {'ON' if on else 'OFF'} not confirmed: OUTP? answered {state!r}")
+
+
+class KepcoPart:
+    """The amplifier part of the rig backend: its output is on only while the loop is armed."""
+
+    def __init__(self, lab, opener: Callable[[str, int, float], Any] = open_port) -> None:
+        """Setup: keep the rig file; nothing opened."""
+        self.lab = lab
+        self.opener = opener
+        self.port = None
+        self.bop: KepcoBOP | None = None
+        self.idn = ""
+        self.on = False
+
+    def configure(self) -> None:
+        """Setup: open the port, identify, set voltage mode / limit / external reference, output OFF."""
+        lab = self.lab
+        self.port = self.opener(lab.kepco_port, lab.kepco_baud, lab.kepco_timeout_s)
+        self.bop = KepcoBOP(self.port, where=f"Kepco BOP on {lab.kepco_port}", timeout_s=lab.kepco_timeout_s)
+        try:
+            self.idn = self.bop.identify()
+            self.bop.output(False)
+            self.bop.setup(lab.amplifier_current_limit_a)
+        except BaseException:
+            self.close()
+            raise
+
+    def arm(self) -> None:
+        """Setup: output ON (the DAQ holds 0 V on the program input)."""
+        if self.bop is None:
+            raise DriverError("Kepco BOP: arm() before configure()")
+        self.on = True  # from here a stop must switch it off, even if the read-back fails
+        self.bop.output(True)
+
+    def safe_stop(self) -> None:
+        """Teardown, idempotent, never raises: output OFF (read back); if that fails, OFF sent blindly."""
+        if self.bop is None or not self.on:
+            return
+        try:
+            self.bop.output(False)
+            self.on = False
+        except Exception as exc:
+            try:
+                self.bop.write("OUTP OFF")
+            except Exception:
+                pass
+            print(f"ieap-rt: warning: {exc} (OUTP OFF sent again; check the Kepco's output)", file=sys.stderr)
+
+    def close(self) -> None:
+        """Teardown, idempotent: close the port."""
+        if self.port is not None:
+            try:
+                self.port.close()
+            except Exception:
+                pass
+        self.port = None
+        self.bop = None
+
+    def describe(self) -> str:
+        """Setup: one line."""
+        amp = self.lab.amplifier_model
+        return f"{amp.model} on {self.lab.kepco_port} ({self.idn or 'not identified yet'})"
+
+    @classmethod
+    def emergency(cls, lab, opener: Callable[[str, int, float], Any] = open_port) -> None:
+        """Teardown from another process: output OFF through a fresh connection (raises DriverError)."""
+        port = opener(lab.kepco_port, lab.kepco_baud, lab.kepco_timeout_s)
+        try:
+            KepcoBOP(port, where=f"Kepco BOP on {lab.kepco_port}", timeout_s=lab.kepco_timeout_s).output(False)
+        finally:
+            port.close()

@@ -1,0 +1,195 @@
+"""The NI DAQ driver, in this process, on the real nidaqmx-python over the stub NI-DAQmx library."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from ieap_rt.errors import DriverError
+from ieap_rt.materials import load as load_material
+from ieap_rt.rig import LabConfig
+from ieap_rt.rt.backend import BackendSetup, load_backend
+
+from ._bop import ExpectedProtocol
+
+
+def _setup(**lab) -> BackendSetup:
+    return BackendSetup(rate_hz=10_000.0, lab=LabConfig(**lab), material=load_material("ipmc2"), source="x.yaml")
+
+
+def _mine(rig) -> list[list[str]]:
+    pid = str(os.getpid())
+    return [line.split() for line in rig.calls() if line.split()[0] == pid]
+
+
+def _new_calls(rig, start: int) -> list[list[str]]:
+    return _mine(rig)[start:]
+
+
+def test_setup_is_hwtsp_ao_clocked_from_ai_started_ao_first(stub_nidaq):
+    rig, lib = stub_nidaq
+    n0 = len(_mine(rig))
+    be = load_backend("nidaq")(_setup(), {})
+    be.configure()
+    be.arm()
+    lib.StubFlushLog()
+    calls = _new_calls(rig, n0)
+    names = [c[1] for c in calls]
+    ai_chans = [c for c in calls if c[1] == "DAQmxCreateAIVoltageChan"]
+    assert [c[3] for c in ai_chans] == ["phys=Dev1/ai0", "phys=Dev1/ai1", "phys=Dev1/ai2", "phys=Dev1/ai3"]
+    assert all("term=10106" in c and "min=-10" in c and "max=10" in c for c in ai_chans)
+    timing = [c for c in calls if c[1] == "DAQmxCfgSampClkTiming"]
+    assert "source=" in timing[0] and "rate=10000" in timing[0] and "mode=12522" in timing[0]
+    assert "source=/Dev1/ai/SampleClock" in timing[1] and "mode=12522" in timing[1]
+    assert any(c[1] == "DAQmxSetRealTimeConvLateErrorsToWarnings" and c[3] == "data=1" for c in calls)
+    assert any(c[1] == "DAQmxSetRealTimeWaitForNextSampClkWaitMode" and c[3] == "data=12523" for c in calls)
+    starts = [c[2] for c in calls if c[1] == "DAQmxStartTask"]
+    ai_task = ai_chans[0][2]
+    ao_task = [c for c in calls if c[1] == "DAQmxCreateAOVoltageChan"][0][2]
+    # a fresh on-demand task writes 0 V first, then AO, then AI (whose clock paces both)
+    assert starts[-2:] == [ao_task, ai_task]
+    assert names.index("DAQmxWriteAnalogScalarF64") < len(names) - names[::-1].index("DAQmxStartTask") - 2
+    # the realtime path: exactly one wait, one read and one write per sample, on the tasks' handles
+    n1 = len(_mine(rig))
+    for k in range(300):
+        be.wait()
+        be.read()
+        be.write(0.01 * (k % 7))
+    lib.StubFlushLog()
+    hot = _new_calls(rig, n1)
+    assert [c[1] for c in hot[:3]] == ["DAQmxWaitForNextSampleClock", "DAQmxReadAnalogF64", "DAQmxWriteAnalogScalarF64"]
+    assert [c[1] for c in hot] == ["DAQmxWaitForNextSampleClock", "DAQmxReadAnalogF64", "DAQmxWriteAnalogScalarF64"] * 300
+    assert {c[2] for c in hot[0::3]} == {ai_task} and {c[2] for c in hot[2::3]} == {ao_task}
+    assert all("n=1" in c and "fill=0" in c and "size=4" in c for c in hot[1::3])
+    assert all("autoStart=0" in c for c in hot[2::3])
+    assert rig.state().ao_v(0) == pytest.approx(0.01 * (299 % 7))
+    be.safe_stop()
+    assert rig.state().ao_v(0) == 0.0
+    be.close()
+    assert lib.StubTasksRunning() == 0
+
+
+def test_reading_returns_the_input_volts_in_order(stub_nidaq):
+    rig, lib = stub_nidaq
+    be = load_backend("nidaq")(_setup(), {})
+    be.configure()
+    be.arm()
+    be.write(1.25)
+    be.wait()
+    raw = be.read()
+    be.safe_stop()
+    be.close()
+    # the stub's inputs read 0 V unless wired; the shape and order are the interface's
+    assert raw == [0.0, 0.0, 0.0]
+
+
+def test_the_sample_clock_blocks_until_each_tick(stub_nidaq):
+    rig, lib = stub_nidaq
+    be = load_backend("nidaq")(BackendSetup(rate_hz=1000.0, lab=LabConfig(), material=None), {})
+    be.configure()
+    be.arm()
+    t0 = time.monotonic()
+    for _ in range(100):
+        be.wait()
+    elapsed = time.monotonic() - t0
+    be.safe_stop()
+    be.close()
+    assert elapsed >= 0.099, "100 ticks of a 1 kHz clock take at least 0.1 s"
+
+
+@pytest.mark.parametrize("fault,code,fn,output_ok", [
+    ("missed_clock@5", -209802, "DAQmxWaitForNextSampleClock", True),
+    ("read_timeout@5", -200474, "DAQmxReadAnalogF64", True),
+    ("ao_error@5", -200018, "DAQmxWriteAnalogScalarF64", False),
+    ("ao_error@5=-50103", -50103, "DAQmxWriteAnalogScalarF64", False),
+])
+def test_negative_status_raises_with_the_code_and_nis_message(stub_nidaq, fault, code, fn, output_ok):
+    rig, lib = stub_nidaq
+    lib.StubSetFaults(fault.encode())
+    be = load_backend("nidaq")(_setup(), {"late_errors_to_warnings": False})
+    be.configure()
+    be.arm()
+    with pytest.raises(DriverError) as err:
+        for _ in range(10):
+            be.wait()
+            be.read()
+            be.write(0.5)
+    exc = err.value
+    assert exc.error_code == code and exc.output_ok is output_ok
+    assert str(exc).startswith(f"NI-DAQmx error {code} in {fn}: ")
+    assert "Status Code" in str(exc) and "\n" not in str(exc)
+    assert rig.state().ao_v(0) == 0.5
+    be.safe_stop()  # a broken AO task: the fresh task still forces 0 V
+    be.close()
+    assert rig.state().ao_v(0) == 0.0 and lib.StubTasksRunning() == 0
+
+
+def test_warnings_are_counted_not_raised(stub_nidaq, capsys):
+    rig, lib = stub_nidaq
+    lib.StubSetFaults(b"missed_clock@3,missed_clock@7,late@20:4")
+    be = load_backend("nidaq")(_setup(), {"warmup_iters": 0})
+    be.configure()
+    be.arm()
+    late = [be.wait() for _ in range(30)]
+    assert be.daq.warnings == 2 and be.daq.last_warning == 209802
+    assert late[3] and late[7] and all(late[20:24])
+    be.safe_stop()
+    be.close()
+    assert "NI-DAQmx gave 2 warnings (last: 209802)" in capsys.readouterr().err
+
+
+def test_emergency_stop_zeroes_an_output_left_by_a_dead_process(stub_nidaq):
+    rig, lib = stub_nidaq
+    cls = load_backend("nidaq")
+    pid = os.fork()
+    if pid == 0:  # a loop process that dies with its output at 2.5 V
+        try:
+            be = cls(_setup(), {})
+            be.configure()
+            be.arm()
+            be.wait()
+            be.write(2.5)
+            be.wait()
+        finally:
+            os._exit(0)
+    os.waitpid(pid, 0)
+    assert rig.state().ao_v(0) == 2.5, "an AO keeps its last value when its process dies"
+    cls.emergency_stop(_setup(), {})
+    assert rig.state().ao_v(0) == 0.0
+
+
+def test_a_failing_amplifier_start_rolls_the_daq_back(stub_nidaq, monkeypatch):
+    rig, lib = stub_nidaq
+    from ieap_rt.drivers import kepco
+
+    idn = "KEPCO,BOP 20-10MG,E1,1"
+    setup_pairs = [("*IDN?", idn), ("OUTP OFF", None), ("OUTP?", "0"), ("SYST:REM ON", None), ("FUNC:MODE VOLT", None),
+                   ("VOLT 0", None), ("CURR:LIM 2.0000", None), ("VOLT:MODE EXT", None), ("SYST:ERR?", '0,"No error"')]
+    port = ExpectedProtocol(setup_pairs + [("OUTP ON", None), ("OUTP?", "0"),  # the output does not come on
+                                           ("OUTP OFF", None), ("OUTP?", "0")])
+    monkeypatch.setattr(kepco, "open_port", lambda *a: port)
+    monkeypatch.setattr(kepco.KepcoPart.__init__, "__defaults__", (lambda *a: port,))
+    before = rig.state()
+    be = load_backend("nidaq")(_setup(kepco_port="/dev/ttyX"), {})
+    be.configure()
+    with pytest.raises(DriverError, match="output ON not confirmed"):
+        be.arm()
+    after = rig.state()
+    assert after.tasks_running == before.tasks_running, "the DAQ's tasks are stopped again"
+    assert after.ao_v(0) == 0.0
+    be.close()
+    assert not port.pairs, "the amplifier was switched off again"
+    assert rig.state().tasks_cleared - before.tasks_cleared == rig.state().tasks_created - before.tasks_created
+
+
+def test_a_failing_configure_leaves_no_task(stub_nidaq):
+    rig, lib = stub_nidaq
+    before = rig.state()
+    be = load_backend("nidaq")(BackendSetup(rate_hz=2e6, lab=LabConfig(), material=None), {})
+    with pytest.raises(DriverError, match=r"NI-DAQmx configuring the AI sample clock: .*-200077"):
+        be.configure()
+    after = rig.state()
+    assert after.tasks_created - before.tasks_created == after.tasks_cleared - before.tasks_cleared
+    be.close()

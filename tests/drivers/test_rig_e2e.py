@@ -1,0 +1,150 @@
+"""`ieap-rt run` on the rig backend, end to end, without the rig.
+
+Real processes (supervisor, writer, loop), the real nidaqmx-python on the stub NI-DAQmx library
+(built with gcc), the real pyserial on a pseudo-terminal to an emulated Kepco BOP. Each fault of
+the DAQ ends the run with ``error:driver: ...`` and NI's code in the run file, the device's AO at
+0 V and the Kepco's output off.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ieap_rt.datalog.reader import open_run
+
+from ._bop import BopEmulator
+
+REPO = Path(__file__).resolve().parents[2]
+SHIPPED_RIG = REPO / "configs" / "rig" / "lab.yaml"
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    """One working directory for the module, so the controller is designed once and reused."""
+    return tmp_path_factory.mktemp("rig_e2e")
+
+
+def _experiment(tmp_path: Path, *, kepco_port: str | None, options: dict | None = None) -> Path:
+    rig = yaml.safe_load(SHIPPED_RIG.read_text())
+    rig["kepco_port"] = kepco_port
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
+    cfg = {
+        "name": "rig_e2e",
+        "material": "ipmc2",
+        "feedback": "laser",
+        "controller": {"type": "hinf"},
+        "reference": {"kind": "step", "amplitude_mm": 1.0, "start_s": 0.02},
+        "duration_s": 0.3,
+        "rig": "rig.yaml",
+        "backend": {"driver": "nidaq", "options": options or {}},
+        # the faults are the driver's: a loaded CI machine must not trip the late watchdog first
+        "watchdog": {"late_max": 1_000_000},
+    }
+    path = tmp_path / "rig_e2e.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _run(cfg: Path, stub, workdir: Path, out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ieap_rt.cli", "run", str(cfg), "--out", str(out)],
+                          env=stub.env(), cwd=workdir, capture_output=True, text=True, timeout=180)
+
+
+def _run_file(out: Path):
+    files = sorted(out.glob("*.h5"))
+    assert len(files) == 1, files
+    return open_run(files[0])
+
+
+def test_short_experiment_completes_on_the_stub_with_the_kepco_switched(stub_rig, tmp_path, workdir):
+    stub_rig.ai = "ai0=-0.1"  # the laser reads -0.25 mm: the controller drives the output
+    with BopEmulator() as bop:
+        cfg = _experiment(tmp_path, kepco_port=bop.port)
+        p = _run(cfg, stub_rig, workdir, tmp_path / "runs")
+        assert p.returncode == 0, p.stderr
+        assert "completed after 0.300 s (3000 samples)" in p.stdout
+        assert bop.output_history == [False, True, False], "output OFF at setup, ON while armed, OFF at the end"
+        assert bop.state["volt_mode"] == "EXT" and bop.state["func"] == "VOLT" and bop.state["remote"]
+        assert bop.state["curr_lim"] == pytest.approx(2.0)
+    with _run_file(tmp_path / "runs") as run:
+        assert run.end_reason == "completed" and run.n_samples == 3000
+        assert "nidaq: NI-DAQmx Dev1" in run.meta["backend"] and "Kepco" in run.meta["backend"]
+        assert abs(run.array("u_v")).max() > 0.1, "the loop drove the output"
+    assert stub_rig.state().ao_v(0) == 0.0, "the AO holds 0 V after the run"
+    calls = stub_rig.calls()
+    hot = [c.split()[1] for c in calls if c.split()[1].startswith(("DAQmxWaitFor", "DAQmxRead", "DAQmxWriteAnalogScalar"))]
+    waits = hot.count("DAQmxWaitForNextSampleClock")
+    assert hot.count("DAQmxReadAnalogF64") == 3000 and waits >= 3000
+
+
+@pytest.mark.parametrize("fault,code,options", [
+    ("missed_clock@1500", -209802, {"late_errors_to_warnings": False}),
+    ("read_timeout@1500", -200474, {}),
+    ("ao_error@1500", -200018, {}),
+])
+def test_each_daq_fault_ends_the_run_at_0_v_with_the_kepco_off(stub_rig, tmp_path, workdir, fault, code, options):
+    stub_rig.ai = "ai0=-0.1"
+    stub_rig.faults = fault
+    with BopEmulator() as bop:
+        cfg = _experiment(tmp_path, kepco_port=bop.port, options=options)
+        p = _run(cfg, stub_rig, workdir, tmp_path / "runs")
+        assert p.returncode == 1, p.stderr
+        assert f"error:driver: NI-DAQmx error {code}" in p.stderr and "Traceback" not in p.stderr
+        assert bop.output_history == [False, True, False]
+        assert bop.state["output"] is False
+    with _run_file(tmp_path / "runs") as run:
+        assert run.end_reason.startswith(f"error:driver: NI-DAQmx error {code} in DAQmx"), run.end_reason
+        assert run.n_samples == 1500
+        assert abs(run.array("u_v")[-1]) > 0.1, "the output was driven when the fault came"
+    state = stub_rig.state()
+    assert state.ao_v(0) == 0.0 and state.tasks_running == 0
+    writes = [float(c.split("value=")[1].split()[0]) for c in stub_rig.calls() if "DAQmxWriteAnalogScalarF64" in c]
+    assert writes[-1] == 0.0
+    if fault.startswith("read_timeout"):
+        # the output still worked: the command ramps from its last value to 0 over ramp_s (100 samples)
+        last_u = float(run_last_u(tmp_path / "runs"))
+        ramp = writes[1 + 1500:1 + 1500 + 100]
+        assert ramp[0] == pytest.approx(last_u / 2.0 * 99 / 100, rel=1e-9) and ramp[-1] == 0.0
+        assert all(abs(b) <= abs(a) for a, b in zip(ramp, ramp[1:]))
+
+
+def run_last_u(out: Path) -> float:
+    with _run_file(out) as run:
+        return float(run.array("u_v")[-1])
+
+
+def test_missed_clock_as_a_warning_is_counted_and_the_run_completes(stub_rig, tmp_path, workdir):
+    stub_rig.faults = "missed_clock@1500"
+    cfg = _experiment(tmp_path, kepco_port=None)  # default: late errors become warnings
+    p = _run(cfg, stub_rig, workdir, tmp_path / "runs")
+    assert p.returncode == 0, p.stderr
+    assert "NI-DAQmx gave 1 warnings (last: 209802)" in p.stderr
+    with _run_file(tmp_path / "runs") as run:
+        assert run.end_reason == "completed"
+        flags = run.array("flags").astype(int)
+        assert flags[1500] & 2, "the sample is flagged late"
+
+
+def test_a_missing_device_is_one_line_before_the_run(stub_rig, tmp_path, workdir):
+    stub_rig.devices = "Dev7:PCIe-6343"
+    cfg = _experiment(tmp_path, kepco_port=None)
+    p = _run(cfg, stub_rig, workdir, tmp_path / "runs")
+    assert p.returncode == 2
+    assert p.stderr.strip() == ("ieap-rt: error: backend nidaq: NI-DAQmx has no device 'Dev1' (devices: Dev7); "
+                                "set `device` in the rig file (nilsdev lists them), or run with --sim")
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*.h5"))
+
+
+def test_a_silent_kepco_stops_the_start_with_the_daq_undone(stub_rig, tmp_path, workdir):
+    with BopEmulator(mode="silent") as bop:
+        cfg = _experiment(tmp_path, kepco_port=bop.port)
+        p = _run(cfg, stub_rig, workdir, tmp_path / "runs")
+    assert p.returncode == 1
+    assert "error:driver: Kepco BOP on" in p.stderr and "no reply to '*IDN?'" in p.stderr
+    state = stub_rig.state()
+    assert state.tasks_running == 0 and state.tasks_created == state.tasks_cleared, "no task left behind"
