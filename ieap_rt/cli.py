@@ -80,6 +80,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue an earlier campaign in DIR (skip finished runs)")
     p.add_argument("--force", action="store_true", help="replace an earlier campaign's files in DIR")
     p.add_argument("--profile", default=None, help="simulated plant profile (overrides the file's plant_profile)")
+
+    p = sub.add_parser("rig", help="the lab rig: `rig check` compares it with the rig file")
+    rig_sub = p.add_subparsers(dest="rig_command", required=True, metavar="RIGCOMMAND")
+    q = rig_sub.add_parser("check", help="devices, channels, Kepco, loopback, and the paced loop at 0 V")
+    q.add_argument("--rig", default="lab", help="rig file: shipped name or path (default: lab)")
+    q.add_argument("--backend", default="nidaq", help="backend plugin (default: nidaq)")
+    q.add_argument("--loopback", nargs="?", const="ai4", default=None, metavar="AI",
+                   help="also drive the AO and read it back on this spare input, wired to it (default ai4)")
+    q.add_argument("--seconds", type=float, default=10.0, metavar="S", help="paced loop at 0 V for S seconds")
+    q.add_argument("--rate", type=float, default=10_000.0, metavar="HZ", help="loop rate (default 10000)")
     return ap
 
 
@@ -156,6 +166,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         from .rt.bench import bench_command
 
         return bench_command(args.config, steps=args.steps, as_json=args.json)
+    if args.command == "rig":
+        from .rigcmd import rig_check_command
+
+        return rig_check_command(args.rig, backend=args.backend, loopback=args.loopback, seconds=args.seconds,
+                                 rate_hz=args.rate)
     if args.command == "info":
         from .datalog.info import info_command
 

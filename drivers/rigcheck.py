@@ -1,0 +1,145 @@
+"""``ieap-rt rig check`` for the NI rig: what NI-DAQmx finds against the rig file, the Kepco, an
+optional AO -> AI loopback, and the paced loop at the loop rate with 0 V out (late samples, wake-up jitter).
+
+Every step prints one line per finding and says ``ok`` or ``FAIL``; the check returns 0 only if
+nothing failed. The Kepco's output stays off throughout (the paced loop runs with the amplifier
+part left out), so the check is safe with the actuators connected.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+
+from ieap_rt.errors import DriverError
+from ieap_rt.rt.backend import BackendSetup
+
+__all__ = ["run_check", "jitter_us"]
+
+
+def jitter_us(t_ns: np.ndarray, period_s: float) -> np.ndarray:
+    """Wake-up jitter [us]: the gap between consecutive returns of the wait, minus one period (setup;
+    after the loop). NI-DAQmx reports only whether a sample was late; a late wait returns at once
+    and the clock is not waited for again, so a stall shows as one long gap (its length) and the
+    samples it cost are counted late. The DAQ's and the PC's clocks drift apart by ppm, which this
+    measure ignores (it is local)."""
+    gaps = np.diff(t_ns.astype(np.int64)) * 1e-3
+    return gaps - period_s * 1e6
+
+
+def _loopback(lab, ai: str, say: Callable[[str], None]) -> bool:
+    import nidaqmx
+    from nidaqmx.constants import TerminalConfiguration
+    from nidaqmx.stream_readers import AnalogSingleChannelReader
+    from nidaqmx.stream_writers import AnalogSingleChannelWriter
+
+    from .nidaq import _zero_output
+
+    ok = True
+    try:
+        with nidaqmx.Task() as ao, nidaqmx.Task() as aitask:
+            r = lab.ao_range_v
+            ao.ao_channels.add_ao_voltage_chan(f"{lab.device}/{lab.ao.channel}", min_val=-r, max_val=r)
+            aitask.ai_channels.add_ai_voltage_chan(f"{lab.device}/{ai}", terminal_config=TerminalConfiguration.RSE,
+                                                  min_val=-10.0, max_val=10.0)
+            writer = AnalogSingleChannelWriter(ao.out_stream, auto_start=True)
+            reader = AnalogSingleChannelReader(aitask.in_stream)
+            for v in (1.0, -1.0, 0.0):
+                writer.write_one_sample(v, timeout=1.0)
+                time.sleep(0.01)
+                got = reader.read_one_sample(timeout=1.0)
+                good = abs(got - v) <= 0.01 + 0.001 * abs(v)
+                ok &= good
+                say(f"  loopback {lab.ao.channel} {v:+.3f} V -> {ai} {got:+.4f} V: {'ok' if good else 'FAIL'}")
+    except Exception as exc:
+        say(f"  loopback: FAIL: {' '.join(str(exc).split())}")
+        ok = False
+    finally:
+        _zero_output(lab)
+    return ok
+
+
+def run_check(setup: BackendSetup, options, *, loopback: str | None, seconds: float,
+              say: Callable[[str], None] = print) -> int:
+    """The rig check; returns 0 if every step passed, 1 otherwise (DriverError if NI-DAQmx is missing)."""
+    from .kepco import KepcoBOP, open_port
+    from .nidaq import NidaqOptions, RigBackend, _lib, probe
+
+    lab = setup.lab
+    _lib()
+    import nidaqmx.system
+
+    failed = 0
+    system = nidaqmx.system.System.local()
+    say(f"NI-DAQmx {system.driver_version.major_version}.{system.driver_version.minor_version}."
+        f"{system.driver_version.update_version}")
+    for dev in system.devices:
+        say(f"  device {dev.name}: {dev.product_type}, {len(dev.ai_physical_chans)} AI, "
+            f"{len(dev.ao_physical_chans)} AO")
+    problems = probe(lab)
+    for name, ch in lab.ai_channels():
+        bad = [p for p in problems if f"(ai_{name})" in p]
+        say(f"  ai_{name}: {lab.device}/{ch.channel} {ch.terminal} +-{lab.ai_range_v(ch):g} V: "
+            + ("FAIL: " + bad[0] if bad else "ok"))
+    say(f"  ao: {lab.device}/{lab.ao.channel} +-{lab.ao_range_v:g} V: "
+        + ("FAIL" if any("(ao)" in p for p in problems) else "ok"))
+    if problems:
+        for p in problems:
+            if "(ai_" not in p and "(ao)" not in p:
+                say(f"  FAIL: {p}")
+        return 1
+    if lab.kepco_port:
+        try:
+            port = open_port(lab.kepco_port, lab.kepco_baud, lab.kepco_timeout_s)
+            try:
+                bop = KepcoBOP(port, where=f"Kepco BOP on {lab.kepco_port}", timeout_s=lab.kepco_timeout_s)
+                idn = bop.identify()
+                bop.output(False)
+                errs = bop.errors()
+                say(f"  kepco {lab.kepco_port}: {idn}, output off" + (f", error queue: {'; '.join(errs)}" if errs else ": ok"))
+                failed += bool(errs)
+            finally:
+                port.close()
+        except DriverError as exc:
+            say(f"  kepco: FAIL: {exc}")
+            failed += 1
+    else:
+        say("  kepco: no serial port in the rig file (output switched by hand)")
+    if loopback:
+        failed += not _loopback(lab, loopback, say)
+    # the paced loop, 0 V out, amplifier part left out
+    opts = options if isinstance(options, NidaqOptions) else NidaqOptions()
+    be = RigBackend(setup, {"late_errors_to_warnings": True, "wait_mode": opts.wait_mode,
+                            "warmup_iters": opts.warmup_iters, "timeout_s": opts.timeout_s, "kepco": False})
+    n = max(1, int(round(seconds * setup.rate_hz)))
+    t_ns = np.zeros(n, dtype=np.int64)
+    late = 0
+    clock = time.perf_counter_ns
+    be.configure()
+    try:
+        be.arm()
+        wait, read, write = be.wait, be.read, be.write
+        for k in range(n):
+            late += bool(wait())
+            t_ns[k] = clock()
+            read()
+            write(0.0)
+    except DriverError as exc:
+        say(f"  paced loop: FAIL: {exc}")
+        failed += 1
+        n = 0
+    finally:
+        be.safe_stop()
+        warnings = be.daq.warnings
+        be.close()
+    if n:
+        warm = min(opts.warmup_iters, n - 1)
+        jit = np.abs(jitter_us(t_ns[warm:], 1.0 / setup.rate_hz))
+        p50, p99, p999 = np.percentile(jit, [50, 99, 99.9]) if len(jit) else (0.0, 0.0, 0.0)
+        say(f"  paced loop {seconds:g} s at {setup.rate_hz:g} Hz, 0 V out: {n} samples, late {late} "
+            f"({100.0 * late / n:.2f} %), NI-DAQmx warnings {warnings}; wake-up jitter |gap - period| "
+            f"p50 {p50:.1f} us, p99 {p99:.1f} us, p99.9 {p999:.1f} us, max {jit.max() if len(jit) else 0.0:.1f} us")
+    say("rig check: " + ("ok" if not failed else f"{failed} step(s) FAILED"))
+    return 1 if failed else 0
