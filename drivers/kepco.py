@@ -100,7 +100,7 @@ class KepcoBOP:
 
     def errors(self) -> list[str]:
         """Setup: read the whole error queue (``SYST:ERR?`` until ``0,...``)."""
-        found = []
+        found: list[str] = []
         for _ in range(32):
             reply = self.query("SYST:ERR?")
             code_text, _, msg = reply.partition(",")

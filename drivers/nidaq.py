@@ -107,8 +107,8 @@ def probe(lab) -> list[str]:
     except Exception as exc:  # a DaqError from the driver: say it in one line
         return [str(_daq_error(exc, "cannot list devices"))]
     if lab.device not in names:
-        return [f"NI-DAQmx has no device {lab.device!r} (devices: {', '.join(names) or 'none'}); set `device` in "
-                "the rig file (nilsdev lists them), or run with --sim"]
+        return [(f"NI-DAQmx has no device {lab.device!r} (devices: {', '.join(names) or 'none'}); set `device` in "
+                 "the rig file (nilsdev lists them), or run with --sim")]
     dev = nidaqmx.system.Device(lab.device)
     problems = []
     try:
@@ -177,8 +177,8 @@ class NiDaq:
         self.setup = setup
         self.options = options
         self.lab = setup.lab
-        self.ai = None
-        self.ao = None
+        self.ai: Any = None  # nidaqmx.Task once configured
+        self.ao: Any = None
         self.running = False
         self.warnings = 0
         self.last_warning = 0
@@ -243,9 +243,9 @@ class NiDaq:
                                 (set_warm, o.warmup_iters, "NumOfWarmupIters")):
             code = fn(hai, value)
             if code < 0:
-                exc = self._error(code, f"DAQmxSetRealTime{name}")
+                err = self._error(code, f"DAQmxSetRealTime{name}")
                 self.close()
-                raise exc
+                raise err
         self._bind(c_wait, c_read, c_write, hai, hao)
 
     def _bind(self, c_wait, c_read, c_write, hai, hao) -> None:
@@ -430,7 +430,8 @@ class RigBackend(Backend):
                 self._rollback(self._armed, arming=True)
                 raise
             self._armed.append(part)
-        self.wait, self.read, self.write = self.daq.wait, self.daq.read, self.daq.write
+        # realtime calls go straight to the DAQ's closures (no delegation per sample)
+        self.wait, self.read, self.write = self.daq.wait, self.daq.read, self.daq.write  # type: ignore[method-assign, assignment]
 
     def _rollback(self, parts: list, arming: bool) -> None:
         for part in reversed(parts):

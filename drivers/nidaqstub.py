@@ -91,11 +91,11 @@ class StubRig:
 
     @property
     def state_path(self) -> Path:
-        return self.work / "stub_state.bin"
+        return Path(self.work or self.directory) / "stub_state.bin"
 
     @property
     def log_path(self) -> Path:
-        return self.work / "stub_calls.log"
+        return Path(self.work or self.directory) / "stub_calls.log"
 
     def env(self, base: dict | None = None) -> dict[str, str]:
         """The environment of a process that should see the stub as NI-DAQmx."""
@@ -136,7 +136,7 @@ class StubRig:
             lib.StubTasksRunning.restype = ctypes.c_int64
             from nidaqmx._lib import lib_importer
 
-            lib_importer.cdll  # loads it now, while LD_LIBRARY_PATH names the stub's directory
+            assert lib_importer.cdll is not None  # loads it now, while LD_LIBRARY_PATH names the stub's directory
             lib.DAQmxSetRuntimeEnvironment(b"", b"", b"", b"")  # the stub reads its NIDAQ_STUB_* settings now
         finally:
             os.environ.clear()

@@ -25,8 +25,8 @@ def jitter_us(t_ns: np.ndarray, period_s: float) -> np.ndarray:
     and the clock is not waited for again, so a stall shows as one long gap (its length) and the
     samples it cost are counted late. The DAQ's and the PC's clocks drift apart by ppm, which this
     measure ignores (it is local)."""
-    gaps = np.diff(t_ns.astype(np.int64)) * 1e-3
-    return gaps - period_s * 1e6
+    gaps = np.asarray(np.diff(t_ns.astype(np.int64)), dtype=float) * 1e-3
+    return np.asarray(gaps - period_s * 1e6, dtype=float)
 
 
 def _loopback(lab, ai: str, say: Callable[[str], None]) -> bool:

@@ -7,6 +7,7 @@ The command loads the rig file (one-line errors as every config), picks the back
 from __future__ import annotations
 
 import math
+from typing import Any, cast
 
 from .errors import ConfigError, DriverError
 from .rig import load_lab, rig_path
@@ -32,5 +33,5 @@ def rig_check_command(rig: str, *, backend: str, loopback: str | None, seconds: 
     if check is None:
         raise DriverError(f"backend {backend!r} has no rig check")
     print(f"ieap-rt rig check: {path} ({lab.device}), backend {backend}")
-    return int(check(BackendSetup(rate_hz=rate_hz, lab=lab, material=None, source=str(path)), {},
+    return int(check(BackendSetup(rate_hz=rate_hz, lab=lab, material=cast(Any, None), source=str(path)), {},
                      loopback=loopback, seconds=seconds))

@@ -35,6 +35,7 @@ BASE = (
     "ieap_rt.materials",
     "ieap_rt.models",
     "ieap_rt.experiment",
+    "ieap_rt.rig",  # the rig file schema (experiment.py loads it)
     "ieap_rt.experiments",
     "ieap_rt.experiments.references",
     "ieap_rt.experiments.metrics",

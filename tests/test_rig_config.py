@@ -72,8 +72,8 @@ def test_a_rig_file_next_to_the_experiment(tmp_path):
     ({"amplifier_limit_v": 25.0}, "amplifier_limit_v: must be <= the Kepco BOP 20-10MC's rating of 20 V, got 25"),
     ({"amplifier_current_limit_a": 12.0}, "amplifier_current_limit_a: must be <= the Kepco BOP 20-10MC's rating of 10 A"),
     ({"ao": {"channel": "ao7"}}, "ao.channel: expected ao0 .. ao3"),
-    ({"laser": "omron_z4m_s4"}, "laser: expected one of 'omron_z4m_s40', 'sick_od2_p250w150u0', got 'omron_z4m_s4' "
-                                "(did you mean 'omron_z4m_s40'?)"),
+    ({"laser": "omron_z4m_s4"}, ("laser: expected one of 'omron_z4m_s40', 'sick_od2_p250w150u0', got 'omron_z4m_s4' "
+                                 "(did you mean 'omron_z4m_s40'?)")),
     ({"kepco_baud": 0}, "kepco_baud: must be >= 300"),
     ({"devise": "Dev1"}, "devise: unknown key (did you mean 'device'?)"),
 ])
