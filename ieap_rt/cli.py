@@ -17,6 +17,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import traceback  # noqa: E402
+from typing import NoReturn  # noqa: E402
 
 from . import __version__  # noqa: E402
 from .errors import IeapError  # noqa: E402
@@ -24,9 +25,16 @@ from .errors import IeapError  # noqa: E402
 __all__ = ["main", "build_parser"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (``ieap-rt: error: argument --seed: ...``), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"ieap-rt: error: {message.splitlines()[0] if message else 'bad arguments'} (see {self.prog} -h)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every sub-command."""
-    ap = argparse.ArgumentParser(prog="ieap-rt", description="Closed-loop IEAP sensor-actuator experiments.")
+    ap = _Parser(prog="ieap-rt", description="Closed-loop IEAP sensor-actuator experiments.")
     ap.add_argument("--version", action="version", version=f"ieap-rt {__version__}")
     ap.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -202,13 +210,25 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ieap-rt: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        return 0
+    except BrokenPipeError:  # the reader of our output went away: the output is lost, say so
+        _drop_stdout()
+        print("ieap-rt: error: stdout: closed (broken pipe): output lost", file=sys.stderr)
+        return 2
     except Exception as exc:  # a bug in ieap-rt: one line, the traceback on request
         if args.debug or os.environ.get("IEAP_RT_DEBUG"):
             traceback.print_exc()
         print(f"ieap-rt: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", file=sys.stderr)
         return 3
+
+
+def _drop_stdout() -> None:
+    """Point fd 1 at /dev/null, so the interpreter's exit flush does not fail again."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)
+        os.close(null)
+    except OSError:
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

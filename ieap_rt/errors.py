@@ -22,6 +22,7 @@ from __future__ import annotations
 __all__ = [
     "IeapError",
     "ConfigError",
+    "UsageError",
     "ModelError",
     "DesignError",
     "ArtifactError",
@@ -42,6 +43,11 @@ class ConfigError(IeapError, ValueError):
 
     The message has the form ``FILE: key.path: what was expected, got what``.
     """
+
+
+class UsageError(IeapError, ValueError):
+    """A command-line value or the command's surroundings are unusable (``--seed -1``, ``--out ""``,
+    a closed standard output): exit 2 before anything runs."""
 
 
 class ModelError(IeapError, ValueError):

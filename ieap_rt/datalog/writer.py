@@ -18,14 +18,14 @@ the disk work. Protocol, through the ring's header (see :mod:`ieap_rt.shm.ring`)
   ring.reason()`` (``error:unknown`` if empty), ``end_t_s`` = the last sample's time,
   ``late_samples = H_LATE``; ``H_WRITER_STATE = DONE``, return 0;
 - if the supervisor dies (``os.getppid() != parent_pid``; the loop notices too and stops) or
-  SIGTERM arrives (then ``H_STOP = STOP_TERMINATE``, a safe stop as the supervisor makes of it):
+  a signal arrives (then ``H_STOP = 128 + signum``, a safe stop as the supervisor makes of it):
   keep draining until the loop reports DONE, but at most :data:`ORPHAN_WAIT_S`; then finish with
   the loop's reason, or ``error:supervisor-died`` / ``error:writer-terminated``.
 
 A stop word already set (by the supervisor) is never overwritten.
 
-SIGINT is ignored here: on Ctrl-C the loop stops itself (end reason ``interrupted``) and this
-process then finishes the file. ``H_WRITER_STATE`` is DONE on every return.
+Every catchable signal (:mod:`ieap_rt.shm.signals`) sets the stop word: the loop ramps to 0 V and
+ends (``interrupted``, ``interrupted:SIGHUP``, ...) and this process then finishes the file. ``H_WRITER_STATE`` is DONE on every return.
 
 The process must end with ``os._exit`` (multiprocessing's fork children do): after a failed HDF5
 write, HDF5 2.0 crashes in its own exit handler.
@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
-import signal
 import sys
 import time
 from collections.abc import Mapping
@@ -47,7 +46,6 @@ import numpy as np
 
 from ..errors import RecorderError
 from ..shm.ring import (
-    STOP_TERMINATE,
     STOP_WRITER,
     H_LATE,
     H_TRIP_SAMPLE,
@@ -58,6 +56,7 @@ from ..shm.ring import (
     STATE_RUNNING,
     Ring,
 )
+from ..shm.signals import stop_on_signals
 from ..shm.stats import RunStats
 from .runfile import RunFileWriter, one_line
 
@@ -87,10 +86,12 @@ EXIT_INTERNAL_ERROR = 3
 
 
 class _Term:
+    """Remembers that a signal came (the shared handler has already set the stop word)."""
+
     def __init__(self) -> None:
         self.requested = False
 
-    def __call__(self, signum: int, frame: object) -> None:
+    def __call__(self, signum: int) -> None:
         self.requested = True
 
 
@@ -109,8 +110,7 @@ def _wind_down_cause(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int
         ring.set_writer_error(rf.space_low)  # the supervisor's one line
         _stop(ring.header, STOP_WRITER)  # the loop ends with error:recorder: <this message>
         return "error:disk-full"
-    if term.requested:
-        _stop(ring.header, STOP_TERMINATE)  # SIGTERM anywhere in the run is a safe stop
+    if term.requested:  # the stop word is set: the loop is ramping down; wait for it, boundedly
         return "error:writer-terminated"
     if os.getppid() != parent_pid:
         return "error:supervisor-died"  # the loop checks its parent itself
@@ -163,8 +163,7 @@ def writer_main(
     """
     header = ring.header
     term = _Term()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, term)
+    stop_on_signals(ring, then=term)  # any signal: a safe stop of the whole run, then finish the file
     try:
         try:
             rf = RunFileWriter(Path(path), meta, controller, estimator, flush_s=flush_s)

@@ -10,7 +10,6 @@ directly. Every way out — completion, a watchdog, a stop, an exception — pas
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import time
 import traceback
@@ -19,7 +18,8 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import DriverError, IeapError
 from ..shm import ring as R
-from .loop import END_REASONS, END_STOPPED, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan
+from ..shm.signals import stop_on_signals
+from .loop import END_REASONS, END_STOPPED, STOP_WRITER, build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
 
 if TYPE_CHECKING:
@@ -63,18 +63,15 @@ def reason_for(end_code: int, stopword: int, ring: R.Ring) -> str:
     if end_code == END_STOPPED and stopword == STOP_WRITER:
         msg = ring.writer_error() or "writer failed"
         return f"error:recorder: {msg}"
+    if end_code == END_STOPPED:
+        return R.stop_reason(stopword)
     return END_REASONS.get(end_code, f"error:unknown-end-{end_code}")
 
 
 def loop_main(prep: Prepared, ring: R.Ring, parent_pid: int) -> int:
     """Body of the loop process; returns its exit status (the reason is in the ring)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-    def _term(signum: int, frame: object) -> None:  # async-signal context: only touch shared memory
-        if not ring.header[R.H_STOP]:
-            ring.header[R.H_STOP] = STOP_TERMINATE
-
-    signal.signal(signal.SIGTERM, _term)
+    ring.header[R.H_LOOP_PID] = os.getpid()
+    stop_on_signals(ring)  # any signal: the stop word, seen by the loop within one sample
     backend = None
     status = 1
     try:

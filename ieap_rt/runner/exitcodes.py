@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 __all__ = ["EXIT_OK", "EXIT_ERROR", "EXIT_USAGE", "EXIT_INTERNAL", "EXIT_WATCHDOG", "EXIT_SIGINT",
            "EXIT_SIGTERM", "exit_code_for"]
 
@@ -10,16 +12,22 @@ EXIT_ERROR = 1  # error:... (driver, recorder, a process died)
 EXIT_USAGE = 2  # a user error found at setup (config, design, missing driver)
 EXIT_INTERNAL = 3  # a bug in ieap-rt
 EXIT_WATCHDOG = 4  # watchdog:... tripped
-EXIT_SIGINT = 130  # interrupted by SIGINT (a safe stop, not an error)
-EXIT_SIGTERM = 143  # interrupted by SIGTERM
+EXIT_SIGINT = 128 + signal.SIGINT  # 130: interrupted by SIGINT (a safe stop, not an error)
+EXIT_SIGTERM = 128 + signal.SIGTERM  # 143: interrupted:SIGTERM; any signal S: 128 + S, the shell's way
 
 
-def exit_code_for(reason: str, signal_name: str = "") -> int:
+def exit_code_for(reason: str) -> int:
     """The exit code of a run that ended with ``reason``."""
     if reason == "completed":
         return EXIT_OK
     if reason == "interrupted":
-        return EXIT_SIGTERM if signal_name == "SIGTERM" else EXIT_SIGINT
+        return EXIT_SIGINT
+    if reason.startswith("interrupted:"):
+        name = reason.split(":", 1)[1]
+        try:
+            return 128 + int(signal.Signals[name])
+        except KeyError:
+            return 128 + int(name[3:]) if name[3:].isdigit() else EXIT_SIGINT
     if reason.startswith("watchdog:"):
         return EXIT_WATCHDOG
     return EXIT_ERROR

@@ -10,8 +10,9 @@ Processes of a run (all forked from this one after setup, so nothing is pickled)
      ├── writer         drains the ring into the run file (ieap_rt.datalog.writer)
      └── loop           the 10 kHz loop (ieap_rt.rt.process); owns the backend
 
-They share one :class:`~ieap_rt.shm.ring.Ring`. SIGINT/SIGTERM here set the ring's stop word; the loop
-ramps to 0 V and ends with ``interrupted``; the writer then closes the file. If the loop process
+They share one :class:`~ieap_rt.shm.ring.Ring`. Every catchable signal, here or in the loop or the
+writer (:mod:`ieap_rt.shm.signals`), sets the ring's stop word; the loop ramps to 0 V and ends with
+``interrupted`` (SIGINT) or ``interrupted:SIGNAME``; the writer then closes the file. If the loop process
 dies, the supervisor records ``error:loop-died`` so the writer can finish; if the writer dies, the
 loop is told to stop; if the supervisor dies, both children notice within 1 s (parent pid check).
 """
@@ -35,13 +36,14 @@ from .. import __version__
 from ..config import dump_yaml
 from ..datalog.runfile import run_file_path
 from ..datalog.writer import writer_main
-from ..errors import RecorderError, RunAborted
+from ..errors import RecorderError, RunAborted, UsageError
 from ..experiment import ExperimentConfig
 from ..rt.loop import generate
 from ..rt.process import fork_child, loop_main
 from ..rt.setup import Prepared, prepare
 from ..shm import ring as R
-from ..shm.ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER
+from ..shm.ring import STOP_WRITER
+from ..shm.signals import restore, stop_on_signals
 from ..shm.stats import RunStats
 from .exitcodes import exit_code_for
 
@@ -78,27 +80,14 @@ class RunResult:
         return self.samples / self.rate_hz if self.rate_hz > 0 else 0.0
 
 
-class _Signals:
-    """SIGINT/SIGTERM -> the ring's stop word (a safe stop); remembers which signal came."""
-
-    def __init__(self, ring: R.Ring) -> None:
-        self.ring = ring
-        self.name = ""
-        self._old: dict[int, Any] = {}
-
-    def __enter__(self) -> "_Signals":
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: object) -> None:
-        if not self.ring.header[R.H_STOP]:
-            self.ring.header[R.H_STOP] = STOP_INTERRUPT if signum == signal.SIGINT else STOP_TERMINATE
-            self.name = signal.Signals(signum).name
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
+def _show(text: str) -> bool:
+    """Write the live view; False (and no more live view) once the terminal is gone (SIGHUP, EIO)."""
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return True
+    except (OSError, ValueError):
+        return False
 
 
 def _reap(pid: int | None) -> tuple[bool, int]:
@@ -178,7 +167,8 @@ def run_experiment(
     backend_desc = prep.backend_cls(prep.backend_setup, prep.backend_options).describe()
     stats = None
     # signals first: a Ctrl-C while the writer starts is a safe stop too (the loop sees the stop word)
-    with _Signals(ring) as sigs:
+    old_handlers = stop_on_signals(ring)
+    try:
         if out_dir is not None:
             try:
                 out_dir.mkdir(parents=True, exist_ok=True)
@@ -238,12 +228,13 @@ def run_experiment(
                         if not ring.header[R.H_STOP]:
                             ring.header[R.H_STOP] = STOP_WRITER
             if tty:
-                sys.stdout.write(_live_line(ring, cfg.duration_s, stats))
-                sys.stdout.flush()
+                tty = _show(_live_line(ring, cfg.duration_s, stats))
             if loop_done and (writer_pid is None or writer_done):
                 break
         if tty:
-            sys.stdout.write(_live_line(ring, cfg.duration_s, stats) + "\n")
+            _show(_live_line(ring, cfg.duration_s, stats) + "\n")
+    finally:
+        restore(old_handlers)
     if stats is not None:
         stats.update(ring.consume())
         rms, peak = stats.rms_err_m, stats.peak_u_v
@@ -254,7 +245,7 @@ def run_experiment(
         reason = f"error:recorder: {ring.writer_error()}"
     result = RunResult(
         reason=reason,
-        exit_code=exit_code_for(reason, sigs.name),
+        exit_code=exit_code_for(reason),
         samples=int(ring.header[R.H_WRITE]),
         late_samples=int(ring.header[R.H_LATE]),
         rms_err_m=rms,
@@ -281,6 +272,17 @@ def write_loop_source(prep: Prepared, run_path: Path) -> Path:
     return dest
 
 
+#: Seeds are stored in the run file as a signed 64-bit integer.
+SEED_MAX = 2**63 - 1
+
+
+def check_seed(seed: object, what: str = "seed") -> int:
+    """The seed, or a one-line :class:`~ieap_rt.errors.UsageError` naming ``what``."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+        raise UsageError(f"{what}: must be an integer from 0 to 2**63-1 (it is recorded in the run file), got {seed!r}")
+    return seed
+
+
 def prepare_run(cfg: ExperimentConfig, *, sim: bool, seed: int | None = None, realtime: bool | None = None) -> Prepared:
     """Set up one run of ``cfg`` (setup only, nothing starts).
 
@@ -288,6 +290,8 @@ def prepare_run(cfg: ExperimentConfig, *, sim: bool, seed: int | None = None, re
     (None: a fresh one, recorded in the run file); ``realtime`` paces at the loop rate (None: paced
     on the rig, free-running in simulation).
     """
+    if seed is not None:
+        check_seed(seed)
     if seed is None and sim:
         seed = secrets.randbits(31)  # recorded in the run file and printed, so any run can be repeated
     if realtime is None:

@@ -5,7 +5,8 @@ the loop (producer) and the writer (consumer) see the same pages without picklin
 
     header   HEADER_SLOTS int64 slots (see the ``H_*`` indices), then a 256-byte end-reason text
              (set by the loop or the supervisor), a 256-byte writer-error text (set by the writer),
-             then STAT_SLOTS float64 statistics that the writer publishes for the display
+             then STAT_SLOTS float64 statistics that the writer publishes for the display, then a
+             256-byte guardian report (set by the guardian, see :mod:`ieap_rt.runner.guardian`)
     data     capacity x len(CHANNELS) float64, row k % capacity holds sample k
 
 Protocol (single producer, single consumer; x86-64 stores are not reordered with other stores):
@@ -22,6 +23,7 @@ Integer channels (``flags``, ``compute_ns``, ``lateness_ns``) are stored as floa
 from __future__ import annotations
 
 import mmap
+import signal
 import struct
 
 import numpy as np
@@ -43,6 +45,8 @@ __all__ = [
     "STOP_INTERRUPT",
     "STOP_WRITER",
     "STOP_TERMINATE",
+    "STOP_SIGNAL",
+    "stop_reason",
 ]
 
 #: Per-sample record, in order. Units in the names; flags is a bit field (FLAG_*).
@@ -86,7 +90,10 @@ H_LATE = 5  # late samples so far
 H_EXIT_CODE = 6  # the loop's exit code once done
 H_TRIP_SAMPLE = 7  # sample index of the watchdog trip, -1 if none
 H_WRITER_ERROR = 8  # != 0: the writer failed (its message is in the reason text)
-H_SAT_RUN = 9  # current run of saturated samples
+H_BEAT = 9  # the loop's heartbeat: CLOCK_MONOTONIC ns of its last sample; -1 once it stopped sampling
+H_LOOP_PID = 10  # the loop process's pid (set by the loop before it arms the backend)
+H_SAFE = 11  # 1: the loop brought the output to 0 V itself (safe_stop done): a clean end
+H_GUARDIAN = 12  # 1: the guardian acted (its report is in the guardian text)
 HEADER_SLOTS = 16
 REASON_BYTES = 256
 STAT_SLOTS = 8  # float64: set by the writer for the display
@@ -99,9 +106,24 @@ STATE_RUNNING = 1
 STATE_DONE = 2
 
 # values of the stop word H_STOP (0: run on)
-STOP_INTERRUPT = 1  # SIGINT: a safe stop, not an error (end reason interrupted)
 STOP_WRITER = 2  # the writer failed (end reason error:recorder: <writer's message>)
-STOP_TERMINATE = 3  # SIGTERM (end reason interrupted)
+STOP_SIGNAL = 128  # 128 + signum: that signal came to a process of the run (also the exit code)
+STOP_INTERRUPT = STOP_SIGNAL + 2  # SIGINT: a safe stop, not an error (end reason interrupted)
+STOP_TERMINATE = STOP_SIGNAL + 15  # SIGTERM (end reason interrupted:SIGTERM)
+
+
+def stop_reason(stopword: int) -> str:
+    """The end reason of a safe stop for a signal's stop word: ``interrupted`` for SIGINT (Ctrl-C),
+    ``interrupted:SIGHUP``, ``interrupted:SIGTERM``, ... for the others."""
+    signum = stopword - STOP_SIGNAL
+    if signum == 2 or signum <= 0:
+        return "interrupted"
+    try:
+        name = signal.Signals(signum).name
+    except ValueError:
+        name = f"SIG{signum}"
+    return f"interrupted:{name}"
+
 
 _ROW = struct.Struct("<" + "d" * len(CHANNELS))
 
@@ -123,7 +145,7 @@ class Ring:
         self.capacity = int(capacity)
         self.nchan = len(CHANNELS)
         self.row_bytes = _ROW.size
-        self._hdr_bytes = HEADER_SLOTS * 8 + 2 * REASON_BYTES + STAT_SLOTS * 8
+        self._hdr_bytes = HEADER_SLOTS * 8 + 2 * REASON_BYTES + STAT_SLOTS * 8 + REASON_BYTES
         self._data_off = (self._hdr_bytes + 63) // 64 * 64
         size = self._data_off + self.capacity * self.row_bytes
         self.buf = mmap.mmap(-1, size)  # anonymous, MAP_SHARED: inherited across fork
@@ -140,11 +162,6 @@ class Ring:
         self.hdr_view = memoryview(self.buf)[: HEADER_SLOTS * 8].cast("q")
         self.row_struct = _ROW
         self.data_offset = self._data_off
-
-    # ---------------------------------------------------------------- producer (loop) side
-    def pack_row(self, k: int, *values: float) -> None:
-        """Write sample k's record (realtime when bound: ``ring.row_struct.pack_into``)."""
-        _ROW.pack_into(self.buf, self._data_off + (k % self.capacity) * self.row_bytes, *values)
 
     # ---------------------------------------------------------------- consumer side
     def available(self) -> int:
@@ -198,6 +215,15 @@ class Ring:
     def writer_error(self) -> str:
         """The writer's error message ('' if none)."""
         return self._text(HEADER_SLOTS * 8 + REASON_BYTES)
+
+    def set_guardian_report(self, text: str) -> None:
+        """What the guardian did (one line, recorded in the run file's ``guardian`` attribute)."""
+        self._set_text(HEADER_SLOTS * 8 + 2 * REASON_BYTES + STAT_SLOTS * 8, text)
+        self.header[H_GUARDIAN] = 1
+
+    def guardian_report(self) -> str:
+        """The guardian's report ('' if it did nothing)."""
+        return self._text(HEADER_SLOTS * 8 + 2 * REASON_BYTES + STAT_SLOTS * 8)
 
     def close(self) -> None:
         """Release the mapping (after all processes are done with it)."""

@@ -15,7 +15,7 @@ import pytest
 
 from ieap_rt.datalog import open_run
 from ieap_rt.datalog.writer import ORPHAN_WAIT_S, start_writer_process
-from ieap_rt.rt.loop import STOP_TERMINATE, STOP_WRITER
+from ieap_rt.rt.loop import STOP_WRITER
 from ieap_rt.shm.ring import (
     CH,
     H_READ,
@@ -145,20 +145,21 @@ def test_slow_writer_makes_the_loop_detect_overrun_and_nothing_is_lost(tmp_path)
         check_rows(run, 0, prod.k)
 
 
-def test_sigint_is_ignored_and_sigterm_finishes_the_file(tmp_path):
+@pytest.mark.parametrize("sig,reason", [(signal.SIGINT, "interrupted"), (signal.SIGTERM, "interrupted:SIGTERM"),
+                                        (signal.SIGHUP, "interrupted:SIGHUP"), (signal.SIGQUIT, "interrupted:SIGQUIT"),
+                                        (signal.SIGUSR1, "interrupted:SIGUSR1"), (signal.SIGPIPE, "interrupted:SIGPIPE")])
+def test_any_signal_to_the_writer_is_a_safe_stop_and_finishes_the_file(tmp_path, sig, reason):
     ring, path, proc = _start(tmp_path)
     prod = Producer(ring)
     prod.run_paced(0.2)
-    os.kill(proc.pid, signal.SIGINT)
-    prod.run_paced(0.3)
-    assert alive(proc.pid) and not prod.done and ring.header[H_STOP] == 0
-    os.kill(proc.pid, signal.SIGTERM)
+    assert not prod.done and ring.header[H_STOP] == 0
+    os.kill(proc.pid, sig)
     prod.run_paced(5.0)  # the writer asks the loop for a safe stop; the loop does
-    assert prod.done and ring.header[H_STOP] == STOP_TERMINATE
+    assert prod.done and ring.header[H_STOP] == 128 + sig
     proc.join(20)
     assert proc.exitcode == 0
     with open_run(path) as run:
-        assert run.end_reason == "interrupted" and run.n_samples == prod.k
+        assert run.end_reason == reason and run.n_samples == prod.k
         check_rows(run, 0, prod.k)
 
 

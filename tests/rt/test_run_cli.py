@@ -55,7 +55,8 @@ def test_config_typo_is_one_line(tmp_path):
     assert p.stderr.strip() == f"ieap-rt: error: {bad}: feedbak: unknown key (did you mean 'feedback'?)"
 
 
-@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129),
+                                      (signal.SIGQUIT, 131)])
 def test_signal_is_a_safe_stop_with_its_own_exit_code(sig, code):
     # free-running (no pacing: a loaded CI machine must not trip the late watchdog first)
     proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", CFG, "--sim", "--no-realtime",
@@ -72,7 +73,8 @@ def test_signal_is_a_safe_stop_with_its_own_exit_code(sig, code):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == code, err
-    assert "interrupted after" in err
+    reason = "interrupted" if sig == signal.SIGINT else f"interrupted:{signal.Signals(sig).name}"
+    assert f"run stopped: {reason} after" in err
     assert "Traceback" not in err
 
 

@@ -15,6 +15,7 @@ import pytest
 
 from ieap_rt.experiments.references import ReferenceConfig
 from ieap_rt.shm import ring as R
+from ieap_rt.shm.signals import SAFE_STOP_SIGNALS, restore
 from ieap_rt.rt.loop import (END_LATE, END_NONFINITE, END_OVERRUN, END_PARENT, END_RANGE, END_SATURATION,
                              END_STOPPED, STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan)
 from ieap_rt.rt.process import loop_main, reason_for
@@ -177,7 +178,7 @@ def test_pacing_keeps_absolute_deadlines():
 
 
 @pytest.mark.parametrize("fault,word,reason", [("sigint", STOP_INTERRUPT, "interrupted"),
-                                               ("sigterm", STOP_TERMINATE, "interrupted"),
+                                               ("sigterm", STOP_TERMINATE, "interrupted:SIGTERM"),
                                                ("writer", STOP_WRITER, "error:recorder: disk full")])
 def test_stop_word_stops_safely(fault, word, reason):
     m, lab, plan = make_plan("ipmc2", n=8000)
@@ -274,12 +275,11 @@ def _loop_main(plan, m, lab, **spy_kw):
         def close(self):
             pass
 
-    old = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    old = {sig: signal.getsignal(sig) for sig in SAFE_STOP_SIGNALS}  # loop_main installs its handlers
     try:
         status = loop_main(_prep(plan, Factory), ring, os.getppid())
     finally:
-        signal.signal(signal.SIGINT, old[0])
-        signal.signal(signal.SIGTERM, old[1])
+        restore(old)
     return status, ring, made[0]
 
 
