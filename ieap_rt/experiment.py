@@ -83,6 +83,11 @@ class WatchdogConfig:
             "the few-ms stalls a shared (virtual) machine gives a non-real-time kernel",
     )
     ramp_s: float = param(0.01, ge=0, unit="s", doc="ramp time of the command to 0 V after a trip")
+    end_ramp_s: float | None = param(
+        None, ge=0, unit="s",
+        doc="ramp of the command to 0 V that ends a completed run (the last samples of duration_s; the "
+            "file's last row is 0 V); null: ramp_s; 0: one sample at 0 V",
+    )
     laser_range: bool = param(True, doc="trip when the laser reads at or beyond its range")
 
 
@@ -142,6 +147,8 @@ class ExperimentConfig:
             raise FieldError("duration_s", f"must last at least one sample (1/rate_hz = {1 / self.rate_hz:g} s)")
         if self.watchdog.ramp_s * 2 > self.record.ring_s:
             raise FieldError("watchdog.ramp_s", "must be shorter than half of record.ring_s (the ramp is recorded)")
+        if (self.watchdog.end_ramp_s or 0.0) * 2 > self.record.ring_s:
+            raise FieldError("watchdog.end_ramp_s", "must be shorter than half of record.ring_s (the ramp is recorded)")
         if self.u_max_v > self.lab.amplifier_limit_v:
             raise FieldError("u_max_v", f"must be <= lab.amplifier_limit_v ({self.lab.amplifier_limit_v:g} V)")
         if self.u_max_v > self.lab.dac_range_v * self.lab.amplifier_gain_v_per_v:

@@ -61,6 +61,7 @@ __all__ = [
     "END_STOPPED",
     "END_OVERRUN",
     "END_PARENT",
+    "END_FINISH",
     "END_REASONS",
     "STOP_INTERRUPT",
     "STOP_WRITER",
@@ -76,6 +77,7 @@ END_NONFINITE = 4
 END_STOPPED = 5  # the stop word's value is returned as well
 END_OVERRUN = 6
 END_PARENT = 7
+END_FINISH = 8  # completed: the last end_ramp_n samples ramped the command to 0 V
 END_REASONS = {
     END_COMPLETED: "completed",
     END_SATURATION: "watchdog:saturation",
@@ -85,6 +87,7 @@ END_REASONS = {
     END_STOPPED: "interrupted",
     END_OVERRUN: "error:recorder-overrun",
     END_PARENT: "error:supervisor-died",
+    END_FINISH: "completed",
 }
 
 from ..shm.ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER  # noqa: E402 - re-exported for the loop's users
@@ -130,6 +133,9 @@ class LoopPlan:
     estimator_kind: str = "linear"
     est_inputs: tuple[str, ...] = ("sensor",)
     controller_kind: str = "ss"
+    #: samples of the ramp to 0 V that ends a completed run (the last of the n samples is 0 V);
+    #: None: ramp_n, as a trip
+    end_ramp_n: int | None = None
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -372,8 +378,9 @@ def stage_watchdogs(g: LoopGen) -> None:
     the stages' own ``g.checks``), then the run's (stop word, recorder overrun, supervisor died)."""
     p = g.plan
     ramp = max(int(g.int_lit(p.ramp_n, "ramp_n")), 1)
-    g.init += ["k = 0", "mode = 0", "stopword = 0", "ramp_left = 0", "u_hold = 0.0", "u_prev = 0.0", "trip_k = -1",
-               f"safe_until = cap - {ramp + 1}"]
+    end_ramp = _end_ramp(g)
+    g.init += ["k = 0", "mode = 0", "stopword = 0", "ramp_left = 0", "ramp_inv = 1.0", "u_hold = 0.0", "u_prev = 0.0",
+               "trip_k = -1", f"safe_until = cap - {max(ramp, end_ramp) + 1}"]
     conds: list[tuple[str, int, list[str]]] = []  # after the non-finite check: (condition, end code, lines)
     conds.append((f"satrun > {g.int_lit(p.sat_window, 'sat_window')}", END_SATURATION, []))
     if p.laser_range_m is not None:
@@ -386,7 +393,8 @@ def stage_watchdogs(g: LoopGen) -> None:
     conds.append((f"hv[{R.H_STOP}]", END_STOPPED, [f"stopword = hv[{R.H_STOP}]"]))
     # recorder overrun: trip while the ring still has room for the whole ramp (reserve), so that no
     # record the writer has not consumed is ever overwritten, whatever ends the run
-    conds.append(("k >= safe_until", 0, [f"safe_until = hv[{R.H_READ}] + cap - {ramp + 1}", "if k >= safe_until:",
+    conds.append(("k >= safe_until", 0, [f"safe_until = hv[{R.H_READ}] + cap - {max(ramp, end_ramp) + 1}",
+                                          "if k >= safe_until:",
                                           f"    mode = {END_OVERRUN}"]))
     conds.append(("not (k & 1023) and getppid() != ppid", END_PARENT, []))
     g.a("if not mode:")
@@ -402,24 +410,43 @@ def stage_watchdogs(g: LoopGen) -> None:
     g.a("if mode:", 3)
     g.a("trip_k = k", 4)
     g.a(f"ramp_left = {ramp}", 4)
+    g.a(f"ramp_inv = {g.lit(1.0 / ramp, 'ramp')}", 4)
     g.a(f"if mode == {END_NONFINITE}:", 4)
     g.a("u_hold = u_prev", 5)
     g.a("else:", 4)
     g.a("u_hold = us", 5)
     g.a("if mode:")
-    g.a(f"flags |= {R.FLAG_STOPPING} if mode == {END_STOPPED} else {R.FLAG_WATCHDOG}", 3)
+    g.a(f"if mode == {END_FINISH}:", 3)
+    g.a(f"flags |= {R.FLAG_ENDING}", 4)
+    g.a(f"elif mode == {END_STOPPED}:", 3)
+    g.a(f"flags |= {R.FLAG_STOPPING}", 4)
+    g.a("else:", 3)
+    g.a(f"flags |= {R.FLAG_WATCHDOG}", 4)
     g.a(f"if mode == {END_NONFINITE}:", 3)
     g.a(f"flags |= {R.FLAG_NONFINITE}", 4)
     g.a(f"elif mode == {END_RANGE}:", 3)
     g.a(f"flags |= {R.FLAG_LASER_RANGE}", 4)
     g.a("ramp_left -= 1", 3)
-    g.a(f"us = u_hold * ramp_left * {g.lit(1.0 / ramp, 'ramp')}", 3)
+    g.a("us = u_hold * ramp_left * ramp_inv", 3)
+
+
+def _end_ramp(g: LoopGen) -> int:
+    p = g.plan
+    return max(int(g.int_lit(p.ramp_n if p.end_ramp_n is None else p.end_ramp_n, "end_ramp_n")), 1)
 
 
 # ---- write, as early as possible -------------------------------------------------------------------
 
 def stage_write(g: LoopGen) -> None:
     g.a(f"write(us * {g.lit(1.0 / g.plan.amp_v_per_v, '1/amp_v_per_v')})")
+
+
+# ---- heartbeat, for the guardian ---------------------------------------------------------------------
+
+def stage_heartbeat(g: LoopGen) -> None:
+    """One store per sample: the sample's start time (CLOCK_MONOTONIC ns) into the ring header, which
+    the guardian process (:mod:`ieap_rt.runner.guardian`) watches from outside the run's process group."""
+    g.a(f"hv[{R.H_BEAT}] = t_start")
 
 
 # ---- state updates (queued by the stages above, in their order) ------------------------------------
@@ -454,11 +481,17 @@ def stage_record(g: LoopGen) -> None:
     g.a("if off >= end:")
     g.a("off = off0", 3)
     g.a("u_prev = us")
+    # a completed run ramps to 0 V like a trip, within its n samples: the last one recorded is 0 V
+    end_ramp = _end_ramp(g)
+    g.init.append(f"ramp_at = n - {end_ramp} if n > {end_ramp} else 1")
     g.a("if mode:")
     g.a("if ramp_left <= 0:", 3)
     g.a("break", 4)
-    g.a("elif k >= n:")
-    g.a("break", 3)
+    g.a("elif k >= ramp_at:")
+    g.a(f"mode = {END_FINISH}", 3)
+    g.a(f"ramp_left = {end_ramp}", 3)
+    g.a(f"ramp_inv = {g.lit(1.0 / end_ramp, 'end_ramp')}", 3)
+    g.a("u_hold = us", 3)
 
 
 #: The stages, in the order of a sample (STYLE.md's one-way data flow).
@@ -471,6 +504,7 @@ STAGES: tuple[Stage, ...] = (
     stage_limit,
     stage_watchdogs,
     stage_write,
+    stage_heartbeat,
     stage_state_updates,
     stage_record,
 )

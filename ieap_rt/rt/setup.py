@@ -205,6 +205,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         sat_window=max(1, int(math.ceil(sat_window_s * cfg.rate_hz))),
         late_max=wd.late_max,
         ramp_n=max(1, int(round(wd.ramp_s * cfg.rate_hz))),
+        end_ramp_n=max(1, int(round((wd.ramp_s if wd.end_ramp_s is None else wd.end_ramp_s) * cfg.rate_hz))),
         laser_range_m=lab.laser_range_m if wd.laser_range else None,
         pacing=pacing,
         spin_ns=int(cfg.realtime.spin_us * 1000),

@@ -37,6 +37,7 @@ __all__ = [
     "FLAG_LASER_RANGE",
     "FLAG_NONFINITE",
     "FLAG_STOPPING",
+    "FLAG_ENDING",
     "FLAG_NAMES",
     "Ring",
     "STATE_INIT",
@@ -70,7 +71,8 @@ FLAG_LATE = 2  # the sample started after its deadline (paced runs)
 FLAG_WATCHDOG = 4  # a watchdog has tripped: the command is ramping to 0 V
 FLAG_LASER_RANGE = 8  # the laser reading was at or beyond its range
 FLAG_NONFINITE = 16  # NaN or inf in an input or a state
-FLAG_STOPPING = 32  # safe stop requested (SIGINT/SIGTERM, supervisor): ramping to 0 V
+FLAG_STOPPING = 32  # safe stop requested (a signal, the writer): ramping to 0 V
+FLAG_ENDING = 64  # the run completed: its last samples ramp the command to 0 V
 FLAG_NAMES = {
     FLAG_SATURATED: "saturated",
     FLAG_LATE: "late",
@@ -78,6 +80,7 @@ FLAG_NAMES = {
     FLAG_LASER_RANGE: "laser_range",
     FLAG_NONFINITE: "nonfinite",
     FLAG_STOPPING: "stopping",
+    FLAG_ENDING: "ending",
 }
 
 # header slot indices (int64)

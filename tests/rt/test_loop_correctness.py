@@ -12,7 +12,7 @@ import pytest
 from scipy.signal import dlsim
 
 from ieap_rt.experiments.references import ReferenceConfig
-from ieap_rt.rt.loop import END_COMPLETED, build_loop, run_plan
+from ieap_rt.rt.loop import END_FINISH, build_loop, run_plan
 from ieap_rt.shm.ring import CH, Ring
 
 from ._plans import DT, IDEAL, make_plan, make_sim
@@ -57,7 +57,11 @@ def test_loop_matches_dlsim(material, feedback):
     ring = Ring(n + 256)
     fn, _ = build_loop(plan)
     end, k, *_ = run_plan(fn, plan, be, ring)
-    assert end == END_COMPLETED and k == n
+    assert end == END_FINISH and k == n
+    u_all = ring.data[:n, CH["u_v"]].copy()
+    nr = plan.ramp_n  # the completed run's last nr samples ramp to 0 V (checked below); before: the closed loop
+    _check_end_ramp(u_all, nr)
+    n -= nr
     rec = ring.data[:n]
     assert np.max(np.abs(rec[:, CH["u_v"]])) < 3.5, "test must stay out of saturation"
 
@@ -75,6 +79,14 @@ def test_loop_matches_dlsim(material, feedback):
     assert np.allclose(rec[:, CH["t_s"]], np.arange(n) * DT, rtol=0, atol=1e-12)
 
 
+def _check_end_ramp(u: np.ndarray, nr: int) -> None:
+    """The last nr commands step linearly from the last closed-loop one down to exactly 0 V."""
+    hold = u[-nr - 1]
+    assert abs(hold) > 1e-3, "the loop was driving the actuator before the end"
+    np.testing.assert_allclose(u[-nr:], hold * np.arange(nr - 1, -1, -1) / nr, rtol=1e-12, atol=1e-15)
+    assert u[-1] == 0.0
+
+
 def test_anti_windup_term_matches_reference_implementation():
     """Saturated PI: the loop's x <- A x + B e + L (u_sat - u) against a plain numpy loop."""
     from ._plans import pi_controller
@@ -88,6 +100,8 @@ def test_anti_windup_term_matches_reference_implementation():
     ring = Ring(n + 256)
     fn, _ = build_loop(plan)
     run_plan(fn, plan, be, ring)
+    _check_end_ramp(ring.data[:n, CH["u_v"]], plan.ramp_n)
+    n -= plan.ramp_n  # then compare the closed loop before the end ramp
     rec = ring.data[:n]
     assert np.any(rec[:, CH["flags"]].astype(int) & 1), "must saturate"
     Ap, Bp, Cp, _ = be.discrete_plant()

@@ -17,7 +17,7 @@ from ieap_rt.experiments.references import ReferenceConfig
 from ieap_rt.shm import ring as R
 from ieap_rt.shm.signals import SAFE_STOP_SIGNALS, restore
 from ieap_rt.rt.loop import (END_LATE, END_NONFINITE, END_OVERRUN, END_PARENT, END_RANGE, END_SATURATION,
-                             END_STOPPED, STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan)
+                             END_FINISH, END_STOPPED, STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER, build_loop, run_plan)
 from ieap_rt.rt.process import loop_main, reason_for
 
 from ._plans import IDEAL, make_plan, make_sim
@@ -225,7 +225,7 @@ def test_slow_reader_that_keeps_up_eventually_never_trips():
     d = Draining(spy.inner)
     end, k, *_ = _run(plan, d, ring)
     seen.append(ring.consume())
-    assert end == 0 and k == 6000
+    assert end == END_FINISH and k == 6000
     t = np.concatenate([b[:, R.CH["t_s"]] for b in seen])
     assert np.array_equal(t, np.arange(6000) * 1e-4)
 
@@ -292,9 +292,19 @@ def test_exception_in_the_loop_forces_zero_volts_and_one_line_reason():
     assert spy.safe_stops >= 1 and spy.writes[-1] == 0.0
 
 
-def test_completed_run_ends_at_zero_volts():
+def test_completed_run_ramps_to_zero_volts_and_records_it():
+    """Completion ramps like a trip (ramp_n samples, flagged ``ending``) within the n samples; the
+    last recorded command is the 0 V the actuator is left at, and no trip time is recorded."""
     m, lab, plan = make_plan("ipmc2", n=3000)
     status, ring, spy = _loop_main(plan, m, lab)
     assert status == 0 and ring.reason() == "completed"
     assert spy.writes[-1] == 0.0 and spy.safe_stops == 1
-    assert abs(spy.writes[-2]) > 0.01, "it was driving the actuator before the stop"
+    nr = plan.ramp_n
+    hold = spy.writes[-nr - 2]  # the last closed-loop command (safe_stop's 0 V is the very last write)
+    assert abs(hold) > 0.01, "it was driving the actuator before the end"
+    np.testing.assert_allclose(spy.writes[-nr - 1:-1], hold * np.arange(nr - 1, -1, -1) / nr, rtol=1e-12, atol=1e-15)
+    rec = ring.data[:3000]
+    assert rec[-1, R.CH["u_v"]] == 0.0 and int(ring.header[R.H_WRITE]) == 3000
+    flags = rec[:, R.CH["flags"]].astype(int)
+    assert np.all(flags[-nr:] & R.FLAG_ENDING) and not np.any(flags[:-nr] & R.FLAG_ENDING)
+    assert int(ring.header[R.H_TRIP_SAMPLE]) == -1
