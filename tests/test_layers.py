@@ -4,7 +4,7 @@
     runner     the run's orchestration (forks the loop and the writer, supervises)
     loop       rt/ and the driver plugins | recorder  datalog/   (siblings: neither imports the other)
     shm        the shared ring and its statistics
-    base       config, errors, materials, models, experiment schema, references, metrics, design
+    base       config, errors, materials, models, uncertainty, experiment schema, references, metrics, design
 
 The test reads the import statements (ast), so it also sees imports inside functions and under
 ``TYPE_CHECKING``, which an import-time check would miss.
@@ -34,6 +34,7 @@ BASE = (
     "ieap_rt.config",
     "ieap_rt.materials",
     "ieap_rt.models",
+    "ieap_rt.uncertainty",  # the model-uncertainty set (beside models)
     "ieap_rt.experiment",
     "ieap_rt.rig",  # the rig file schema (experiment.py loads it)
     "ieap_rt.experiments",

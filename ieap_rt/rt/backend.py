@@ -140,6 +140,14 @@ class Backend(abc.ABC):
         """One line for the run file and the terminal (setup)."""
         return self.name
 
+    def summary(self) -> str:
+        """A few words for the run's summary line, or "" (setup); the sim says its plant profile."""
+        return ""
+
+    def run_attrs(self) -> dict[str, str | float | int]:
+        """Extra attributes of the run file (setup), e.g. the simulated plant's profile and mismatch."""
+        return {}
+
     @classmethod
     def preflight(cls, setup: BackendSetup, options: Any) -> None:
         """Setup, in the supervisor before any process starts: raise DriverError (one line) if the

@@ -64,7 +64,7 @@ def run_command(
     if debug and out is None:
         _say("ieap-rt: warning: --debug: no run file, so the loop's source is not written", sys.stderr)
     res = run_experiment(prep, out_dir=out, live=True, debug=debug)
-    where = f"; run file {res.path}" if res.path else ""
+    where = (f"; {res.plant}" if res.plant else "") + (f"; run file {res.path}" if res.path else "")
     line = (
         f"{res.reason} after {res.samples / cfg.rate_hz:.3f} s ({res.samples} samples): rms error "
         f"{res.rms_err_m * 1e3:.4f} mm, peak |u| {res.peak_u_v:.3f} V, late samples {res.late_samples}{where}"

@@ -68,6 +68,7 @@ class RunResult:
     path: Path | None
     rate_hz: float = 0.0
     seed: int | None = None
+    plant: str = ""  # the backend's summary (the simulated plant's profile and mismatch), or ""
 
     @property
     def completed(self) -> bool:
@@ -126,9 +127,9 @@ def _live_line(ring: R.Ring, total_s: float, stats: RunStats | None) -> str:
     )
 
 
-def _meta(prep: Prepared, backend_desc: str, start: datetime) -> dict:
+def _meta(prep: Prepared, backend_desc: str, start: datetime, backend_attrs: dict | None = None) -> dict:
     cfg = prep.cfg
-    return {
+    return (backend_attrs or {}) | {
         "config_name": cfg.name,
         "config_yaml": dump_yaml(cfg),
         "material": prep.material.name,
@@ -164,7 +165,8 @@ def run_experiment(
     me = os.getpid()
     writer_pid = None
     path = None
-    backend_desc = prep.backend_cls(prep.backend_setup, prep.backend_options).describe()
+    described = prep.backend_cls(prep.backend_setup, prep.backend_options)
+    backend_desc, backend_summary, backend_attrs = described.describe(), described.summary(), described.run_attrs()
     stats = None
     # signals first: a Ctrl-C while the writer starts is a safe stop too (the loop sees the stop word)
     old_handlers = stop_on_signals(ring)
@@ -181,7 +183,7 @@ def run_experiment(
                     "L": prep.controller.L, "dt_s": float(prep.controller.dt_s)}
             est: dict[str, Any] = dict(zip("ABCD", prep.estimator))
             est["dt_s"] = cfg.dt_s
-            writer_pid = fork_child(writer_main, ring, path, _meta(prep, backend_desc, start), ctrl, est,
+            writer_pid = fork_child(writer_main, ring, path, _meta(prep, backend_desc, start, backend_attrs), ctrl, est,
                                     cfg.record.flush_s, me)
             t0 = time.monotonic()
             while ring.header[R.H_WRITER_STATE] == R.STATE_INIT:
@@ -253,6 +255,7 @@ def run_experiment(
         path=path,
         rate_hz=float(cfg.rate_hz),
         seed=prep.backend_setup.seed,
+        plant=backend_summary,
     )
     return result
 

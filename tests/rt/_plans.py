@@ -13,8 +13,7 @@ from ieap_rt.rt.backend import BackendSetup, load_backend
 from ieap_rt.rt.loop import LoopPlan
 
 DT = 1e-4
-IDEAL = dict(laser_noise_m=0.0, laser_quantize=False, sensor_noise_a=0.0, sensor_drift_a_per_sqrt_s=0.0,
-             adc_quantize=False, dac_quantize=False, amplifier_saturation=False)
+IDEAL = dict(profile="ideal")  # the exact linear plant: no noise, drift, quantization, limit or rig effect
 
 
 def pi_controller(kp=300.0, ki=6000.0):

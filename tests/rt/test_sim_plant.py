@@ -118,4 +118,6 @@ def test_sim_options_are_validated_with_the_key_path():
     with pytest.raises(ConfigError, match=r"sim.sensor_noise_a: must be >= 0"):
         cls(BackendSetup(rate_hz=1e4, lab=LabConfig(), material=load_material("ipmc2"), source="x.yaml"),
             {"sensor_noise_a": -1.0})
-    assert parse(cls.options_schema, {}, source="s").laser_quantize is True
+    from ieap_rt.drivers.sim import resolve
+
+    assert resolve(parse(cls.options_schema, {}, source="s"), "ipmc2", 1).laser_quantize is True
