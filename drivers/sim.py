@@ -170,13 +170,13 @@ class Effects:
     bending_mode_damping: float
 
 
-_OFF = dict(
+_OFF: dict[str, Any] = dict(
     laser_noise_m=0.0, laser_quantize=False, sensor_noise_a=0.0, sensor_drift_a_per_sqrt_s=0.0,
     adc_quantize=False, dac_quantize=False, amplifier_saturation=False, mismatch=MismatchConfig(),
     back_relaxation_fraction=0.0, back_relaxation_tau_s=10.0, gain_knee_v=0.0,
     bending_mode_residue=0.0, bending_mode_hz=120.0, bending_mode_damping=0.02,
 )
-_INSTRUMENTS = dict(
+_INSTRUMENTS: dict[str, Any] = dict(
     _OFF, laser_noise_m=10e-6, laser_quantize=True, sensor_noise_a=5e-14, adc_quantize=True,
     dac_quantize=True, amplifier_saturation=True,
 )  # sensor drift: DEFAULT_DRIFT of the material
@@ -202,6 +202,7 @@ PROFILES = ("ideal", "instruments", "rig")
 
 def resolve(opts: SimOptions, material_name: str, run_seed: int | None) -> Effects:
     """The effects a plant has: the profile's values (per material), then the options that are set."""
+    base: dict[str, Any]
     if opts.profile == "ideal":
         base = dict(_OFF)
     else:
@@ -213,7 +214,8 @@ def resolve(opts: SimOptions, material_name: str, run_seed: int | None) -> Effec
         v = getattr(opts, f.name)
         if f.name in base and v is not None:
             base[f.name] = v
-    mm: MismatchConfig = base.pop("mismatch")
+    mm = base.pop("mismatch")
+    assert isinstance(mm, MismatchConfig)
     return Effects(profile=opts.profile, mismatch=mm.perturbation(run_seed), mismatch_drawn=mm.draw, **base)
 
 

@@ -57,7 +57,7 @@ def one(name: str, profile: str, seed: int, out: Path, duration_s: float | None)
     cfg = cfg.with_changes(sim=sim, **({"duration_s": duration_s} if duration_s else {}))
     res = run_config(cfg, sim=True, out_dir=out, seed=seed, realtime=False)
     with open_run(res.path) as run:
-        t, y, r = run.array("t_s"), run.array("laser_m"), run.array("ref_m")
+        t, y = run.array("t_s"), run.array("laser_m")
         u = run.array("u_v")
     t0 = cfg.reference.start_s
     h = cfg.reference.amplitude_mm * 1e-3

@@ -89,7 +89,7 @@ def test_bending_mode_is_its_closed_form_relative_to_the_rigid_rod():
         tail = slice(n // 2, n)  # transients (slowest 5.5/s and 15/s) gone to ~1e-5 after 2 s
         M = np.column_stack([np.cos(2 * np.pi * f * t[tail]), np.sin(2 * np.pi * f * t[tail])])
 
-        def phasor(y):
+        def phasor(y, M=M, tail=tail):
             c, s = np.linalg.lstsq(M, y[tail], rcond=None)[0]
             return complex(c, -s)
 
