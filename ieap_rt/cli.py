@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue an earlier campaign in DIR (skip finished runs)")
     p.add_argument("--force", action="store_true", help="replace an earlier campaign's files in DIR")
     p.add_argument("--profile", default=None, help="simulated plant profile (overrides the file's plant_profile)")
+    p.add_argument("--only", action="append", default=[], metavar="GLOB",
+                   help="only the runs whose label matches (repeatable), e.g. '*_step'")
 
     p = sub.add_parser("rig", help="the lab rig: `rig check` compares it with the rig file")
     rig_sub = p.add_subparsers(dest="rig_command", required=True, metavar="RIGCOMMAND")
@@ -193,7 +195,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         from .campaign.command import campaign_command
 
         return campaign_command(args.campaign, sim=args.sim, jobs=args.jobs, out=args.out, resume=args.resume,
-                                force=args.force, profile=args.profile)
+                                force=args.force, profile=args.profile, only=args.only)
     raise AssertionError(args.command)
 
 

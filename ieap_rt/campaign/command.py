@@ -1,4 +1,4 @@
-"""``ieap-rt campaign CAMPAIGN.yaml [--sim] [--jobs N] [--out DIR] [--resume] [--force] [--profile P]``.
+"""``ieap-rt campaign CAMPAIGN.yaml [--sim] [--jobs N] [--out DIR] [--resume] [--force] [--profile P] [--only GLOB]``.
 
 Loads the campaign and every run config (a mistake: one line, exit 2, nothing runs), runs them
 (:mod:`.runner`), analyzes every run file (:func:`ieap_rt.experiments.metrics.analyze`) and writes
@@ -16,11 +16,13 @@ deleted first). Exit 0 when the report is written, whatever the runs' outcomes (
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import os
 import shutil
 import sys
 import time
+from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -74,9 +76,17 @@ def _analyze(o: Outcome, out: Path):
 
 
 def campaign_command(path: str, *, sim: bool, jobs: int | None, out: str | None, resume: bool, force: bool,
-                     profile: str | None = None) -> int:
-    """The ``campaign`` sub-command; returns 0 when the report is written."""
+                     profile: str | None = None, only: Sequence[str] = ()) -> int:
+    """The ``campaign`` sub-command; returns 0 when the report is written.
+
+    ``only``: shell patterns of run labels (``'*_step'``, ``'hinf_*_long*'``); the campaign is then
+    those runs (its report too).
+    """
     camp, runs = load_campaign(path)
+    if only:
+        runs = [r for r in runs if any(fnmatch.fnmatchcase(r.label, pat) for pat in only)]
+        if not runs:
+            raise ConfigError(f"--only {' '.join(only)}: no run of {camp.source} has a matching label")
     if jobs is not None and jobs < 1:
         raise ConfigError(f"--jobs: must be >= 1, got {jobs}")
     profile = profile if profile is not None else camp.plant_profile

@@ -41,6 +41,8 @@ class Outcome:
     reason: str = ""  # the run file's end reason, or the setup error
     path: Path | None = None
     wall_s: float = 0.0
+    started_unix: float | None = None  # when its setup began and its processes ended (time.time())
+    ended_unix: float | None = None
     resumed: bool = False
     notes: list[str] = field(default_factory=list)
 
@@ -180,6 +182,9 @@ def execute(
     prog = progress or Progress(len(runs), sum(r.duration_s for r in runs), jobs)
 
     def record(o: Outcome) -> None:
+        if not o.resumed and o.status != "not-run":
+            o.ended_unix = time.time()
+            o.started_unix = o.ended_unix - o.wall_s
         outcomes[o.run.label] = o
         prog.finish_one(o)
         if on_done:

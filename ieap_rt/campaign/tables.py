@@ -285,6 +285,7 @@ def campaign_json(camp: CampaignConfig, items: Sequence[tuple[Outcome, RunAnalys
             "axes": {k: v for k, v in o.run.axes}, "planned_s": o.run.duration_s,
             "status": o.status, "reason": o.reason, "resumed": o.resumed,
             "file": str(o.path) if o.path else None, "wall_s": round(o.wall_s, 3), "setup_notes": o.notes,
+            "started_unix": o.started_unix, "ended_unix": o.ended_unix,
             "kind": a.kind if a is not None else None,
             "end_reason": a.end_reason if a is not None else None,
             "plant_profile": a.plant_profile if a is not None else None,

@@ -44,7 +44,7 @@ import numpy as np
 import yaml
 
 from ..errors import ConfigError
-from .references import ReferenceConfig, build_reference
+from .references import ReferenceConfig, build_reference, rebuild_reference
 from ..config import parse
 
 __all__ = [
@@ -460,6 +460,12 @@ def analyze(meta: Mapping[str, Any], samples: Mapping[str, ColumnLike], n_sample
         M["late_samples"] = int(sum(np.count_nonzero(np.asarray(samples["flags"][s:min(s + BLOCK_SAMPLES, n_samples)]) & 2)
                                     for s in range(0, n_samples, BLOCK_SAMPLES)))
     ref = "ref_raw_m" if "ref_raw_m" in samples else "ref_m"
+    if ref not in samples and "n_samples" in definition:
+        try:  # a file without the reference channel: play the definition again
+            samples = {**samples, ref: rebuild_reference(definition).samples(n_samples)}
+            a.notes.append("no reference channel: the reference is rebuilt from its definition")
+        except ConfigError as exc:
+            a.notes.append(f"no reference channel and the definition cannot be rebuilt ({exc})")
     if "laser_m" not in samples or ref not in samples:
         a.notes.append("no laser_m or ref_m channel: no tracking figures")
         return a

@@ -163,3 +163,66 @@ def test_no_nan_in_campaign_json(ran) -> None:
     for r in json.loads(text)["runs"]:
         for v in r["metrics"].values():
             assert not (isinstance(v, float) and not math.isfinite(v))
+
+
+def test_rig_runs_go_one_after_another_with_the_pause(ran, work, capsys) -> None:
+    """Without --sim the runs are paced and serial, ``pause_s`` apart (the sim plugin named as the rig's
+    backend stands in for the rig: the same path, paced by the clock)."""
+    d = work / "rig"  # in the module's working directory: its cached PI design is reused
+    d.mkdir()
+    (d / "base.yaml").write_text(BASE + "backend: {driver: sim}\n")
+    (d / "r.yaml").write_text(
+        "base: base.yaml\npause_s: 0.6\nmatrix:\n  - controllers: [file]\n    axes: {controller.path: [a.npz]}\n"
+        "    references: {s: {duration_s: 0.2, reference: {kind: step}}}\n"
+        "  - references:\n      one: {duration_s: 0.2, reference: {kind: step, amplitude_mm: 0.2}}\n"
+        "      two: {duration_s: 0.2, reference: {kind: step, amplitude_mm: 0.3}}\n")
+    code, out, _ = _cli(work, capsys, "campaign", "rig/r.yaml", "--out", "rig/o", "--jobs", "4")
+    assert code == 0 and "on the rig, one at a time, 0.6 s pause" in out
+    runs = json.loads((d / "o" / "campaign.json").read_text())["runs"]
+    assert [r["status"] for r in runs] == ["setup-failed", "done", "done"]
+    (a, b) = runs[1:]
+    assert b["started_unix"] >= a["ended_unix"] + 0.6 - 0.05  # serial, with the pause between
+    assert "the rig" in (d / "o" / "report.md").read_text()
+
+
+def test_report_on_a_file_cut_short_by_a_kill(ran, work, capsys, tmp_path) -> None:
+    """A file without its end attributes (what a kill leaves: samples up to the last flush) reports
+    what it holds, as unfinished."""
+    import shutil
+
+    import h5py
+
+    _, out = ran
+    src = next((out / "runs" / "pi_ipmc2_laser_sine_1hz").glob("*.h5"))
+    f = tmp_path / "killed.h5"
+    shutil.copy(src, f)
+    with h5py.File(f, "r+") as h:
+        for k in ("end_reason", "end_t_s", "late_samples", "trip_t_s"):
+            if k in h.attrs:
+                del h.attrs[k]
+        n = h["samples/t_s"].shape[0]
+        for name in h["samples"]:
+            h["samples"][name].resize((n - 1000,))  # the last 0.1 s never reached the disk
+    code, text, _ = _cli(work, capsys, "report", str(f), "--json")
+    assert code == 0
+    (obj,) = json.loads(text)
+    assert obj["end_reason"] is None and obj["kind"] == "sine"
+    assert obj["metrics"]["aborted_at_s"] == pytest.approx((n - 1000) / 10_000.0)
+    assert obj["metrics"]["amplitude_pct"] > 50
+    code, text, _ = _cli(work, capsys, "report", str(f), "--out", str(tmp_path / "r"))
+    assert "unfinished (no end reason: killed?)" in text
+
+
+def test_force_replaces_an_earlier_campaign(ran, work, capsys) -> None:
+    _, out = ran
+    other = work / "forced"
+    shutil_copy = __import__("shutil").copytree
+    shutil_copy(out, other)
+    stale = other / "runs" / "stale_label"
+    stale.mkdir()
+    code, _, _ = _cli(work, capsys, "campaign", "t.yaml", "--sim", "--out", "forced", "--force",
+                      "--only", "*_sine_1hz")
+    assert code == 0
+    assert not stale.exists()  # the earlier campaign's run files are gone
+    data = json.loads((other / "campaign.json").read_text())
+    assert [r["label"] for r in data["runs"]] == ["pi_ipmc2_laser_sine_1hz"] and not data["runs"][0]["resumed"]

@@ -188,3 +188,12 @@ def test_older_run_without_reference_attribute_is_rebuilt_from_config_yaml() -> 
                            "  frequency_hz: 1.0\n  offset_mm: 0.0\n")
     a = analyze(meta, cols, n)
     assert a.kind == "sine" and a.metrics["amplitude_pct"] == pytest.approx(50.0)
+
+
+def test_a_file_without_the_reference_channel_plays_the_definition_again() -> None:
+    meta, cols, n = _run({"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 1.0, "start_s": 0.0}, 10.0,
+                         lambda t, r: 0.5 * r)
+    del cols["ref_m"]
+    a = analyze(meta, cols, n)
+    assert a.metrics["amplitude_pct"] == pytest.approx(50.0, rel=1e-9)
+    assert any("rebuilt" in note for note in a.notes)
