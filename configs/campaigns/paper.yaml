@@ -9,6 +9,9 @@ name: paper
 base: "../{controller}_{material}.yaml"
 pause_s: 60          # rig: between runs, the materials relax to rest (the paper gives no figure)
 seed: 1
+# --sim: the simulated plant's profile: ideal | instruments | rig (null: the plugin's default);
+# `--profile rig` overrides it for one invocation. The report says which profile its runs had.
+plant_profile: null
 matrix:
   - materials: [cpc1, ipmc2, ipmc3]
     controllers: [pi, hinf]

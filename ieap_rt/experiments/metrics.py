@@ -321,13 +321,21 @@ def _definition(meta: Mapping[str, Any], cfg: Mapping[str, Any], rate_hz: float,
 
 
 def _plant_profile(meta: Mapping[str, Any], cfg: Mapping[str, Any]) -> str:
-    if meta.get("plant_profile"):
-        return str(meta["plant_profile"])
+    """``rig`` for a run on the rig; for a simulated run its plant profile (the run file's
+    ``sim_profile``; a file from before profiles existed: its config's ``sim.profile``, else
+    ``instruments``, what the simulated plant was then), with the model mismatch when it had one."""
     backend = str(meta.get("backend", ""))
     if not backend.startswith("sim"):
         return "rig"
-    sim = cfg.get("sim") or {}
-    return str(sim.get("profile", "ideal")) if isinstance(sim, dict) else "ideal"
+    if meta.get("sim_profile"):
+        profile = str(meta["sim_profile"])
+    else:
+        sim = cfg.get("sim") or {}
+        profile = str(sim.get("profile") or "instruments") if isinstance(sim, dict) else "instruments"
+    factors = [meta.get(f"sim_mismatch_{k}") for k in ("freq", "gain", "damping", "slow_pole")]
+    if any(f is not None and float(f) != 1.0 for f in factors):
+        profile += f" (mismatch {meta.get('sim_mismatch', '')})"
+    return profile
 
 
 class _Scan:

@@ -197,3 +197,15 @@ def test_a_file_without_the_reference_channel_plays_the_definition_again() -> No
     a = analyze(meta, cols, n)
     assert a.metrics["amplitude_pct"] == pytest.approx(50.0, rel=1e-9)
     assert any("rebuilt" in note for note in a.notes)
+
+
+def test_plant_profile_comes_from_the_run_file() -> None:
+    meta, cols, n = _run({"kind": "step"}, 1.0, lambda t, r: r)
+    assert analyze(meta, cols, n).plant_profile == "instruments"  # a sim file from before profiles
+    meta.update(sim_profile="rig", sim_mismatch="gain 0.9", sim_mismatch_freq=1.0, sim_mismatch_gain=0.9,
+                sim_mismatch_damping=1.0, sim_mismatch_slow_pole=1.0)
+    assert analyze(meta, cols, n).plant_profile == "rig (mismatch gain 0.9)"
+    meta.update(sim_profile="ideal", sim_mismatch_gain=1.0)
+    assert analyze(meta, cols, n).plant_profile == "ideal"
+    meta["backend"] = "nidaq (Dev1)"
+    assert analyze(meta, cols, n).plant_profile == "rig"
