@@ -11,7 +11,8 @@ into ``OUT`` (default ``runs/campaigns/NAME``)::
 
 An ``OUT`` that holds an earlier campaign's files is refused unless ``--resume`` (finish it: runs
 with a finished file are not run again) or ``--force`` (its report, figures and run files are
-deleted first). Exit 0 when the report is written, whatever the runs' outcomes (they are in it).
+deleted first). Exit 0 when the report is written, whatever the runs' outcomes (they are in it);
+130 when the campaign was stopped (Ctrl-C, SIGTERM) before its last run (the report covers what ran).
 """
 
 from __future__ import annotations
@@ -99,9 +100,10 @@ def campaign_command(path: str, *, sim: bool, jobs: int | None, out: str | None,
     n_jobs = (jobs or os.cpu_count() or 1) if sim else 1
     started = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     planned = sum(r.duration_s for r in runs)
-    print(f"ieap-rt campaign {camp.name}: {len(runs)} runs, {planned:.0f} s planned, "
-          + (f"simulated (plant profile {profile or 'default'}), {n_jobs} at a time" if sim
-             else f"on the rig, one at a time, {camp.pause_s:g} s pause") + f"; output {out_dir}/", flush=True)
+    plant = f"plant profile {profile}" if profile else "the sim plugin's default plant profile"
+    how = f"simulated ({plant}), {n_jobs} at a time" if sim else f"on the rig, one at a time, {camp.pause_s:g} s pause"
+    print(f"ieap-rt campaign {camp.name}: {len(runs)} runs, {planned:.0f} s planned, {how}; output {out_dir}/",
+          flush=True)
     t0 = time.monotonic()
     prog = Progress(len(runs), planned, n_jobs)
     outcomes = execute(runs, out_dir, sim=sim, jobs=n_jobs, pause_s=camp.pause_s, seed=camp.seed, profile=profile,
@@ -126,6 +128,10 @@ def campaign_command(path: str, *, sim: bool, jobs: int | None, out: str | None,
           f"{len(bad)} did not; {wall:.0f} s wall; report {out_dir / 'report.md'}", flush=True)
     for o in bad:
         print(f"  {o.run.label}: {o.status}: {o.reason}", file=sys.stderr)
+    if any(o.status == "not-run" for o in outcomes):
+        print(f"ieap-rt: campaign stopped; `ieap-rt campaign {path} --resume"
+              + (" --sim" if sim else "") + f" --out {out_dir}` continues it", file=sys.stderr)
+        return 130
     return 0
 
 

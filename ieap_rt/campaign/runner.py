@@ -5,8 +5,9 @@ per material and controller section, then loaded from the artifact cache) and ru
 forked from it (which forks the run's loop and writer, as ``ieap-rt run`` does), into its own
 directory ``OUT/runs/LABEL/``. A setup failure or a failed run is an outcome, never fatal to the
 campaign. Free-running simulated runs go ``jobs`` at a time; rig runs go one at a time, paced by the
-hardware, with ``pause_s`` between them. A finished run file (it has an end reason) in a run's
-directory is that run's result: ``--resume`` skips such runs.
+hardware, with ``pause_s`` between them. A run file in a run's directory that completed or was
+stopped by a watchdog is that run's result: ``--resume`` skips such runs (and runs again those that
+were interrupted, failed or killed).
 
 Ctrl-C (or SIGTERM) stops the campaign safely: the runs in progress get the signal too and ramp to
 0 V (their files end ``interrupted``); no further run starts; the report covers what ran.
@@ -51,8 +52,15 @@ def run_dir(out: Path, label: str) -> Path:
     return out / "runs" / label
 
 
+def is_result(end_reason: str | None) -> bool:
+    """Whether a run file's end is the experiment's result: it completed, or a watchdog stopped it (the
+    material's behaviour, as in the paper's aborted runs). An interrupted, failed or killed run is not:
+    ``--resume`` runs it again."""
+    return end_reason is not None and (end_reason == "completed" or end_reason.startswith("watchdog:"))
+
+
 def finished_file(out: Path, label: str) -> Path | None:
-    """The newest run file of ``label`` that has an end reason (a complete run), else None."""
+    """The newest run file of ``label`` whose end is a result (:func:`is_result`), else None."""
     from ..datalog.reader import open_run
 
     d = run_dir(out, label)
@@ -61,7 +69,7 @@ def finished_file(out: Path, label: str) -> Path | None:
     for p in sorted(d.glob("*.h5"), reverse=True):
         try:
             with open_run(p) as r:
-                if r.finished:
+                if is_result(r.end_reason):
                     return p
         except IeapError:
             continue
@@ -124,6 +132,7 @@ class Progress:
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty()
         self._last = ""
+        self._shown = 0.0
 
     def finish_one(self, o: Outcome) -> None:
         self.done += 1
@@ -131,9 +140,14 @@ class Progress:
         if o.status == "done" and not o.resumed:
             self.sim_done_s += o.run.duration_s
             self.wall_done_s += o.wall_s
-        if not self.tty:
-            what = o.reason if o.status == "done" else f"{o.status}: {o.reason}"
-            print(f"[{self.done}/{self.total}] {o.run.label}: {what}", file=self.stream, flush=True)
+        what = o.reason if o.status == "done" else f"{o.status}: {o.reason}"
+        text = f"[{self.done}/{self.total}] {o.run.label}: {what}" + (" (resumed)" if o.resumed else "")
+        if self.tty:  # above the status line, which is drawn again below it
+            self.stream.write("\r" + text + " " * max(0, len(self._last) - len(text)) + "\n")
+            self._last = ""
+            self._shown = 0.0
+        else:
+            print(text, file=self.stream, flush=True)
 
     def eta_s(self, running: Sequence[_Active]) -> float:
         if self.sim_done_s <= 0:
@@ -142,8 +156,10 @@ class Progress:
         return max(0.0, self.left_s * per / self.jobs)
 
     def show(self, running: Sequence[_Active], note: str = "") -> None:
-        if not self.tty:
+        now = time.monotonic()
+        if not self.tty or now - self._shown < 0.5:  # redrawn twice a second at most
             return
+        self._shown = now
         width = 24
         filled = int(width * self.done / max(1, self.total))
         names = ", ".join(a.run.label for a in running[:1]) + (f" (+{len(running) - 1})" if len(running) > 1 else "")

@@ -226,3 +226,24 @@ def test_force_replaces_an_earlier_campaign(ran, work, capsys) -> None:
     assert not stale.exists()  # the earlier campaign's run files are gone
     data = json.loads((other / "campaign.json").read_text())
     assert [r["label"] for r in data["runs"]] == ["pi_ipmc2_laser_sine_1hz"] and not data["runs"][0]["resumed"]
+
+
+def test_resume_runs_again_what_was_interrupted(ran, tmp_path) -> None:
+    """A run file that ended 'interrupted' (Ctrl-C) is not a result: --resume runs it again; a watchdog's
+    stop is a result (the material's behaviour) and is kept."""
+    import shutil
+
+    import h5py
+
+    from ieap_rt.campaign.runner import finished_file
+
+    _, out = ran
+    for label, reason, kept in (("a", "interrupted", False), ("b", "watchdog:saturation", True),
+                                ("c", "error:recorder: disk full", False), ("d", "completed", True)):
+        d = tmp_path / "runs" / label
+        d.mkdir(parents=True)
+        f = d / "x.h5"
+        shutil.copy(next((out / "runs" / "pi_ipmc2_laser_sine_1hz").glob("*.h5")), f)
+        with h5py.File(f, "r+") as h:
+            h.attrs["end_reason"] = reason
+        assert (finished_file(tmp_path, label) == f) is kept, reason
