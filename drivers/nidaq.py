@@ -226,14 +226,15 @@ class NiDaq:
         proto = ctypes.WINFUNCTYPE if sys.platform.startswith("win") else ctypes.CFUNCTYPE  # type: ignore[attr-defined]
         lib = windll if sys.platform.startswith("win") else cdll
         i32, u32, f64, vp = ctypes.c_int32, ctypes.c_uint32, ctypes.c_double, ctypes.c_void_p
-        P = ctypes.POINTER
         try:
             set_late = proto(i32, vp, u32)(("DAQmxSetRealTimeConvLateErrorsToWarnings", lib))
             set_mode = proto(i32, vp, i32)(("DAQmxSetRealTimeWaitForNextSampClkWaitMode", lib))
             set_warm = proto(i32, vp, u32)(("DAQmxSetRealTimeNumOfWarmupIters", lib))
-            c_wait = proto(i32, vp, f64, P(u32))(("DAQmxWaitForNextSampleClock", lib))
-            c_read = proto(i32, vp, i32, f64, u32, P(f64), u32, P(i32), P(u32))(("DAQmxReadAnalogF64", lib))
-            c_write = proto(i32, vp, u32, f64, f64, P(u32))(("DAQmxWriteAnalogScalarF64", lib))
+            # pointer arguments are declared void* and passed as prebuilt addresses of buffers this
+            # object keeps alive: ctypes then checks no array or pointer type per call (~1 us less a read)
+            c_wait = proto(i32, vp, f64, vp)(("DAQmxWaitForNextSampleClock", lib))
+            c_read = proto(i32, vp, i32, f64, u32, vp, u32, vp, vp)(("DAQmxReadAnalogF64", lib))
+            c_write = proto(i32, vp, u32, f64, f64, vp)(("DAQmxWriteAnalogScalarF64", lib))
         except AttributeError as exc:
             self.close()
             raise DriverError(f"NI-DAQmx lacks a function the loop needs: {exc}") from exc
@@ -253,8 +254,10 @@ class NiDaq:
         nchan = len(self.lab.ai_channels())
         arr = (ctypes.c_double * nchan)()
         late = ctypes.c_uint32(0)
-        late_p = ctypes.pointer(late)
-        nread_p = ctypes.pointer(ctypes.c_int32(0))
+        nread = ctypes.c_int32(0)
+        late_p = ctypes.c_void_p(ctypes.addressof(late))
+        nread_p = ctypes.c_void_p(ctypes.addressof(nread))
+        arr_p = ctypes.c_void_p(ctypes.addressof(arr))
         # every constant argument as its ctypes object: the prototypes then convert nothing per call
         timeout = ctypes.c_double(float(self.options.timeout_s))
         one, fill, size, no = ctypes.c_int32(1), ctypes.c_uint32(GROUP_BY_CHANNEL), ctypes.c_uint32(nchan), ctypes.c_uint32(0)
@@ -273,7 +276,7 @@ class NiDaq:
 
         def read() -> list[float]:
             """Realtime: all AI channels of this sample into the preallocated list [laser, sensor, i_mon]."""
-            code = c_read(hai, one, timeout, fill, arr, size, nread_p, None)
+            code = c_read(hai, one, timeout, fill, arr_p, size, nread_p, None)
             if code:
                 if code < 0:
                     fail(code, "DAQmxReadAnalogF64", True)
@@ -292,7 +295,7 @@ class NiDaq:
                 warn(code)
 
         self._hot = (wait, read, write)
-        self._arr = arr
+        self._buffers = (arr, late, nread)  # the addresses above point into these: keep them alive
 
     def _warn(self, code: int) -> None:
         self.warnings += 1

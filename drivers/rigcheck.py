@@ -29,6 +29,13 @@ def jitter_us(t_ns: np.ndarray, period_s: float) -> np.ndarray:
     return np.asarray(gaps - period_s * 1e6, dtype=float)
 
 
+def _span(names: list[str]) -> str:
+    """``ai0 .. ai31`` for a list of channel names (setup)."""
+    if not names:
+        return "none"
+    return names[0] if len(names) == 1 else f"{names[0]} .. {names[-1]}"
+
+
 def _loopback(lab, ai: str, say: Callable[[str], None]) -> bool:
     import nidaqmx
     from nidaqmx.constants import TerminalConfiguration
@@ -76,8 +83,10 @@ def run_check(setup: BackendSetup, options, *, loopback: str | None, seconds: fl
     say(f"NI-DAQmx {system.driver_version.major_version}.{system.driver_version.minor_version}."
         f"{system.driver_version.update_version}")
     for dev in system.devices:
-        say(f"  device {dev.name}: {dev.product_type}, {len(dev.ai_physical_chans)} AI, "
-            f"{len(dev.ao_physical_chans)} AO")
+        ai = [c.split("/")[-1] for c in dev.ai_physical_chans.channel_names]
+        ao = [c.split("/")[-1] for c in dev.ao_physical_chans.channel_names]
+        say(f"  device {dev.name}: {dev.product_type}, {len(ai)} AI ({_span(ai)}), {len(ao)} AO ({_span(ao)}), "
+            f"AI ranges +-{', +-'.join(f'{r:g}' for r in sorted(set(abs(v) for v in dev.ai_voltage_rngs)))} V")
     problems = probe(lab)
     for name, ch in lab.ai_channels():
         bad = [p for p in problems if f"(ai_{name})" in p]

@@ -148,3 +148,42 @@ def test_a_silent_kepco_stops_the_start_with_the_daq_undone(stub_rig, tmp_path, 
     assert "error:driver: Kepco BOP on" in p.stderr and "no reply to '*IDN?'" in p.stderr
     state = stub_rig.state()
     assert state.tasks_running == 0 and state.tasks_created == state.tasks_cleared, "no task left behind"
+
+
+def test_a_killed_loop_process_is_zeroed_by_the_supervisors_emergency_stop(stub_rig, tmp_path, workdir):
+    """SIGKILL the loop process mid-run: its tasks die with it but the AO keeps its last value; the
+    supervisor opens a fresh AO task, writes 0 V, and switches the Kepco off."""
+    import os
+    import signal
+    import time
+
+    stub_rig.ai = "ai0=-0.1"
+    with BopEmulator() as bop:
+        cfg = _experiment(tmp_path, kepco_port=bop.port)
+        data = yaml.safe_load(cfg.read_text())
+        data["duration_s"] = 60
+        cfg.write_text(yaml.safe_dump(data))
+        proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", str(cfg), "--out", str(tmp_path / "runs")],
+                                env=stub_rig.env(), cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                if stub_rig.state_path.exists():
+                    st = stub_rig.state()
+                    if st.ao_writes > 2000 and abs(st.ao_v(0)) > 0.05:
+                        break
+                time.sleep(0.05)
+            else:
+                pytest.fail("the loop never drove the output")
+            loop_pid = stub_rig.state().ao_last_pid
+            assert loop_pid != proc.pid
+            os.kill(loop_pid, signal.SIGKILL)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 1, err
+        assert "error:loop-died (killed by SIGKILL)" in err
+        assert bop.state["output"] is False and bop.output_history[-1] is False
+    assert stub_rig.state().ao_v(0) == 0.0
+    assert stub_rig.state().ao_last_pid == proc.pid, "the 0 V came from the supervisor's fresh task"
