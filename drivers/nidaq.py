@@ -243,10 +243,9 @@ class NiDaq:
                                 (set_mode, _WAIT_MODES[o.wait_mode], "WaitForNextSampClkWaitMode"),
                                 (set_warm, o.warmup_iters, "NumOfWarmupIters")):
             code = fn(hai, value)
-            if code < 0:
+            if code < 0:  # a driver or device without this real-time property: say so and go on
                 err = self._error(code, f"DAQmxSetRealTime{name}")
-                self.close()
-                raise err
+                print(f"ieap-rt: warning: {err}; going on with NI-DAQmx's default", file=sys.stderr)
         self._bind(c_wait, c_read, c_write, hai, hao)
 
     def _bind(self, c_wait, c_read, c_write, hai, hao) -> None:

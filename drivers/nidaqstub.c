@@ -769,6 +769,10 @@ EXPORT int32 DAQmxWriteAnalogF64(TaskHandle h, int32 nsamp, bool32 auto_start, f
 /* ------------------------------------------------------------------ control of the stub (tests only) */
 
 EXPORT void StubSetFaults(const char *spec) { init(); parse_faults(spec); }
+EXPORT void StubSetAi(int dev, int chan, double volts) {
+    init();
+    if (dev >= 0 && dev < MAX_DEVS && chan >= 0 && chan < MAX_CHANS) ai_const[dev][chan] = volts;
+}
 EXPORT void StubFlushLog(void) { init(); if (logf) fflush(logf); }
 EXPORT double StubAoValue(int dev, int chan) { init(); return shared->ao[dev][chan]; }
 EXPORT int64_t StubTasksRunning(void) { init(); return shared->tasks_running; }

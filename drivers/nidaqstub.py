@@ -134,6 +134,7 @@ class StubRig:
             lib.StubAoValue.restype = ctypes.c_double
             lib.StubAoValue.argtypes = [ctypes.c_int, ctypes.c_int]
             lib.StubTasksRunning.restype = ctypes.c_int64
+            lib.StubSetAi.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_double]
             from nidaqmx._lib import lib_importer
 
             assert lib_importer.cdll is not None  # loads it now, while LD_LIBRARY_PATH names the stub's directory

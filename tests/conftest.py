@@ -97,6 +97,8 @@ def stub_nidaq(_stub_in_process):
     lib.StubFlushLog()
     yield rig, lib
     lib.StubSetFaults(b"")
+    for chan in range(32):
+        lib.StubSetAi(0, chan, 0.0)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -71,26 +71,33 @@ def test_setup_is_hwtsp_ao_clocked_from_ai_started_ao_first(stub_nidaq):
     assert lib.StubTasksRunning() == 0
 
 
-def test_reading_returns_the_input_volts_in_order(stub_nidaq):
+def test_reading_returns_laser_sensor_i_mon_volts_in_that_order(stub_nidaq):
     rig, lib = stub_nidaq
-    be = load_backend("nidaq")(_setup(), {})
+    for chan, volts in ((5, 1.5), (6, -2.25), (7, 0.125), (3, 7.0)):
+        lib.StubSetAi(0, chan, volts)
+    lab = {"ai_laser": {"channel": "ai5", "range_v": 5.0}, "ai_sensor": {"channel": "ai6"},
+           "ai_i_mon": {"channel": "ai7", "range_v": 0.2}, "ai_v_mon": {"channel": "ai3"}}
+    from ieap_rt.config import parse
+
+    be = load_backend("nidaq")(BackendSetup(rate_hz=1e4, lab=parse(LabConfig, lab), material=None), {})
     be.configure()
     be.arm()
-    be.write(1.25)
     be.wait()
     raw = be.read()
+    assert raw == [1.5, -2.25, 0.125], "the rig file's channels, in the interface's order (v_mon not among them)"
+    lib.StubSetAi(0, 7, 0.5)
+    be.wait()
+    assert be.read()[2] == 0.2, "a reading beyond the channel's range saturates at it"
     be.safe_stop()
     be.close()
-    # the stub's inputs read 0 V unless wired; the shape and order are the interface's
-    assert raw == [0.0, 0.0, 0.0]
 
 
 def test_the_sample_clock_blocks_until_each_tick(stub_nidaq):
     rig, lib = stub_nidaq
     be = load_backend("nidaq")(BackendSetup(rate_hz=1000.0, lab=LabConfig(), material=None), {})
     be.configure()
+    t0 = time.monotonic()  # before arm starts the clock: tick k comes at least k periods after this
     be.arm()
-    t0 = time.monotonic()
     for _ in range(100):
         be.wait()
     elapsed = time.monotonic() - t0
