@@ -187,3 +187,16 @@ def test_a_killed_loop_process_is_zeroed_by_the_supervisors_emergency_stop(stub_
         assert bop.state["output"] is False and bop.output_history[-1] is False
     assert stub_rig.state().ao_v(0) == 0.0
     assert stub_rig.state().ao_last_pid == proc.pid, "the 0 V came from the supervisor's fresh task"
+
+
+def test_the_laser_outside_its_range_trips_the_range_watchdog_on_the_rig(stub_rig, tmp_path, workdir):
+    stub_rig.ai = "ai0=4.5"  # Omron preset: +-4 V is +-10 mm; 4.5 V is beyond the measuring range
+    with BopEmulator() as bop:
+        cfg = _experiment(tmp_path, kepco_port=bop.port)
+        p = _run(cfg, stub_rig, workdir, tmp_path / "runs")
+        assert bop.output_history == [False, True, False]
+    assert p.returncode == 4, p.stderr
+    with _run_file(tmp_path / "runs") as run:
+        assert run.end_reason == "watchdog:range"
+        assert run.array("laser_m")[0] == pytest.approx(4.5 / 400.0)
+    assert stub_rig.state().ao_v(0) == 0.0
