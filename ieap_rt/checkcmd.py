@@ -33,6 +33,15 @@ def describe(path: str | Path) -> str:
         ref_text = f"{ref.kind} {ref.amplitude_mm:g} mm" + (
             f" at {ref.frequency_hz:g} Hz" if ref.frequency_hz else ""
         )
+        if cfg.controller.type == "open_loop":
+            ol = cfg.controller.open_loop
+            ref_text = f"open-loop {ol.signal} voltage {ol.amplitude_v:g} V" + (
+                f" at {ol.frequency_hz:g} Hz" if ol.signal == "sine" else "")
+            if cfg.sweep:
+                from .identify.sweep import sweep_config
+
+                sc = sweep_config(cfg)
+                ref_text += f"; sweep: {sc.signal} {sc.amplitude_v:g} V, {sc.freqs()[0]:.3g}-{sc.freqs()[-1]:.3g} Hz"
         return (
             f"{path}: experiment {cfg.name!r}: material {Path(cfg.material).stem}, controller {ctl}, "
             f"{cfg.feedback} feedback, {ref_text}, {cfg.duration_s:g} s\n"

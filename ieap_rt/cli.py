@@ -119,6 +119,12 @@ def _identify_parser(sub) -> None:
     p.add_argument("record", help="run file (.h5) or CSV")
     p.add_argument("--start", type=float, default=None, metavar="S", help="the free response starts here [s]")
     p.add_argument("--baseline", choices=("auto", "constant", "exponential"), default="auto")
+    p = isub.add_parser("sweep", help="frequency responses by open-loop sines (or a multisine)")
+    p.add_argument("config", help="experiment YAML with controller {type: open_loop} and a sweep section")
+    p.add_argument("--sim", action="store_true", help="the simulated plant instead of the rig")
+    p.add_argument("--out", metavar="DIR", default=None, help="directory of the sweep file and its runs")
+    p.add_argument("--seed", type=int, default=None, help="seed of the simulated noise")
+    p.add_argument("--force", action="store_true", help="overwrite an existing sweep file")
     p = isub.add_parser("fit", help="fit d, a0, ke, C-, r2' to a sweep; write a material file and a Bode plot")
     p.add_argument("sweep", help="sweep file (YAML, from identify sweep)")
     p.add_argument("--material", metavar="START.yaml", default=None, help="start values and measured values")
@@ -141,6 +147,10 @@ def _identify(args: argparse.Namespace) -> int:
                                 width_std_mm=args.width_std_mm, thickness_std_um=args.thickness_std_um)
     if step == "freeosc":
         return C.freeosc_command(args.record, start_s=args.start, baseline=args.baseline)
+    if step == "sweep":
+        from .identify.sweep import sweep_command
+
+        return sweep_command(args.config, sim=args.sim, out_dir=args.out, seed=args.seed, force=args.force)
     return C.fit_command(args.sweep, out=args.out, material=args.material, plot=args.plot,
                          freeosc=args.free_oscillation, starts=args.starts, seed=args.seed, force=args.force,
                          max_evaluations=args.max_evaluations)

@@ -18,6 +18,7 @@
     watchdog: {}
     realtime: {}
     record: {}
+    sweep: {}                                    # ieap-rt identify sweep (ieap_rt.identify.sweep)
 
 Values the paper or the data sheets leave uncertain are marked *unverified* in the rig file
 (:class:`~ieap_rt.rig.LabConfig`, ``configs/rig/lab.yaml``).
@@ -135,6 +136,7 @@ class ExperimentConfig:
     watchdog: WatchdogConfig = param(default_factory=WatchdogConfig)
     realtime: RealtimeConfig = param(default_factory=RealtimeConfig)
     record: RecordConfig = param(default_factory=RecordConfig)
+    sweep: dict = param(default_factory=dict, doc="options of ieap-rt identify sweep (ieap_rt.identify.sweep.SweepConfig)")
     source: str = param("", doc="set by the loader: the file this came from")
 
     @property

@@ -90,7 +90,8 @@ def format_summary(d: dict[str, Any]) -> str:
         ("samples", f"{d['samples']}"),
         ("end reason", end),
         ("late samples", late),
-        ("RMS error", f"{d['rms_err_m'] * 1e3:.4f} mm (ref - laser)"),
+        ("RMS error", f"{d['rms_err_m'] * 1e3:.4f} mm (ref - laser)" if math.isfinite(d["rms_err_m"])
+         else "- (no position reference: an open-loop run)"),
         ("peak |u|", f"{d['peak_u_v']:.3f} V"),
         ("flags", flags),
     ]

@@ -158,6 +158,8 @@ def design(cfg: ExperimentConfig) -> DesignResult:
     ctl = cfg.controller
     if ctl.type == "file":
         raise DesignError("controller type 'file' is loaded, not designed: use build_controller or load_artifact")
+    if ctl.type == "open_loop":
+        raise DesignError(f"{cfg.source or 'config'}: controller type 'open_loop' applies a voltage signal: nothing to design")
     m = load_material(cfg.material)
     G = _plant(m)
     if ctl.type == "hinf":
@@ -206,6 +208,10 @@ def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
         Type ``file``: the file is missing, unreadable, of the wrong shape, unstable, for another
         sample rate or for another material.
     """
+    if cfg.controller.type == "open_loop":
+        from .openloop import open_loop_artifact
+
+        return open_loop_artifact(cfg.dt_s, _material_name(cfg))
     if cfg.controller.type == "file":
         path = cfg.controller.path or ""
         art = load_artifact(path, dt_s=cfg.dt_s)
@@ -243,6 +249,8 @@ def obtain_controller(cfg: ExperimentConfig) -> tuple[ControllerArtifact, str]:
     """
     if cfg.controller.type == "file":
         return build_controller(cfg), f"loaded from {cfg.controller.path}"
+    if cfg.controller.type == "open_loop":
+        return build_controller(cfg), "none: open loop, the voltage signal of controller.open_loop"
     path = default_artifact_path(cfg)
     key = design_key(cfg)
     if path.is_file():

@@ -3,11 +3,12 @@
 ::
 
     controller:
-      type: hinf            # pi | hinf | file
+      type: hinf            # pi | hinf | file | open_loop
       path: null            # type file: a saved controller artifact (.npz from `ieap-rt design`)
       discretization: tustin
       pi:   {kp_v_per_m: null, ki_v_per_m_s: null, tt_s: null}   # null gains: tuned automatically
       hinf: {order: 5, we: null, wu: null, gamma_backoff: 1.1}   # null weights: material defaults
+      open_loop: {signal: sine, amplitude_v: 2.0, frequency_hz: 1.0} # type open_loop: the voltage applied
 
 A weight is ``{m, wb_rad_s, a, order}`` (the form below), ``{bessel_order, wb_rad_s, m, a, wh_rad_s}``
 (the inverse of a target sensitivity, see :func:`ieap_rt.design.weights.bessel_target_tf`) or
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from ..config import FieldError, param
+from .openloop import OpenLoopConfig
 
 __all__ = ["WeightConfig", "PIConfig", "HinfConfig", "ControllerConfig"]
 
@@ -103,11 +105,14 @@ class HinfConfig:
 class ControllerConfig:
     """Which controller the loop runs and how it is obtained."""
 
-    type: Literal["pi", "hinf", "file"] = param(doc="pi, hinf, or file (a saved artifact)")
+    type: Literal["pi", "hinf", "file", "open_loop"] = param(
+        doc="pi, hinf, file (a saved artifact), or open_loop (a voltage signal, no feedback)"
+    )
     path: str | None = param(None, doc="type file: path of the controller artifact (.npz)")
     discretization: Literal["tustin", "zoh", "foh"] = param("tustin", doc="state-space methods only")
     pi: PIConfig = param(default_factory=PIConfig)
     hinf: HinfConfig = param(default_factory=HinfConfig)
+    open_loop: OpenLoopConfig = param(default_factory=OpenLoopConfig, doc="type open_loop: the voltage applied")
 
     def validate(self) -> None:
         if self.type == "file" and not self.path:

@@ -342,7 +342,17 @@ def controller_ss(g: LoopGen) -> None:
             g.post += [f"    xc{i} += {c} * d" for i, c in terms]
 
 
-CONTROLLERS: dict[str, Stage] = {"ss": controller_ss}
+def controller_open_loop(g: LoopGen) -> None:
+    """Open loop (:mod:`ieap_rt.design.openloop`): the command is the sampled reference itself, a
+    voltage; no feedback, no states. The limiter and every watchdog stay as in closed loop.
+    ``ref_m`` (and ``ref_raw_m``) record NaN: there is no position reference, and the run's
+    tracking statistics skip NaN."""
+    g.a(f"u = {g.var['ref_raw']}")
+    g.init.append("no_ref = float('nan')")
+    g.record["ref_m"] = g.record["ref_raw_m"] = "no_ref"
+
+
+CONTROLLERS: dict[str, Stage] = {"ss": controller_ss, "open_loop": controller_open_loop}
 
 
 def stage_control(g: LoopGen) -> None:

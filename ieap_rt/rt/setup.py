@@ -136,6 +136,18 @@ def _hold_note(material: Material, cfg: ExperimentConfig) -> str | None:
             "(use laser feedback to hold a level)")
 
 
+def _open_loop_signal(cfg: ExperimentConfig) -> Reference:
+    """The voltage table of an open-loop run; a signal beyond the voltage limit is refused (setup),
+    not clipped: the limiter and the saturation watchdog are for what a controller asks."""
+    from ..design.openloop import build_voltage_signal
+
+    sig = build_voltage_signal(cfg.controller.open_loop, cfg.rate_hz)
+    if sig.peak_v > cfg.u_max_v:
+        raise ConfigError(f"{cfg.source or 'config'}: controller.open_loop.amplitude_v: the signal's peak "
+                          f"{sig.peak_v:g} V is beyond u_max_v ({cfg.u_max_v:g} V)")
+    return Reference(sig.head, sig.cycle, sig.period_s)
+
+
 def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None = None) -> Prepared:
     """Build everything the loop needs (setup).
 
@@ -163,7 +175,9 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
             f"{cfg.source}: controller: artifact is for dt = {art.dt_s:g} s, the loop runs at {cfg.dt_s:g} s"
         )
     est = discretize_estimator(material, cfg)
-    rho = closed_loop_radius(material, (art.A, art.B, art.C, art.D), est, cfg.dt_s, cfg.feedback)
+    open_loop = cfg.controller.type == "open_loop"
+    # open loop: no feedback, nothing to stabilize (the plant is stable); the signal is checked below
+    rho = 0.0 if open_loop else closed_loop_radius(material, (art.A, art.B, art.C, art.D), est, cfg.dt_s, cfg.feedback)
     notes = []
     if 1.0 - 1e-9 <= rho <= 1.0 + 1e-9:
         # PI with IEAP feedback: the sensor sees no DC (H(0) = 0), so the integrator is not closed at
@@ -178,11 +192,11 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
             f"{cfg.source or 'config'}: the {art.kind} controller does not stabilize the loop {via}: "
             f"max |z| = {rho:.6f}"
         )
-    hold = _hold_note(material, cfg)
+    hold = None if open_loop else _hold_note(material, cfg)
     if hold:
         notes.append(hold)
     n_samples = int(round(cfg.duration_s * cfg.rate_hz))
-    ref = build_reference(cfg.reference, cfg.rate_hz, n_samples)
+    ref = _open_loop_signal(cfg) if open_loop else build_reference(cfg.reference, cfg.rate_hz, n_samples)
     wd = cfg.watchdog
     period = ref.period_s
     sat_window_s = wd.saturation_window_s if wd.saturation_window_s is not None else (period or 1.0)
@@ -210,6 +224,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         pacing=pacing,
         spin_ns=int(cfg.realtime.spin_us * 1000),
         late_ns=int(0.5 * cfg.dt_s * 1e9),
+        controller_kind="open_loop" if open_loop else "ss",
     )
     return Prepared(cfg, material, art, est, ref, cls, bsetup, bopts, plan, art_where, notes)
 

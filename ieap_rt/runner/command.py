@@ -66,8 +66,9 @@ def run_command(
     res = run_experiment(prep, out_dir=out, live=True, debug=debug)
     where = (f"; {res.plant}" if res.plant else "") + (f"; run file {res.path}" if res.path else "")
     line = (
-        f"{res.reason} after {res.samples / cfg.rate_hz:.3f} s ({res.samples} samples): rms error "
-        f"{res.rms_err_m * 1e3:.4f} mm, peak |u| {res.peak_u_v:.3f} V, late samples {res.late_samples}{where}"
+        f"{res.reason} after {res.samples / cfg.rate_hz:.3f} s ({res.samples} samples): "
+        + (f"rms error {res.rms_err_m * 1e3:.4f} mm" if math.isfinite(res.rms_err_m) else "open loop")
+        + f", peak |u| {res.peak_u_v:.3f} V, late samples {res.late_samples}{where}"
     )
     if res.exit_code == 0:
         _say(line, sys.stdout)

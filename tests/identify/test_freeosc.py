@@ -72,3 +72,23 @@ def test_csv_cli_and_bad_records(tmp_path, capsys):
         fit_free_oscillation(t[:10], x[:10])
     with pytest.raises(ConfigError, match="NaN"):
         fit_free_oscillation(t, np.where(t > 1, np.nan, x))
+
+
+def test_free_oscillation_from_an_open_loop_step_run(tmp_path, capsys):
+    """The sim's stimulus: an open-loop voltage step through the runner; its run file gives f0, xi."""
+    import yaml
+
+    p = tmp_path / "step.yaml"
+    p.write_text(yaml.safe_dump({"material": "ipmc2", "duration_s": 2.5, "controller": {
+        "type": "open_loop", "open_loop": {"signal": "step", "amplitude_v": 2.0, "start_s": 0.5}}}))
+    assert main(["run", str(p), "--sim", "--seed", "4", "--out", str(tmp_path)]) == 0
+    run = next(tmp_path.glob("*.h5"))
+    capsys.readouterr()
+    from ieap_rt.identify.freeosc import free_oscillation_from_file
+
+    r = free_oscillation_from_file(run)
+    assert r.start_s == pytest.approx(0.5, abs=5e-3)  # the largest excursion after the voltage last changed
+    assert r.natural_frequency_hz == pytest.approx(8.7, rel=0.01)
+    assert r.damping_ratio == pytest.approx(0.1, rel=0.05)  # laser quantization (40 um) biases it a little
+    assert main(["identify", "freeosc", str(run)]) == 0
+    assert "f0 = 8.7" in capsys.readouterr().out

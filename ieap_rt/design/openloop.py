@@ -1,0 +1,126 @@
+"""Open loop: the controller kind that applies a voltage signal instead of following a position.
+
+::
+
+    controller:
+      type: open_loop
+      open_loop: {signal: sine, amplitude_v: 2.0, frequency_hz: 1.0}
+      # signal: sine (amplitude_v, frequency_hz) | multisine (amplitude_v = the peak, frequencies_hz)
+      #         | step (amplitude_v from start_s, back to 0 V at stop_s if given) | zero
+
+The loop, its backends, its watchdogs and its run file are those of a closed-loop run: the command
+goes through the same limiter (|u| <= u_max_v, flagged and watched: a signal that would exceed the
+limit is refused at setup, not clipped) and every watchdog stays in force (laser range, NaN, late
+samples, stop word). The reference table of the loop holds volts; ``ref_m`` and ``ref_raw_m`` are
+recorded as NaN (there is no position reference) and ``u_v`` is the applied voltage.
+
+Periodic signals are one period of whole samples, so the loop replays them exactly: a sine of
+``frequency_hz`` is played at ``rate / round(rate / frequency_hz)`` (:func:`played_frequency`); a
+multisine's tones are harmonics of its base period ``1 / base_hz`` with Schroeder phases
+(phi_k = -pi k (k - 1) / K, a low crest factor), scaled so that its peak is ``amplitude_v``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from ..config import FieldError, param
+
+__all__ = ["OpenLoopConfig", "VoltageSignal", "build_voltage_signal", "played_frequency", "multisine_tones",
+           "open_loop_artifact"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class OpenLoopConfig:
+    """The voltage an open-loop run applies."""
+
+    signal: Literal["sine", "multisine", "step", "zero"] = param("sine")
+    amplitude_v: float = param(2.0, ge=0, unit="V", doc="sine amplitude, multisine peak, step height")
+    frequency_hz: float | None = param(None, gt=0, unit="Hz", doc="sine frequency")
+    frequencies_hz: tuple[float, ...] | None = param(None, gt=0, unit="Hz", doc="multisine: its tones")
+    base_hz: float | None = param(None, gt=0, unit="Hz", doc="multisine: the base frequency (default: the lowest tone)")
+    start_s: float = param(0.0, ge=0, unit="s", doc="0 V until then")
+    stop_s: float | None = param(None, gt=0, unit="s", doc="step: back to 0 V here (a pulse)")
+
+    def validate(self) -> None:
+        if self.signal == "sine" and self.frequency_hz is None:
+            raise FieldError("frequency_hz", "missing: a sine needs its frequency (a number > 0, Hz)")
+        if self.signal == "multisine":
+            if not self.frequencies_hz:
+                raise FieldError("frequencies_hz", "missing: a multisine needs its tones (a list of Hz)")
+            base = self.base_hz or min(self.frequencies_hz)
+            for i, f in enumerate(self.frequencies_hz):
+                h = f / base
+                if abs(h - round(h)) > 1e-6 * h:
+                    raise FieldError(f"frequencies_hz[{i}]", f"{f:g} Hz is not a multiple of the base {base:g} Hz")
+            if len({round(f / base) for f in self.frequencies_hz}) != len(self.frequencies_hz):
+                raise FieldError("frequencies_hz", "the tones must differ")
+        if self.stop_s is not None and self.stop_s <= self.start_s:
+            raise FieldError("stop_s", f"must be after start_s ({self.start_s:g} s)")
+
+
+@dataclass(frozen=True)
+class VoltageSignal:
+    """The signal sampled at the loop rate [V]: ``head`` once, then ``cycle`` repeated."""
+
+    head: list[float]
+    cycle: list[float]
+    period_s: float | None
+    frequencies_hz: tuple[float, ...]  #: the frequencies actually played (periodic signals)
+    peak_v: float
+
+
+def played_frequency(frequency_hz: float, rate_hz: float) -> float:
+    """The frequency of a sine of whole samples per period: rate / round(rate / f)."""
+    return rate_hz / max(2, int(round(rate_hz / frequency_hz)))
+
+
+def multisine_tones(freqs_hz: tuple[float, ...], base_hz: float, rate_hz: float) -> tuple[int, np.ndarray, np.ndarray]:
+    """(samples per period, harmonic numbers, played frequencies) of a multisine on ``base_hz``."""
+    n = max(2, int(round(rate_hz / base_hz)))
+    harmonics = np.array(sorted(int(round(f / base_hz)) for f in freqs_hz))
+    return n, harmonics, harmonics * rate_hz / n
+
+
+def build_voltage_signal(cfg: OpenLoopConfig, rate_hz: float) -> VoltageSignal:
+    """Sample the configured voltage at ``rate_hz`` (setup)."""
+    k0 = int(round(cfg.start_s * rate_hz))
+    head = [0.0] * k0
+    if cfg.signal == "zero":
+        return VoltageSignal(head, [0.0], None, (), 0.0)
+    if cfg.signal == "step":
+        if cfg.stop_s is None:
+            return VoltageSignal(head, [cfg.amplitude_v], None, (), abs(cfg.amplitude_v))
+        k1 = int(round(cfg.stop_s * rate_hz))
+        return VoltageSignal(head + [cfg.amplitude_v] * (k1 - k0), [0.0], None, (), abs(cfg.amplitude_v))
+    if cfg.signal == "sine":
+        assert cfg.frequency_hz is not None
+        n = max(2, int(round(rate_hz / cfg.frequency_hz)))
+        w = 2.0 * math.pi / n
+        cycle = [cfg.amplitude_v * math.sin(w * i) for i in range(n)]
+        return VoltageSignal(head, cycle, n / rate_hz, (rate_hz / n,), cfg.amplitude_v)
+    assert cfg.frequencies_hz
+    base = cfg.base_hz or min(cfg.frequencies_hz)
+    n, harmonics, played = multisine_tones(cfg.frequencies_hz, base, rate_hz)
+    k = np.arange(n)
+    K = len(harmonics)
+    y = np.zeros(n)
+    for j, h in enumerate(harmonics):
+        y += np.sin(2.0 * math.pi * h * k / n - math.pi * (j + 1) * j / K)
+    y *= cfg.amplitude_v / float(np.max(np.abs(y)))
+    return VoltageSignal(head, y.tolist(), n / rate_hz, tuple(float(f) for f in played), cfg.amplitude_v)
+
+
+def open_loop_artifact(dt_s: float, material: str):
+    """The loop's controller slot for an open-loop run: no states, kind ``open_loop`` (the run file
+    records it; the loop's ``open_loop`` emitter applies the voltage signal instead)."""
+    from .artifact import ControllerArtifact
+
+    z = np.zeros
+    return ControllerArtifact(A=z((0, 0)), B=z((0, 1)), C=z((1, 0)), D=z((1, 1)), L=z((0, 1)), dt_s=float(dt_s),
+                              kind="open_loop", material=material,
+                              report="open loop: no controller; the voltage signal of controller.open_loop")
