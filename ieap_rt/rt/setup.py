@@ -145,7 +145,12 @@ def _open_loop_signal(cfg: ExperimentConfig) -> Reference:
     if sig.peak_v > cfg.u_max_v:
         raise ConfigError(f"{cfg.source or 'config'}: controller.open_loop.amplitude_v: the signal's peak "
                           f"{sig.peak_v:g} V is beyond u_max_v ({cfg.u_max_v:g} V)")
-    return Reference(sig.head, sig.cycle, sig.period_s)
+    from ..config import to_dict
+
+    # the run file's reference: what was applied (volts), marked as no position reference
+    definition = {"kind": "open_loop", "unit": "V", **to_dict(cfg.controller.open_loop),
+                  "played_hz": list(sig.frequencies_hz)}
+    return Reference(sig.head, sig.cycle, sig.period_s, definition)
 
 
 def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None = None) -> Prepared:
