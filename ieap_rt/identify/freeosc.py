@@ -284,6 +284,12 @@ def _from_run(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
         t = run.array("t_s")
         x = run.array("laser_m")
         u = run.array("u_v")
+        flags = run.array("flags").astype(np.int64)
+    from ..shm.ring import FLAG_ENDING, FLAG_STOPPING, FLAG_WATCHDOG
+
+    ending = np.flatnonzero(flags & (FLAG_ENDING | FLAG_WATCHDOG | FLAG_STOPPING))
+    if ending.size:  # the run's closing ramp to 0 V is not the stimulus
+        t, x, u = t[: ending[0]], x[: ending[0]], u[: ending[0]]
     changes = np.flatnonzero(np.diff(u) != 0)
     start = float(t[changes[-1] + 1]) if changes.size else None
     return t, x, start

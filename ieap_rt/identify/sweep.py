@@ -139,7 +139,7 @@ def analyse_run(path: Path, run: SweepRun, rate_hz: float, max_blocks: int) -> l
     """The sweep points of one run file (raises IdentifyError for a run that did not complete or
     whose voltage reached the limit)."""
     from ..datalog.reader import open_run
-    from ..shm.ring import FLAG_SATURATED
+    from ..shm.ring import FLAG_ENDING, FLAG_SATURATED, FLAG_STOPPING, FLAG_WATCHDOG
 
     with open_run(path) as r:
         reason = r.end_reason
@@ -152,6 +152,11 @@ def analyse_run(path: Path, run: SweepRun, rate_hz: float, max_blocks: int) -> l
         x = r.array("laser_m")
         i = r.array("sensor_a")
         flags = r.array("flags").astype(np.int64)
+    # the run's own end (the ramp to 0 V that closes a completed run) is not part of the measurement
+    ending = np.flatnonzero(flags & (FLAG_ENDING | FLAG_WATCHDOG | FLAG_STOPPING))
+    if ending.size:
+        k_end = int(ending[0])
+        u, x, i, flags = u[:k_end], x[:k_end], i[:k_end], flags[:k_end]
     sat = int(np.count_nonzero(flags & FLAG_SATURATED))
     if sat:
         raise IdentifyError(
@@ -254,7 +259,10 @@ def run_sweep(cfg: ExperimentConfig, *, sim: bool, out_dir: Path, seed: int | No
         f0 = run.freqs_hz[0]
         name = f"{cfg.name}_sweep{run.index:02d}_{f0:.4g}Hz" if sc.signal == "sine" else f"{cfg.name}_multisine"
         ctrl = dataclasses.replace(cfg.controller, open_loop=run.open_loop)
-        cfg_r = dataclasses.replace(cfg, name=name, duration_s=run.duration_s, controller=ctrl)
+        # the closing ramp to 0 V comes on top of the measured whole periods
+        ramp_s = cfg.watchdog.end_ramp_s if cfg.watchdog.end_ramp_s is not None else cfg.watchdog.ramp_s
+        cfg_r = dataclasses.replace(cfg, name=name, duration_s=run.duration_s + ramp_s + 2.0 / cfg.rate_hz,
+                                    controller=ctrl)
         res = run_config(cfg_r, sim=sim, out_dir=runs_dir,
                          seed=None if base_seed is None else base_seed + run.index, realtime=realtime)
         if base_seed is None:

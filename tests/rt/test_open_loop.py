@@ -13,9 +13,9 @@ from ieap_rt.config import parse
 from ieap_rt.design.openloop import OpenLoopConfig, build_voltage_signal, played_frequency
 from ieap_rt.errors import ConfigError
 from ieap_rt.experiment import ExperimentConfig
-from ieap_rt.rt.loop import END_COMPLETED, END_NONFINITE, END_RANGE, build_loop, run_plan
+from ieap_rt.rt.loop import END_FINISH, END_NONFINITE, END_RANGE, build_loop, run_plan
 from ieap_rt.rt.setup import prepare
-from ieap_rt.shm.ring import CH, FLAG_WATCHDOG, Ring
+from ieap_rt.shm.ring import CH, FLAG_ENDING, FLAG_WATCHDOG, Ring
 
 from ._plans import DT, IDEAL, make_sim
 
@@ -44,7 +44,9 @@ def test_open_loop_matches_dlsim_of_the_plant(signal):
     """The recorded position and current are the discrete plant's response to the voltage table."""
     prep = prepare(_cfg(signal), sim=True, pacing="free", seed=1)
     end, k, _, rec, be = _run(prep)
-    assert end == END_COMPLETED and k == prep.plan.n_samples
+    assert end == END_FINISH and k == prep.plan.n_samples
+    k = int(np.flatnonzero(rec[:, CH["flags"]].astype(int) & FLAG_ENDING)[0])  # before the closing ramp
+    rec = rec[:k]
     sig = build_voltage_signal(prep.cfg.controller.open_loop, 1 / DT)
     u = np.array([sig.head[i] if i < len(sig.head) else sig.cycle[(i - len(sig.head)) % len(sig.cycle)]
                   for i in range(k)])
@@ -54,6 +56,9 @@ def test_open_loop_matches_dlsim_of_the_plant(signal):
     for j, ch in ((0, "laser_m"), (1, "sensor_a")):
         assert np.max(np.abs(rec[:, CH[ch]] - y[:, j])) <= 1e-9 * np.max(np.abs(y[:, j])), ch
     assert np.all(np.isnan(rec[:, CH["ref_m"]]))  # no position reference in open loop
+    # and the run closes with the ramp to 0 V, as a closed-loop run does
+    _, _, _, full, _ = _run(prep)
+    assert full[-1, CH["u_v"]] == 0.0 and np.all(full[k:, CH["flags"]].astype(int) & FLAG_ENDING)
 
 
 def test_open_loop_keeps_the_range_watchdog():
