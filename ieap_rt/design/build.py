@@ -123,12 +123,17 @@ def _design_hinf(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
 def _design_pi(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
     p = cfg.controller.pi
     if p.kp_v_per_m is None:
-        tun: PITuning = tune_pi(G, cfg.u_max_v, height_m=STEP_M, dt_loop_s=cfg.dt_s, tt_s=p.tt_s)
+        tun: PITuning = tune_pi(G, cfg.u_max_v, height_m=STEP_M, dt_loop_s=cfg.dt_s, tt_s=p.tt_s,
+                                gm_min_db=p.gm_min_db, pm_min_deg=p.pm_min_deg)
         kp, ki = tun.kp_v_per_m, tun.ki_v_per_m_s
+        floor = (
+            f"keeping GM >= {tun.gm_min_db:g} dB and PM >= {tun.pm_min_deg:g} deg ({tun.rejected} candidates refused)"
+            if tun.gm_min_db > 0 or tun.pm_min_deg > 0 else "no margin floor (gm_min_db = pm_min_deg = 0)"
+        )
         how = (
             f"auto-tuned: shortest 5 % settling of the {STEP_M * 1e3:g} mm step with |u| <= {cfg.u_max_v:g} V "
-            f"and anti-windup ({tun.evaluations} simulations, grids at {tun.dt_search_s * 1e3:g} ms, "
-            f"best ones verified at the loop rate)"
+            f"and anti-windup, {floor}; {tun.evaluations} simulations, grids at {tun.dt_search_s * 1e3:g} ms, "
+            f"best ones verified at the loop rate"
         )
     else:
         kp = p.kp_v_per_m

@@ -6,7 +6,8 @@
       type: hinf            # pi | hinf | file | open_loop
       path: null            # type file: a saved controller artifact (.npz from `ieap-rt design`)
       discretization: tustin
-      pi:   {kp_v_per_m: null, ki_v_per_m_s: null, tt_s: null}   # null gains: tuned automatically
+      pi:   {kp_v_per_m: null, ki_v_per_m_s: null, tt_s: null,   # null gains: tuned automatically,
+             gm_min_db: 6, pm_min_deg: 45}                    # keeping these margins (0: off)
       hinf: {order: 5, we: null, wu: null, gamma_backoff: 1.1}   # null weights: material defaults
       open_loop: {signal: sine, amplitude_v: 2.0, frequency_hz: 1.0} # type open_loop: the voltage applied
 
@@ -82,6 +83,12 @@ class PIConfig:
     ki_v_per_m_s: float | None = param(None, doc="integral gain")
     tt_s: float | None = param(
         None, gt=0, unit="s", doc="anti-windup tracking time constant (back-calculation); null: Ti = kp/ki"
+    )
+    gm_min_db: float = param(
+        6.0, ge=0, le=40, unit="dB", doc="auto-tuning keeps at least this gain margin on the model (0: no floor)"
+    )
+    pm_min_deg: float = param(
+        45.0, ge=0, lt=90, unit="deg", doc="auto-tuning keeps at least this phase margin on the model (0: no floor)"
     )
 
     def validate(self) -> None:

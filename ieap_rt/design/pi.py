@@ -10,6 +10,13 @@ vectorized over candidates) at a coarse search step (1 ms, the plant ZOH-discret
 by Tustin), first on a log grid spanning 3 decades around kp ~ 1/G(0), then on two successively
 finer grids around each of the best local minima of that grid (the settling time is multimodal); the best few are simulated again at the loop rate and the
 best of those wins. A settling time that is not reached within the horizon counts as infinite.
+
+Margin floor (on by default: ``gm_min_db`` 6 dB, ``pm_min_deg`` 45 deg, the usual textbook minimums
+for a loop that must survive a plant it was not identified on): a candidate whose discrete loop at
+the loop rate (ZOH model, Tustin PI, the grid of :func:`~ieap_rt.design.simulate.loop_figures`)
+has a smaller gain or phase margin counts as not settling, so the tuner returns the fastest gains
+*that keep both margins*. Without it the fastest PI sits where the lightly damped resonance almost
+touches -1: pi_cpc1 had a 1.7 dB gain margin and went unstable for a 7 % lower resonance.
 """
 
 from __future__ import annotations
@@ -21,9 +28,12 @@ import control as ct
 import numpy as np
 
 from ..errors import DesignError
-from .discretize import discretize
+from .discretize import dfreqresp, discretize
+from .simulate import loop_figures, margins_batch
 
-__all__ = ["pi_ss", "PITuning", "tune_pi", "settling_batch", "search_ranges"]
+__all__ = ["pi_ss", "PITuning", "tune_pi", "settling_batch", "search_ranges", "pi_margins_batch"]
+
+_MARGIN_SLACK = (0.05, 0.2)  # dB, deg: the coarser search grid's margins against loop_figures' 4000 points
 
 
 def pi_ss(kp_v_per_m: float, ki_v_per_m_s: float) -> ct.StateSpace:
@@ -40,6 +50,9 @@ class PITuning:
     ts_search_s: float  # settling time of the winner, verified at the loop rate
     evaluations: int
     dt_search_s: float
+    gm_min_db: float = 0.0  # the margin floor the search kept (0: off)
+    pm_min_deg: float = 0.0
+    rejected: int = 0  # candidates refused by the margin floor
 
 
 def search_ranges(G: ct.StateSpace) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -89,6 +102,26 @@ def settling_batch(
     return _settling_from_errors(np.abs(err), band * abs(height_m), dt_s)
 
 
+def pi_margins_batch(
+    G: ct.StateSpace, kp: np.ndarray, ki: np.ndarray, dt_s: float, n: int = 1000
+) -> tuple[np.ndarray, np.ndarray]:
+    """(GM [dB], PM [deg]) of the discrete loops (ZOH model, Tustin PI at ``dt_s``) for arrays of gains.
+
+    The band and the crossing interpolation of :func:`~ieap_rt.design.simulate.loop_figures`, on
+    ``n`` points (it uses 4000; the tuner checks its winner there).
+    """
+    P = discretize(ct.ss(G), dt_s, "zoh")
+    f = np.logspace(-3, math.log10(0.49 / dt_s), n)
+    w = 2 * np.pi * f
+    z = np.exp(1j * w * dt_s)
+    g = dfreqresp(P, w)
+    integ = (dt_s / 2) * (z + 1) / (z - 1)
+    kp = np.asarray(kp, float).ravel()
+    ki = np.asarray(ki, float).ravel()
+    gm, _, pm, _ = margins_batch(g[None, :] * (kp[:, None] + ki[:, None] * integ[None, :]), f)
+    return gm, pm
+
+
 def _settling_from_errors(ae: np.ndarray, lim: float, dt_s: float) -> np.ndarray:
     """Per column: interpolated time of the last entry into |e| <= lim (inf if outside at the end)."""
     n, nc = ae.shape
@@ -121,6 +154,8 @@ def tune_pi(
     n_starts: int = 3,
     band_search: float = 0.045,
     n_verify: int = 10,
+    gm_min_db: float = 6.0,
+    pm_min_deg: float = 45.0,
 ) -> PITuning:
     """Shortest-settling-time PI gains for the limited 1 mm step (see the module docstring).
 
@@ -128,13 +163,17 @@ def tune_pi(
     optimum of a settling time sits on the edge where an overshoot just fits in the band, and the
     coarse step would otherwise pick gains that leave the 5 % band at the loop rate. The
     ``n_verify`` best distinct candidates are then simulated at ``dt_loop_s`` with the 5 % band
-    and the best of those is returned.
+    and the best of those is returned. With ``gm_min_db`` or ``pm_min_deg`` > 0 every candidate
+    must also keep these margins (see the module docstring); the winner is checked once more with
+    :func:`~ieap_rt.design.simulate.loop_figures` on the discretized controller.
 
     Raises
     ------
     DesignError
-        No candidate settles within the horizon.
+        No candidate settles within the horizon (while keeping the margin floor).
     """
+    floor = gm_min_db > 0 or pm_min_deg > 0
+    rejected = 0
     (kp_lo, kp_hi), (ki_lo, ki_hi) = search_ranges(G)
     kp_ax = np.geomspace(kp_lo, kp_hi, n_coarse)
     ki_ax = np.geomspace(ki_lo, ki_hi, n_coarse)
@@ -142,7 +181,13 @@ def tune_pi(
     pool_kp: list[np.ndarray] = []
     pool_ki: list[np.ndarray] = []
     def run(KP: np.ndarray, KI: np.ndarray) -> np.ndarray:
+        nonlocal rejected
         ts = settling_batch(G, KP, KI, u_max_v, dt_search_s, horizon_s, height_m, tt_s, band=band_search)
+        if floor:
+            gm, pm = pi_margins_batch(G, KP, KI, dt_loop_s)
+            bad = (gm < gm_min_db + _MARGIN_SLACK[0]) | (pm < pm_min_deg + _MARGIN_SLACK[1])
+            rejected += int(np.count_nonzero(bad))
+            ts = np.where(bad, np.inf, ts)
         pool_ts.append(ts)
         pool_kp.append(np.ravel(KP))
         pool_ki.append(np.ravel(KI))
@@ -158,7 +203,7 @@ def tune_pi(
     starts = idx[np.argsort(ts0.ravel()[idx])][:n_starts]
     centers = [(float(KP.ravel()[k]), float(KI.ravel()[k])) for k in starts]
     rkp, rki = kp_ax[1] / kp_ax[0], ki_ax[1] / ki_ax[0]
-    for _level in range(2):
+    for _level in range(2 if centers else 0):  # no finite start: nothing to refine (error below)
         # +-1.5 cells of the previous grid around each current best point, all starts in one batch
         u = np.geomspace(rkp**-1.5, rkp**1.5, n_fine)
         v = np.geomspace(rki**-1.5, rki**1.5, n_fine)
@@ -175,15 +220,27 @@ def tune_pi(
     all_ts = np.concatenate(pool_ts)
     order = np.argsort(all_ts, kind="stable")[:n_verify]
     order = order[np.isfinite(all_ts[order])]
+    floor_text = f" keeping GM >= {gm_min_db:g} dB and PM >= {pm_min_deg:g} deg" if floor else ""
     if order.size == 0:
         raise DesignError(
             f"PI auto-tuning: no gains settle a {height_m * 1e3:g} mm step within {horizon_s:g} s at |u| <= {u_max_v:g} V"
+            + floor_text
         )
     kp_c, ki_c = np.concatenate(pool_kp)[order], np.concatenate(pool_ki)[order]
     T = min(horizon_s, 1.5 * float(np.max(all_ts[order])) + 0.05)
     ts_v = settling_batch(G, kp_c, ki_c, u_max_v, dt_loop_s, T, height_m, tt_s)
     evals += ts_v.size
-    j = int(np.argmin(ts_v))
-    if not math.isfinite(float(ts_v[j])):
-        j = 0
-    return PITuning(float(kp_c[j]), float(ki_c[j]), float(ts_v[j]), evals, dt_search_s)
+    for j in np.argsort(ts_v, kind="stable"):
+        if not floor or _keeps_floor(G, float(kp_c[j]), float(ki_c[j]), dt_loop_s, gm_min_db, pm_min_deg):
+            break
+    else:
+        raise DesignError(f"PI auto-tuning: no verified candidate{floor_text} (loop_figures at the loop rate)")
+    j = int(j)
+    return PITuning(float(kp_c[j]), float(ki_c[j]), float(ts_v[j]), evals, dt_search_s,
+                    gm_min_db if floor else 0.0, pm_min_deg if floor else 0.0, rejected)
+
+
+def _keeps_floor(G: ct.StateSpace, kp: float, ki: float, dt_s: float, gm_min_db: float, pm_min_deg: float) -> bool:
+    """The design's own margins (loop_figures on the Tustin-discretized PI) meet the floor."""
+    figs = loop_figures(discretize(ct.ss(G), dt_s, "zoh"), discretize(pi_ss(kp, ki), dt_s, "tustin"))
+    return figs.gm_db >= gm_min_db and figs.pm_deg >= pm_min_deg

@@ -110,6 +110,11 @@ def test_unstable_discretization(tmp_path: Path) -> None:
         ("controller: {type: pi, pi: {kp_v_per_m: 100}}", "controller.pi.ki_v_per_m_s"),
         ("controller: {type: pi, discretization: matched}", "controller.discretization"),
         ("controller: {type: file}", "controller.path"),
+        ("controller: {type: pi, pi: {gm_min_db: -1}}", "controller.pi.gm_min_db"),
+        ("controller: {type: pi, pi: {pm_min_deg: 95}}", "controller.pi.pm_min_deg"),
+        ("controller: {type: pi, pi: {gm_min_db: .nan}}", "controller.pi.gm_min_db"),
+        ("controller: {type: pi, pi: {pm_min_deg: fast}}", "controller.pi.pm_min_deg"),
+        ("controller: {type: pi, pi: {gm_min: 6}}", "controller.pi.gm_min"),
     ],
 )
 def test_config_errors(tmp_path: Path, body: str, key: str) -> None:
@@ -207,3 +212,10 @@ def test_bad_target_weight_is_one_line(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["design", str(p), "--out", str(tmp_path / "k.npz")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err and "controller.hinf.we" in err and "Traceback" not in err
+
+
+def test_margin_floor_nobody_can_meet(tmp_path: Path) -> None:
+    cfg = _cfg(tmp_path, "material: ipmc2\ncontroller: {type: pi, pi: {gm_min_db: 40, pm_min_deg: 89}}\n")
+    with pytest.raises(DesignError) as ei:
+        build_controller(cfg)
+    assert "GM >= 40 dB and PM >= 89 deg" in _one_line(ei.value)
