@@ -192,7 +192,8 @@ class KepcoPart:
     def describe(self) -> str:
         """Setup: one line."""
         amp = self.lab.amplifier_model
-        return f"{amp.model} on {self.lab.kepco_port} ({self.idn or 'not identified yet'})"
+        idn = f", {self.idn}" if self.idn else ""
+        return f"{amp.model} on {self.lab.kepco_port} (SCPI{idn}; output on only while armed)"
 
     @classmethod
     def emergency(cls, lab, opener: Callable[[str, int, float], Any] = open_port) -> None:

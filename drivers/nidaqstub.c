@@ -349,7 +349,7 @@ EXPORT int32 DAQmxGetDeviceAttribute(const char *dev, int32 attr, void *value, .
         else memcpy(value, r, sizeof(double) * (size < n ? size : n));
         break;
     }
-    case 0x22CA: *(bool32 *)value = 0; break; /* IsSimulated */
+    case 0x22CA: *(bool32 *)value = 1; break; /* IsSimulated: a stand-in says so */
     default: rc = fail(E_ATTR, NULL, "Device attribute 0x%x", (unsigned)attr);
     }
     va_end(ap);

@@ -15,6 +15,7 @@ import numpy as np
 
 from ieap_rt.errors import DriverError
 from ieap_rt.rt.backend import BackendSetup
+from ieap_rt.rt.realtime import enter_realtime, leave_realtime
 
 __all__ = ["run_check", "jitter_us"]
 
@@ -85,7 +86,8 @@ def run_check(setup: BackendSetup, options, *, loopback: str | None, seconds: fl
     for dev in system.devices:
         ai = [c.split("/")[-1] for c in dev.ai_physical_chans.channel_names]
         ao = [c.split("/")[-1] for c in dev.ao_physical_chans.channel_names]
-        say(f"  device {dev.name}: {dev.product_type}, {len(ai)} AI ({_span(ai)}), {len(ao)} AO ({_span(ao)}), "
+        sim = " (simulated)" if dev.is_simulated else ""
+        say(f"  device {dev.name}: {dev.product_type}{sim}, {len(ai)} AI ({_span(ai)}), {len(ao)} AO ({_span(ao)}), "
             f"AI ranges +-{', +-'.join(f'{r:g}' for r in sorted(set(abs(v) for v in dev.ai_voltage_rngs)))} V")
     problems = probe(lab)
     for name, ch in lab.ai_channels():
@@ -127,6 +129,7 @@ def run_check(setup: BackendSetup, options, *, loopback: str | None, seconds: fl
     late = 0
     clock = time.perf_counter_ns
     be.configure()
+    enter_realtime(None, None, False, True)  # as the loop process does before arm (GC off, 1 us timer slack)
     try:
         be.arm()
         wait, read, write = be.wait, be.read, be.write
@@ -141,6 +144,7 @@ def run_check(setup: BackendSetup, options, *, loopback: str | None, seconds: fl
         n = 0
     finally:
         be.safe_stop()
+        leave_realtime()
         warnings = be.daq.warnings
         be.close()
     if n:

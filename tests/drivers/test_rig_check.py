@@ -30,7 +30,7 @@ def test_rig_check_with_loopback_and_kepco_passes(stub_rig, tmp_path):
         assert bop.output_history == [False] and bop.state["output"] is False, "the check never switches it on"
     assert p.returncode == 0, p.stdout + p.stderr
     out = p.stdout
-    assert "device Dev1: PCIe-6343, 32 AI (ai0 .. ai31), 4 AO (ao0 .. ao3), AI ranges +-0.2, +-1, +-5, +-10 V" in out
+    assert "device Dev1: PCIe-6343 (simulated), 32 AI (ai0 .. ai31), 4 AO (ao0 .. ao3), AI ranges +-0.2, +-1, +-5, +-10 V" in out
     assert "ai_laser: Dev1/ai0 differential +-10 V: ok" in out and "ao: Dev1/ao0 +-10 V: ok" in out
     assert f"kepco {bop.port}: {bop.idn}, output off: ok" in out
     assert "loopback ao0 +1.000 V -> ai4 +1.0000 V: ok" in out and "loopback ao0 -1.000 V -> ai4 -1.0000 V: ok" in out
@@ -50,7 +50,7 @@ def test_rig_check_names_a_missing_device(stub_rig):
     stub_rig.devices = "Dev2:PCIe-6343"
     p = _check(stub_rig.env(), "--seconds", "0.1")
     assert p.returncode == 1
-    assert "device Dev2: PCIe-6343" in p.stdout and "FAIL: NI-DAQmx has no device 'Dev1' (devices: Dev2)" in p.stdout
+    assert "device Dev2: PCIe-6343 (simulated)" in p.stdout and "FAIL: NI-DAQmx has no device 'Dev1' (devices: Dev2)" in p.stdout
 
 
 def test_rig_check_without_ni_daqmx_is_one_line():
