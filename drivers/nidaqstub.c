@@ -304,11 +304,13 @@ EXPORT int32 DAQmxGetSystemInfoAttribute(int32 attr, void *value, ...) {
 
 EXPORT int32 DAQmxGetErrorString(int32 code, char *buf, uInt32 size) {
     init();
+    LOGF("DAQmxGetErrorString code=%d size=%u", (int)code, (unsigned)size);
     return copy_string(message(code), buf, size);
 }
 
 EXPORT int32 DAQmxGetExtendedErrorInfo(char *buf, uInt32 size) {
     init();
+    LOGF("DAQmxGetExtendedErrorInfo size=%u", (unsigned)size);
     return copy_string(last_error, buf, size);
 }
 
@@ -549,6 +551,7 @@ EXPORT int32 DAQmxCreateAOVoltageChan(TaskHandle h, const char *phys, const char
 
 EXPORT int32 DAQmxInternalGetLastCreatedChan(char *buf, uInt32 size) {
     init();
+    LOGF("DAQmxInternalGetLastCreatedChan size=%u", (unsigned)size);
     return copy_string(last_chan, buf, size);
 }
 

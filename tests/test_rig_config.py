@@ -125,3 +125,14 @@ def test_check_command_checks_a_rig_file(tmp_path):
     assert p.returncode == 2
     assert p.stderr.strip() == (f"ieap-rt: error: {bad}: amplifier_limit_v: must be <= the Kepco BOP 20-10MC's "
                                 "rating of 20 V, got 40")
+
+
+def test_the_rig_backends_options_are_checked_in_one_line(tmp_path):
+    exp = tmp_path / "exp.yaml"
+    exp.write_text("material: ipmc2\ncontroller: {type: hinf}\n"
+                   "backend: {driver: nidaq, options: {late_errors_to_warning: true}}\n")
+    for args in (["check", str(exp)], ["run", str(exp), "--no-record"]):
+        p = subprocess.run([sys.executable, "-m", "ieap_rt.cli", *args], capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2
+        assert p.stderr.strip() == (f"ieap-rt: error: {exp}: backend.options.late_errors_to_warning: unknown key "
+                                    "(did you mean 'late_errors_to_warnings'?)"), args
