@@ -1,4 +1,5 @@
-"""``ieap-rt check CONFIG``: validate any config file ieap-rt reads (material, experiment, rig file)
+"""``ieap-rt check CONFIG``: validate any config file ieap-rt reads (material, experiment, rig file,
+campaign)
 and say what it holds."""
 
 from __future__ import annotations
@@ -19,6 +20,14 @@ def describe(path: str | Path) -> str:
         One line naming the file, the key path and what was expected.
     """
     data = read_yaml(path)
+    if "matrix" in data:
+        from .campaign.config import load_campaign
+
+        camp, runs = load_campaign(path)
+        kinds = sorted({r.cfg.reference.kind for r in runs})
+        return (f"{path}: campaign {camp.name!r}: {len(runs)} runs in {len(camp.matrix)} blocks "
+                f"({', '.join(kinds)} references), {sum(r.duration_s for r in runs):g} s planned; "
+                f"base {camp.base}\n  every run config validates")
     if "device" in data or "ai_laser" in data or "kepco_port" in data:
         from .rig import describe_lab, load_lab
 
@@ -30,9 +39,13 @@ def describe(path: str | Path) -> str:
         _check_backend_sections(cfg)
         ctl = cfg.controller.type if cfg.controller.type != "file" else f"file {cfg.controller.path}"
         ref = cfg.reference
-        ref_text = f"{ref.kind} {ref.amplitude_mm:g} mm" + (
-            f" at {ref.frequency_hz:g} Hz" if ref.frequency_hz else ""
-        )
+        if ref.kind == "random":
+            level = f"rms {ref.rms_mm:g} mm" if ref.rms_mm is not None else f"peak {ref.peak_mm:g} mm"
+            ref_text = f"random {ref.band_hz[0]:g}-{ref.band_hz[1]:g} Hz, {level}, seed {ref.seed}"
+        else:
+            ref_text = f"{ref.kind} {ref.amplitude_mm:g} mm" + (
+                f" at {ref.frequency_hz:g} Hz" if ref.frequency_hz else ""
+            )
         if cfg.controller.type == "open_loop":
             ol = cfg.controller.open_loop
             ref_text = f"open-loop {ol.signal} voltage {ol.amplitude_v:g} V" + (
