@@ -60,8 +60,10 @@ def _materials(runs: Sequence[RunAnalysis]) -> list[str]:
     return [m for m in MATERIAL_ORDER if m in names] + sorted(names - set(MATERIAL_ORDER))
 
 
-def _line_label(r: RunAnalysis) -> str:
-    label = f"{r.controller}/{r.feedback}"
+def _line_label(r: RunAnalysis, ambiguous: bool) -> str:
+    """controller/feedback; the config name when another run of the figure shares them (a campaign's
+    label names its further axes, e.g. the estimator kind)."""
+    label = r.label if ambiguous else f"{r.controller}/{r.feedback}"
     if r.end_reason != "completed":
         label += f" ({r.end_text.split(' (')[0]})"
     return label
@@ -107,6 +109,13 @@ def write_figures(runs: Sequence[RunAnalysis], out_dir: Path, *, profile: str | 
     """
     plt = _pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)
+    seen: dict[tuple, list[RunAnalysis]] = {}
+    for r in runs:
+        seen.setdefault((r.kind, str(r.reference), r.material, r.controller, r.feedback), []).append(r)
+    ambiguous = {id(r) for group in seen.values() if len(group) > 1 for r in group}
+
+    def lab(r: RunAnalysis) -> str:
+        return _line_label(r, id(r) in ambiguous)
     written: list[Path] = []
     tag = f" [{profile}]" if profile else ""
 
@@ -119,21 +128,21 @@ def write_figures(runs: Sequence[RunAnalysis], out_dir: Path, *, profile: str | 
     steps = [r for r in runs if r.kind == "step" and "error_mm" in r.series]
     if steps:
         def d10(ax, r):
-            ax.plot(*_thin(r.series["first_t_s"], r.series["error_mm"]), lw=0.8, label=_line_label(r))
+            ax.plot(*_thin(r.series["first_t_s"], r.series["error_mm"]), lw=0.8, label=lab(r))
         save(_panels(plt, steps, "Fig. 10: tracking error of the step responses (laser)" + tag, "t [s]",
                      "ref - position [mm]", d10), "fig10_step_error.png")
     for f, group in _group(runs, "sine", _freq).items():
         def d12(ax, r):
             y = r.series.get("rms_per_period_pct")
             if y is not None and len(y):
-                ax.plot(np.arange(1, len(y) + 1), y, marker=".", lw=0.8, label=_line_label(r))
+                ax.plot(np.arange(1, len(y) + 1), y, marker=".", lw=0.8, label=lab(r))
         save(_panels(plt, group, f"Fig. 12: RMS error per period, {f:g} Hz sine" + tag, "period",
                      "RMS error [% of amplitude]", d12), f"fig12_sine_{f:g}hz_rms_per_period.png")
 
         def d13(ax, r):
             if "period_t_s" in r.series:
                 t = r.series["period_t_s"]
-                (ln,) = ax.plot(*_thin(t, r.series["period_pos_mm"]), lw=0.9, label=_line_label(r))
+                (ln,) = ax.plot(*_thin(t, r.series["period_pos_mm"]), lw=0.9, label=lab(r))
                 ax.plot(*_thin(t, r.series["period_ref_mm"]), lw=0.7, ls="--", color=ln.get_color())
         save(_panels(plt, group, f"Fig. 13: one period from 2 s, {f:g} Hz (dashed: reference)" + tag, "t [s]",
                      "position [mm]", d13), f"fig13_sine_{f:g}hz_period.png")
@@ -141,14 +150,14 @@ def write_figures(runs: Sequence[RunAnalysis], out_dir: Path, *, profile: str | 
         def d14(ax, r):
             y = r.series.get("rms_per_window_mm")
             if y is not None and len(y):
-                ax.plot(0.5 * np.arange(1, len(y) + 1), y, marker=".", lw=0.8, label=_line_label(r))
+                ax.plot(0.5 * np.arange(1, len(y) + 1), y, marker=".", lw=0.8, label=lab(r))
         save(_panels(plt, group, f"Fig. 14: RMS error per 0.5 s, random {band} Hz" + tag, "t [s]",
                      "RMS error [mm]", d14), f"fig14_random_{band}hz_rms_per_0.5s.png")
 
         def d15(ax, r):
             if "first_t_s" in r.series:
                 t = r.series["first_t_s"]
-                (ln,) = ax.plot(*_thin(t, r.series["first_pos_mm"]), lw=0.9, label=_line_label(r))
+                (ln,) = ax.plot(*_thin(t, r.series["first_pos_mm"]), lw=0.9, label=lab(r))
                 ax.plot(*_thin(t, r.series["first_ref_mm"]), lw=0.7, ls="--", color=ln.get_color())
         save(_panels(plt, group, f"Fig. 15: first 2 s, random {band} Hz (dashed: reference)" + tag, "t [s]",
                      "position [mm]", d15), f"fig15_random_{band}hz_first_2s.png")
