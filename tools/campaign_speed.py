@@ -3,10 +3,13 @@
 
     nice -n 10 python3 tools/campaign_speed.py --out /tmp/speed            # short runs + one long run
     nice -n 10 python3 tools/campaign_speed.py --out /tmp/speed --full     # the whole paper campaign
+    nice -n 10 python3 tools/campaign_speed.py --out /tmp/speed --subset 'pi_ipmc2_*' --subset 'hinf_ipmc2_*'
 
 1. ``ieap-rt campaign configs/campaigns/paper.yaml --sim`` on its 96 short runs (steps, sines, random;
-   ``--only``), timed: wall time, simulated seconds per wall second.
-2. ``ieap-rt report`` (metrics of every file, the figures) on those 96 run files, timed in-process.
+   ``--only``), timed: wall time, simulated seconds per wall second. With ``--subset GLOB`` only the
+   short runs whose label matches are run and the 96 are *extrapolated* by simulated time (said so).
+2. ``ieap-rt report`` (metrics of every file, the figures) on 96 run files, timed in-process (with a
+   subset: its files repeated up to 96, said so).
 3. The analysis of one 30 s run file (``metrics.analyze`` through ``open_run``), best of 5.
 4. The long runs (Table 6): with ``--full`` all six are run; otherwise one 30 min run is run and the
    six are *extrapolated* from its wall time per simulated second, and the output says so.
@@ -46,7 +49,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, required=True, help="working directory (campaign outputs)")
     ap.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the CPU count)")
-    ap.add_argument("--full", action="store_true", help="run the six long runs too (about 9 h simulated)")
+    ap.add_argument("--full", action="store_true", help="run the six long runs too (about 8 h simulated)")
+    ap.add_argument("--subset", action="append", default=[], metavar="GLOB",
+                    help="only these short runs (labels); the 96 are extrapolated from them")
     args = ap.parse_args()
     from ieap_rt.campaign.config import load_campaign
     from ieap_rt.datalog import open_run
@@ -58,12 +63,28 @@ def main() -> int:
     load0 = os.getloadavg()
     short_s = sum(r.duration_s for r in runs if "long" not in r.reference_name)
     long_s = sum(r.duration_s for r in runs if "long" in r.reference_name)
-    wall_short = campaign(args.out / "short", SHORT, args.jobs)
+    shorts = [r for r in runs if "long" not in r.reference_name]
+    if args.subset:
+        import fnmatch
+
+        chosen = [r for r in shorts if any(fnmatch.fnmatchcase(r.label, p) for p in args.subset)]
+        sub_s = sum(r.duration_s for r in chosen)
+        wall_sub = campaign(args.out / "short", [r.label for r in chosen], args.jobs)
+        wall_short = wall_sub * short_s / sub_s
+        short_text = (f"96 short runs ({short_s:.0f} s simulated), {jobs} at a time: ~{wall_short:.0f} s wall, "
+                      f"EXTRAPOLATED from {len(chosen)} of them ({sub_s:.0f} s simulated in {wall_sub:.0f} s wall, "
+                      f"{sub_s / wall_sub:.1f} simulated s per wall s)")
+    else:
+        wall_short = campaign(args.out / "short", SHORT, args.jobs)
+        short_text = (f"96 short runs ({short_s:.0f} s simulated), {jobs} at a time: {wall_short:.0f} s wall "
+                      f"({short_s / wall_short:.1f} simulated s per wall s)")
     files = sorted(glob.glob(str(args.out / "short" / "runs" / "*" / "*.h5")))
+    report_files = (files * (-(-96 // len(files))))[:96]
     with open(os.devnull, "w") as devnull:
         t0 = time.perf_counter()
-        report_command(files, out=str(args.out / "report"), as_json=False, stdout=devnull)
+        report_command(report_files, out=str(args.out / "report"), as_json=False, stdout=devnull)
         wall_report = time.perf_counter() - t0
+    report_what = f"{len(files)} short run files" + ("" if len(files) >= 96 else f", repeated to {len(report_files)}")
     thirty = next(f for f in files if "random_0.1-2hz" in f)
     best = float("inf")
     for _ in range(5):
@@ -84,13 +105,12 @@ def main() -> int:
                      f"{one.duration_s:.0f} s run ({wall_one:.0f} s wall, {1 / per_s:.1f}x real time) at {jobs} at a time")
     load1 = os.getloadavg()
     print(f"load average at start {load0[0]:.1f}, at end {load1[0]:.1f} ({os.cpu_count()} CPUs)")
-    print(f"96 short runs ({short_s:.0f} s simulated), {jobs} at a time: {wall_short:.0f} s wall "
-          f"({short_s / wall_short:.1f} simulated s per wall s)")
-    print(f"report on the {len(files)} short run files (metrics + figures): {wall_report:.1f} s")
+    print(short_text)
+    print(f"report on {len(report_files)} run files ({report_what}; metrics + figures): {wall_report:.1f} s")
     print(f"analysis of one 30 s run file: {best * 1e3:.0f} ms (best of 5)")
     print(long_text)
     print(f"paper campaign in simulation: ~{(wall_short + wall_long) / 60:.0f} min wall"
-          + ("" if args.full else " (long runs extrapolated)"))
+          + ("" if args.full else " (long runs extrapolated)") + (" (short runs extrapolated)" if args.subset else ""))
     return 0
 
 

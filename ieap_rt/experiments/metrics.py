@@ -303,7 +303,7 @@ def run_kind(definition: Mapping[str, Any], planned_s: float) -> str:
 
 def _config(meta: Mapping[str, Any]) -> dict[str, Any]:
     try:
-        cfg = yaml.safe_load(str(meta.get("config_yaml", ""))) or {}
+        cfg = yaml.load(str(meta.get("config_yaml", "")), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)) or {}
     except yaml.YAMLError:
         cfg = {}
     return cfg if isinstance(cfg, dict) else {}
@@ -338,13 +338,23 @@ def _plant_profile(meta: Mapping[str, Any], cfg: Mapping[str, Any]) -> str:
     return profile
 
 
+def _finite0(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """``x`` with non-finite samples set to 0, and the mask of finite ones (None: all finite, the
+    common case, without a copy)."""
+    fin = np.isfinite(x)
+    if fin.all():
+        return x, None
+    return np.where(fin, x, 0.0), fin
+
+
 class _Scan:
     """Sums over samples [a, b) and over its whole windows of ``w`` samples (anchored at a), in one
     pass, block by block: squared tracking error (ref - laser), squared estimate error (est - laser),
-    actuator power (u i), and the projections of position and reference on one period's phasor."""
+    actuator power (u i), peak |u|, and the projections of position and reference on one period's
+    phasor (as two real matrix-vector products: cos and sin). Non-finite samples are left out."""
 
     def __init__(self, cols: Mapping[str, ColumnLike], ref: str, a: int, b: int, w: int, *,
-                 fourier: bool = False, est: bool = False, power: bool = False) -> None:
+                 fourier: bool = False, est: bool = False, power: bool = False, peak: bool = False) -> None:
         self.m = m = max(0, (b - a) // w)
         self.e2 = np.zeros(m)
         self.ne = np.zeros(m)
@@ -352,37 +362,44 @@ class _Scan:
         self.Y = np.zeros(m, complex)
         self.R = np.zeros(m, complex)
         self.se2 = self.n_e = self.sest = self.n_est = 0.0
-        ph = np.exp(-2j * math.pi * np.arange(w) / w) if fourier else None
+        self.peak_u = math.nan
+        if fourier:
+            ang = 2.0 * math.pi * np.arange(w) / w
+            cs = np.stack([np.cos(ang), -np.sin(ang)], axis=1)  # x @ cs = [Re, Im] of sum x exp(-j ang)
         step = max(1, BLOCK_SAMPLES // w) * w
         i = 0
         for s in range(a, b, step):
             e = min(s + step, b)
             y = np.asarray(cols["laser_m"][s:e], float)
             r = np.asarray(cols[ref][s:e], float)
-            err = r - y
-            fin = np.isfinite(err)
-            err0 = np.where(fin, err, 0.0)
+            err0, fin = _finite0(r - y)
             self.se2 += float(err0 @ err0)
-            self.n_e += int(fin.sum())
+            self.n_e += err0.size if fin is None else int(fin.sum())
             if est:
-                de = np.asarray(cols["est_m"][s:e], float) - y
-                fd = np.isfinite(de)
-                de = np.where(fd, de, 0.0)
+                de, fd = _finite0(np.asarray(cols["est_m"][s:e], float) - y)
                 self.sest += float(de @ de)
-                self.n_est += int(fd.sum())
+                self.n_est += de.size if fd is None else int(fd.sum())
+            u = np.asarray(cols["u_v"][s:e], float) if (peak or power) and "u_v" in cols else None
+            if peak and u is not None and u.size:
+                with np.errstate(invalid="ignore"):
+                    pk = float(np.nanmax(np.abs(u))) if not np.isnan(u).all() else math.nan
+                self.peak_u = pk if not math.isfinite(self.peak_u) else max(self.peak_u, pk)
             nw = (e - s) // w
             if nw == 0:
                 continue
             k = nw * w
-            self.e2[i : i + nw] = (err0[:k] * err0[:k]).reshape(nw, w).sum(axis=1)
-            self.ne[i : i + nw] = fin[:k].reshape(nw, w).sum(axis=1)
-            if ph is not None:
-                self.Y[i : i + nw] = np.where(np.isfinite(y[:k]), y[:k], 0.0).reshape(nw, w) @ ph
-                self.R[i : i + nw] = np.where(np.isfinite(r[:k]), r[:k], 0.0).reshape(nw, w) @ ph
-            if power:
-                pw = (np.asarray(cols["u_v"][s : s + k], float) * np.asarray(cols["i_act_a"][s : s + k], float)).reshape(nw, w)
+            seg = err0[:k].reshape(nw, w)
+            self.e2[i : i + nw] = np.einsum("ij,ij->i", seg, seg)
+            self.ne[i : i + nw] = w if fin is None else fin[:k].reshape(nw, w).sum(axis=1)
+            if fourier:
+                yc = _finite0(y[:k])[0].reshape(nw, w) @ cs
+                rc = _finite0(r[:k])[0].reshape(nw, w) @ cs
+                self.Y[i : i + nw] = yc[:, 0] + 1j * yc[:, 1]
+                self.R[i : i + nw] = rc[:, 0] + 1j * rc[:, 1]
+            if power and u is not None:
+                pw = (u[:k] * np.asarray(cols["i_act_a"][s : s + k], float)).reshape(nw, w)
                 with np.errstate(invalid="ignore"):
-                    self.p[i : i + nw] = np.nanmean(np.where(np.isfinite(pw), pw, np.nan), axis=1) if pw.size else np.nan
+                    self.p[i : i + nw] = np.nanmean(np.where(np.isfinite(pw), pw, np.nan), axis=1)
             i += nw
 
     def rms(self) -> float:
@@ -434,9 +451,15 @@ def analyze(meta: Mapping[str, Any], samples: Mapping[str, ColumnLike], n_sample
         ``amplitude_pct``, ``phase_deg``, ``rms_error_pct`` as for a sine.
     """
     rate = float(meta["rate_hz"])
-    cfg = _config(meta)
-    planned_s = float(cfg.get("duration_s", n_samples / rate) or n_samples / rate)
-    planned_n = int(round(planned_s * rate))
+    # a file with the reference's definition needs no YAML (its planned length is in it); older ones do
+    known = "reference" in meta and ("sim_profile" in meta or not str(meta.get("backend", "")).startswith("sim"))
+    cfg = {} if known else _config(meta)
+    if known:
+        planned_n = int(json.loads(str(meta["reference"])).get("n_samples") or n_samples)
+        planned_s = planned_n / rate
+    else:
+        planned_s = float(cfg.get("duration_s", n_samples / rate) or n_samples / rate)
+        planned_n = int(round(planned_s * rate))
     end_reason = meta.get("end_reason")
     notes: list[str] = []
     try:
@@ -482,8 +505,10 @@ def analyze(meta: Mapping[str, Any], samples: Mapping[str, ColumnLike], n_sample
     k0 = int(definition.get("start_sample") or 0)
     if kind in ("sine", "long") and period >= 2:
         amp_m = abs(float(definition.get("amplitude_mm", 0.0))) * 1e-3
-        sc = _Scan(samples, ref, min(k0, k_end), k_end, period, fourier=True, est=ieap, power=(kind == "long"))
-        pre = _Scan(samples, ref, 0, min(k0, k_end), max(1, k0), est=ieap) if k0 else None
+        sc = _Scan(samples, ref, min(k0, k_end), k_end, period, fourier=True, est=ieap, power=(kind == "long"),
+                   peak=True)
+        pre = _Scan(samples, ref, 0, min(k0, k_end), max(1, k0), est=ieap, peak=True) if k0 else None
+        peak_u = max((x for x in (sc.peak_u, pre.peak_u if pre else math.nan) if math.isfinite(x)), default=math.nan)
         Ysum, Rsum = sc.Y.sum(), sc.R.sum()
         ok = sc.m > 0 and abs(Rsum) > 0
         ratio = Ysum / Rsum if ok else complex(math.nan, math.nan)
@@ -514,7 +539,8 @@ def analyze(meta: Mapping[str, Any], samples: Mapping[str, ColumnLike], n_sample
                 a.series["period_pos_mm"] = np.asarray(samples["laser_m"][j0 : j0 + period], float) * 1e3
     else:
         w = int(round(RANDOM_WINDOW_S * rate)) if kind == "random" else max(1, k_end)
-        sc = _Scan(samples, ref, 0, k_end, w, est=ieap)
+        sc = _Scan(samples, ref, 0, k_end, w, est=ieap, peak=True)
+        peak_u = sc.peak_u
         M["rms_error_mm"] = 1e3 * sc.rms()
         if ieap:
             M["est_rms_error_mm"] = 1e3 * sc.est_rms()
@@ -527,8 +553,7 @@ def analyze(meta: Mapping[str, Any], samples: Mapping[str, ColumnLike], n_sample
         if kind == "step":
             _step(a, samples, ref, definition, rate, k_end, early)
     if "u_v" in samples:
-        M["peak_u_v"] = max((float(np.nanmax(np.abs(np.asarray(samples["u_v"][s:min(s + BLOCK_SAMPLES, k_end)]))))
-                             for s in range(0, k_end, BLOCK_SAMPLES)), default=math.nan)
+        M["peak_u_v"] = peak_u
     return a
 
 
