@@ -5,7 +5,7 @@
 material: ipmc2
 controller:
   type: open_loop
-  open_loop: {signal: zero}   # each run of the sweep sets its own sine
+  open_loop: {signal: zero}   # (the default) each run of the sweep sets its own sine
 u_max_v: 3.5
 backend: {driver: nidaq}
 sweep: {signal: sine, f_min_hz: 0.2, f_max_hz: 15.0, n_frequencies: 16, amplitude_v: 2.0}

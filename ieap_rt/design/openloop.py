@@ -6,7 +6,7 @@
       type: open_loop
       open_loop: {signal: sine, amplitude_v: 2.0, frequency_hz: 1.0}
       # signal: sine (amplitude_v, frequency_hz) | multisine (amplitude_v = the peak, frequencies_hz)
-      #         | step (amplitude_v from start_s, back to 0 V at stop_s if given) | zero
+      #         | step (amplitude_v from start_s, back to 0 V at stop_s if given) | zero (the default)
 
 The loop, its backends, its watchdogs and its run file are those of a closed-loop run: the command
 goes through the same limiter (|u| <= u_max_v, flagged and watched: a signal that would exceed the
@@ -38,7 +38,8 @@ __all__ = ["OpenLoopConfig", "VoltageSignal", "build_voltage_signal", "played_fr
 class OpenLoopConfig:
     """The voltage an open-loop run applies."""
 
-    signal: Literal["sine", "multisine", "step", "zero"] = param("sine")
+    signal: Literal["sine", "multisine", "step", "zero"] = param(
+        "zero", doc="zero (the default: 0 V, a record of the rest) | sine | multisine | step")
     amplitude_v: float = param(2.0, ge=0, unit="V", doc="sine amplitude, multisine peak, step height")
     frequency_hz: float | None = param(None, gt=0, unit="Hz", doc="sine frequency")
     frequencies_hz: tuple[float, ...] | None = param(None, gt=0, unit="Hz", doc="multisine: its tones")

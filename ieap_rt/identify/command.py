@@ -60,7 +60,7 @@ def format_freeosc(path: str, r: FreeOscillation) -> str:
         f"  natural frequency f0 = {r.natural_frequency_hz:.4g} +- {r.natural_frequency_std_hz:.2g} Hz, damping ratio "
         f"xi = {r.damping_ratio:.4g} +- {r.damping_ratio_std:.2g} (damped {r.damped_frequency_hz:.4g} Hz, "
         f"amplitude {r.amplitude_m * 1e3:.3g} mm, residual {r.residual_rms_m * 1e6:.3g} um rms)\n"
-        f"  logarithmic decrement over {r.n_peaks} maxima: xi = {r.logdec_damping_ratio:.4g}, f0 = "
+        f"  logarithmic decrement over {r.n_peaks} extrema: xi = {r.logdec_damping_ratio:.4g}, f0 = "
         f"{r.logdec_natural_frequency_hz:.4g} Hz: {check}\n"
         f"  material file: natural_frequency_hz: {r.natural_frequency_hz:.4g}, damping_ratio: {r.damping_ratio:.4g}"
     )

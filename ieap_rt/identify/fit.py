@@ -7,9 +7,12 @@ MATLAB's fminsearch (Nelder-Mead) to the measured frequency responses of actuati
   logarithm of measured over model, ln(Gm / G) = ln|Gm / G| + j angle(Gm / G): its real part is the
   magnitude error in nepers (1 Np = 8.69 dB), its imaginary part the phase error in radians (wrapped),
   so magnitude and phase are weighed alike (0.1 dB ~ 0.66 deg). The cost is the sum of their squares
-  over both responses, plus a ridge ``prior * sum (theta - theta0)^2`` of 1e-6: it keeps the
-  directions the data do not determine at their start values (the fit is then unique) and moves no
-  determined one measurably.
+  over both responses, plus a ridge ``prior * sum (theta - theta0)^2`` with prior = 1e-4: the data
+  must lower the misfit by more than 1e-4 to move a parameter a factor e from its start. It keeps
+  the directions the data do not determine near their start values (the fit is then unique and the
+  values plausible: with 1e-6, on the rig-like plant, whose back-relaxation the model cannot express,
+  d and C- wandered to 8e-8 m^2/s and 0.4 mol/m^3 along their flat valley, responses unchanged) and
+  biases a noise-free fit from a start 50 % off by < 0.01 dB (tests/identify/test_fit.py).
 - **positivity** by reparametrization: theta = ln|p|, p = sign * exp(theta), the sign that of the
   start value (alpha0_a < 0 < alpha0_s in the paper's convention).
 - **Nelder-Mead** (scipy.optimize, adaptive), restarted from its own result until it stops improving
@@ -74,7 +77,7 @@ LITERATURE: dict[str, float] = {
     "anion_concentration_mol_m3": 1070.0,
     "through_resistance_ohm_m": 1.0e-5,
 }
-PRIOR = 1e-6
+PRIOR = 1e-4
 #: standard deviation (in theta = ln|p|) below which a parameter counts as determined (~5 %)
 DETERMINED_SD = 0.05
 #: ... and above which it counts as not determined (a factor e)

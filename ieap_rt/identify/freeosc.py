@@ -3,17 +3,20 @@
 The recorded tip position after a stimulus (a knock, a released deflection, or a voltage step held
 constant) is fitted, by nonlinear least squares, with a damped sinusoid on a baseline::
 
-    x(t) = c + e^(-sigma t) (a cos(wd t) + b sin(wd t)) [+ B e^(-lambda t)]
+    x(t) = c + d t + e^(-sigma t) (a cos(wd t) + b sin(wd t)) [+ B e^(-lambda t)]
     wn = sqrt(wd^2 + sigma^2),   xi = sigma / wn,   f0 = wn / (2 pi)
 
 The exponential term is the actuator's own slow pole when the stimulus is a voltage step (the
 bending moment p(s) V settles with it; for ipmc2 ~17.5 rad/s, as fast as the oscillation decays);
+the ramp d t takes what is much slower than the record (a drifting zero, back-relaxation under a
+held voltage: a time constant of ~10 s looks like a ramp over a 3 s record);
 ``baseline="auto"`` keeps it only when it lowers the residual clearly (by 20 %). A mechanical knock
 needs only the constant.
 
-The logarithmic decrement is the check: over successive maxima of the oscillation (the fitted
-baseline removed), delta = ln(x_k / x_{k+1}) by a regression of ln x_k on k, and
-xi = delta / sqrt(4 pi^2 + delta^2); the period between maxima gives wd. The two estimates of xi
+The logarithmic decrement is the check: over successive extrema of the oscillation (the fitted
+baseline removed; maxima and minima, half a period apart), delta = ln(x_k / x_{k+1}) per period by a
+regression of ln |x_k| on k / 2, and
+xi = delta / sqrt(4 pi^2 + delta^2); the time between extrema gives wd. The two estimates of xi
 agree within a few per cent on a clean record; :attr:`FreeOscillation.agree` says whether they do
 within 20 %.
 
@@ -37,7 +40,7 @@ from .tables import read_columns
 
 __all__ = ["FreeOscillation", "fit_free_oscillation", "free_oscillation_from_file", "log_decrement", "MIN_PEAKS"]
 
-#: the logarithmic decrement needs at least this many maxima above the noise
+#: the logarithmic decrement needs at least this many extrema above the noise
 MIN_PEAKS = 3
 
 
@@ -67,7 +70,7 @@ class FreeOscillation:
 
 def _basis(t: np.ndarray, sigma: float, wd: float, lam: float | None) -> np.ndarray:
     env = np.exp(-sigma * t)
-    cols = [np.ones_like(t), env * np.cos(wd * t), env * np.sin(wd * t)]
+    cols = [np.ones_like(t), t / (t[-1] or 1.0), env * np.cos(wd * t), env * np.sin(wd * t)]
     if lam is not None:
         cols.append(np.exp(-lam * t))
     return np.column_stack(cols)
@@ -91,10 +94,10 @@ def _full_fun(p: np.ndarray, t: np.ndarray, x: np.ndarray, with_exp: bool) -> np
 
 
 def _model(t: np.ndarray, p: np.ndarray, with_exp: bool) -> np.ndarray:
-    c, a, b, sigma, wd = p[:5]
-    y = c + np.exp(-sigma * t) * (a * np.cos(wd * t) + b * np.sin(wd * t))
+    c, d, a, b, sigma, wd = p[:6]
+    y = c + d * t / (t[-1] or 1.0) + np.exp(-sigma * t) * (a * np.cos(wd * t) + b * np.sin(wd * t))
     if with_exp:
-        y = y + p[5] * np.exp(-p[6] * t)
+        y = y + p[6] * np.exp(-p[7] * t)
     return y
 
 
@@ -121,32 +124,37 @@ def _initial(t: np.ndarray, x: np.ndarray, where: str) -> tuple[float, float]:
 
 
 def log_decrement(t: np.ndarray, y: np.ndarray, noise_m: float, wd_rad_s: float) -> tuple[float, float, int]:
-    """(xi, wn [rad/s], number of maxima) from the successive maxima of an oscillation about 0.
+    """(xi, wn [rad/s], number of extrema) from the successive extrema of an oscillation about 0.
 
-    ``wd_rad_s`` (the fit's damped frequency) sets the least spacing of maxima (0.7 of a period), so
-    noise wiggles are not counted; the maxima are taken up to the first one below 3 x ``noise_m``.
-    Raises ConfigError with fewer than :data:`MIN_PEAKS`.
+    Maxima and minima both count: half a period apart, |x| falls by e^(-delta / 2) from one to the
+    next (a heavily damped link shows only a few maxima: ipmc2 on the rig-like plant, xi ~ 0.13, has
+    four above the laser's noise). ``wd_rad_s`` (the fit's damped frequency) sets the least spacing
+    (0.35 of a period), so noise wiggles are not counted; the extrema are taken from the largest one
+    up to the first below 3 x ``noise_m``. Raises ConfigError with fewer than :data:`MIN_PEAKS`.
     """
     dt = float(np.median(np.diff(t)))
     fc = 3.0 * wd_rad_s / (2.0 * math.pi) * dt * 2.0  # 3 x the oscillation, as a fraction of Nyquist
     if fc < 0.9 and y.size > 30:
-        # zero-phase low-pass: the maxima of the oscillation, not of the noise (no shift of the peaks)
+        # zero-phase low-pass: the extrema of the oscillation, not of the noise (no shift of the peaks)
         sos = signal.butter(4, fc, output="sos")
         y = signal.sosfiltfilt(sos, y)
         noise_m *= math.sqrt(fc)
-    distance = max(1, int(0.7 * 2.0 * math.pi / wd_rad_s / dt))
-    peaks, _ = signal.find_peaks(y, distance=distance)
+    distance = max(1, int(0.35 * 2.0 * math.pi / wd_rad_s / dt))
+    peaks = np.sort(np.concatenate([signal.find_peaks(y, distance=distance)[0],
+                                    signal.find_peaks(-y, distance=distance)[0]]))
+    amp = np.abs(y[peaks])
     if peaks.size:
-        peaks = peaks[int(np.argmax(y[peaks])):]  # from the largest maximum on
-    low = np.flatnonzero(y[peaks] < 3.0 * noise_m)
+        start = int(np.argmax(amp))
+        peaks, amp = peaks[start:], amp[start:]  # from the largest extremum on
+    low = np.flatnonzero(amp < 3.0 * noise_m)
     if low.size:
-        peaks = peaks[: low[0]]
+        peaks, amp = peaks[: low[0]], amp[: low[0]]
     if peaks.size < MIN_PEAKS:
         raise ConfigError(
-            f"too few oscillation maxima above the noise ({peaks.size}, need {MIN_PEAKS}): "
+            f"too few oscillation extrema above the noise ({peaks.size}, need {MIN_PEAKS}): "
             "record more of the free response, or start it at the release (--start)"
         )
-    # sub-sample peak times by a parabola through the three samples around each maximum
+    # sub-sample times by a parabola through the three samples around each extremum
     tk = []
     for k in peaks:
         if 0 < k < y.size - 1:
@@ -155,10 +163,10 @@ def log_decrement(t: np.ndarray, y: np.ndarray, noise_m: float, wd_rad_s: float)
             tk.append(t[k] + (0.5 * (y0 - y2) / den * dt if den != 0 else 0.0))
         else:
             tk.append(t[k])
-    idx = np.arange(peaks.size)
-    delta = -float(np.polyfit(idx, np.log(y[peaks]), 1)[0])
+    half = np.arange(peaks.size) * 0.5  # in periods
+    delta = -float(np.polyfit(half, np.log(amp), 1)[0])
     xi = delta / math.sqrt(4.0 * math.pi**2 + delta**2)
-    period = float(np.polyfit(idx, np.asarray(tk), 1)[0])
+    period = float(np.polyfit(half, np.asarray(tk), 1)[0])
     wd = 2.0 * math.pi / period
     return xi, wd / math.sqrt(max(1e-12, 1.0 - xi * xi)), int(peaks.size)
 
@@ -226,7 +234,7 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
         sigma, wd = float(e[0]), float(e[1])
         lam = None if kind == "constant" else float(e[2])
         _, coef = _vp_residual(t, xs, sigma, wd, lam)
-        p = np.r_[coef[:3], sigma, wd] if lam is None else np.r_[coef[:3], sigma, wd, coef[3], lam]
+        p = np.r_[coef[:4], sigma, wd] if lam is None else np.r_[coef[:4], sigma, wd, coef[4], lam]
         with_exp = lam is not None
         try:
             with np.errstate(all="ignore"):
@@ -244,7 +252,7 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
         kind = "exponential"
     fit = fits[kind]
     p = fit.x
-    sigma, wd = float(p[3]), float(p[4])
+    sigma, wd = float(p[4]), float(p[5])
     if not (sigma > 0 and wd > 0 and fit.success):
         raise ConfigError(f"{where}: the damped-sinusoid fit did not converge (sigma {sigma:g}, wd {wd:g} rad/s)")
     resid = fit.fun * scale
@@ -260,17 +268,17 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
     # delta method: wn(sigma, wd), xi(sigma, wd)
     g_wn = np.array([sigma / wn, wd / wn])
     g_xi = np.array([1 / wn - sigma**2 / wn**3, -sigma * wd / wn**3])
-    C2 = cov[3:5, 3:5]
+    C2 = cov[4:6, 4:6]
     wn_std = math.sqrt(max(0.0, float(g_wn @ C2 @ g_wn)))
     xi_std = math.sqrt(max(0.0, float(g_xi @ C2 @ g_xi)))
-    base = p[0] + (p[5] * np.exp(-p[6] * t) if kind == "exponential" else 0.0)
+    base = p[0] + p[1] * t / (t[-1] or 1.0) + (p[6] * np.exp(-p[7] * t) if kind == "exponential" else 0.0)
     osc = (xs - base) * scale
     xi_ld, wn_ld, n_peaks = log_decrement(t, osc, float(np.std(resid)), wd)
     return FreeOscillation(
         natural_frequency_hz=wn / (2 * math.pi), natural_frequency_std_hz=wn_std / (2 * math.pi),
         damping_ratio=xi, damping_ratio_std=xi_std, damped_frequency_hz=wd / (2 * math.pi), baseline=kind,
         start_s=float(t_s[k0]), n_samples=int(t.size), residual_rms_m=float(np.sqrt(np.mean(resid**2))),
-        amplitude_m=float(math.hypot(p[1], p[2]) * scale), logdec_damping_ratio=xi_ld,
+        amplitude_m=float(math.hypot(p[2], p[3]) * scale), logdec_damping_ratio=xi_ld,
         logdec_natural_frequency_hz=wn_ld / (2 * math.pi), n_peaks=n_peaks,
     )
 

@@ -112,3 +112,11 @@ def test_bad_sweep_configs_refused_before_any_run(tmp_path, capsys, sweep, extra
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
     assert not (tmp_path / "o").exists()
+
+
+def test_shipped_identification_config_checks(capsys):
+    from pathlib import Path
+
+    cfg = Path(__file__).resolve().parents[2] / "configs" / "identify_ipmc2.yaml"
+    assert main(["check", str(cfg)]) == 0
+    assert "sweep: sine 2 V, 0.2-15 Hz" in capsys.readouterr().out

@@ -136,3 +136,10 @@ def test_signal_tables():
 def test_bad_open_loop_sections(section, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         _cfg(section)
+
+
+def test_open_loop_without_a_signal_section_is_0_v(tmp_path, capsys):
+    p = tmp_path / "rest.yaml"
+    p.write_text("material: ipmc2\nduration_s: 0.2\ncontroller: {type: open_loop}\n")
+    assert main(["run", str(p), "--sim", "--seed", "1", "--out", str(tmp_path)]) == 0
+    assert "open loop, peak |u| 0.000 V" in capsys.readouterr().out

@@ -1,0 +1,206 @@
+#!/usr/bin/env python3
+"""The paper's workflow on the simulated rig, end to end: identify -> design -> run.
+
+    python3 tools/identify_roundtrip.py [--material ipmc2] [--mismatch-seed 3] [--start-seed 1]
+                                        [--out DIR] [--quick]
+
+The plant is the ``rig`` profile of the simulated plant (noise, drift, quantization, back-relaxation,
+the rod's bending mode) with a model mismatch *drawn* from the design's uncertainty set (a fixed
+seed, so that every run of the round trip meets the same plant). The steps, each through the
+commands' own code:
+
+1. **free oscillation**: an open-loop voltage step on that plant; f0 and xi by the damped-sinusoid
+   fit (``identify freeosc``). This is how the mismatch in the resonance (``freq``, ``damping``) is
+   recovered: the paper measures f0 and xi directly, the fitted Table-1 parameters cannot express them.
+2. **sweep**: open-loop sines (``identify sweep``; ``--quick``: 8 frequencies, 10 s each).
+3. **fit** (``identify fit``): from a *perturbed start* (every fitted Table-1 parameter multiplied by
+   e^N(0, ln 2), seeded) with f0 and xi from step 1. The mismatch in gain and slow pole is expressible
+   by the fitted parameters (alpha0_a, d, ...) and is recovered here.
+4. **compare**: the fitted model's responses G = X/U and H = I/X against the true plant's (the sim's
+   own discrete plant, ZOH removed) over the swept band, and the shipped Table-1 model's for scale.
+   Pass: within 0.5 dB and 3 deg. What the model cannot express stays as a residual: the
+   back-relaxation (a pole-zero pair near 0.1 rad/s: ~1 deg of phase at 0.2 Hz) and the rod's bending
+   mode (120 Hz: < 0.01 dB in band).
+5. **design and run**: the H-infinity design of ``configs/hinf_<material>.yaml`` on the fitted
+   material and on the shipped one; each controller's 1 mm step (laser feedback) on the same plant,
+   the 5 % settling time and overshoot from the run files. Pass: the fitted design settles at least
+   as fast.
+
+Prints every figure; exit 0 when both criteria pass, 1 otherwise. Runs niced on a shared machine:
+a full sweep is ~10 minutes of simulated time (about a minute of wall time here).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from ieap_rt.config import parse  # noqa: E402
+from ieap_rt.design.build import design  # noqa: E402
+from ieap_rt.experiment import ExperimentConfig, load_experiment  # noqa: E402
+from ieap_rt.experiments.metrics import step_metrics  # noqa: E402
+from ieap_rt.identify.command import fitted_material_text, format_fit, format_freeosc  # noqa: E402
+from ieap_rt.identify.fit import FITTED, fit_sweep, misfit_figures  # noqa: E402
+from ieap_rt.identify.freeosc import free_oscillation_from_file  # noqa: E402
+from ieap_rt.identify.materialfile import material_yaml, write_new  # noqa: E402
+from ieap_rt.identify.plot import plot_fit  # noqa: E402
+from ieap_rt.identify.response import actuation_response, sensing_response  # noqa: E402
+from ieap_rt.identify.sweep import run_sweep, zoh_factor  # noqa: E402
+from ieap_rt.identify.sweepfile import dump_sweep  # noqa: E402
+from ieap_rt.materials import load as load_material  # noqa: E402
+from ieap_rt.materials import path_of  # noqa: E402
+from ieap_rt.rt.setup import replace_plan  # noqa: E402
+from ieap_rt.runner import prepare_run, run_config, run_experiment  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+TOL_DB, TOL_DEG = 0.5, 3.0
+
+
+def _cfg(data: dict, name: str) -> ExperimentConfig:
+    cfg = parse(ExperimentConfig, data, source=f"<roundtrip {name}>")
+    return dataclasses.replace(cfg, name=name, source=f"<roundtrip {name}>")
+
+
+def true_responses(material, sim: dict, freqs_hz: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """G = X/U and H = I/X of the sim's own plant (its exact discrete form, the DAC's hold removed)."""
+    from ieap_rt.experiment import LabConfig
+    from ieap_rt.rt.backend import BackendSetup, load_backend
+
+    cls = load_backend("sim")
+    be = cls(BackendSetup(rate_hz=rate_hz, lab=LabConfig(), material=material, seed=0, source="<roundtrip>"),
+             parse(cls.options_schema, sim, source="<roundtrip>", path="sim"))
+    A, B, C, D = be.discrete_plant()
+    z = np.exp(2j * math.pi * freqs_hz / rate_hz)
+    P = np.array([(C @ np.linalg.solve(zk * np.eye(A.shape[0]) - A, B) + D).ravel() for zk in z])
+    return P[:, 0] / zoh_factor(freqs_hz, rate_hz), P[:, 1] / P[:, 0]
+
+
+def worst(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    r = a / b
+    return float(np.max(np.abs(20 * np.log10(np.abs(r))))), float(np.max(np.abs(np.degrees(np.angle(r)))))
+
+
+def step_run(prep, out: Path, label: str):
+    res = run_experiment(prep, out_dir=out, live=False)
+    from ieap_rt.datalog.reader import open_run
+
+    with open_run(res.path) as r:
+        t, x, u = r.array("t_s"), r.array("laser_m"), r.array("u_v")
+    ref = prep.cfg.reference
+    sm = step_metrics(t, x, ref.amplitude_mm * 1e-3, t0=ref.start_s)
+    return res, sm, float(np.max(np.abs(u)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--material", default="ipmc2")
+    ap.add_argument("--mismatch-seed", type=int, default=3, help="seed of the plant's drawn mismatch")
+    ap.add_argument("--start-seed", type=int, default=1, help="seed of the fit's perturbed start")
+    ap.add_argument("--seed", type=int, default=11, help="seed of the runs' noise")
+    ap.add_argument("--out", default="runs/roundtrip")
+    ap.add_argument("--quick", action="store_true", help="8 frequencies of 10 s (a check, not the criterion)")
+    args = ap.parse_args(argv)
+    t_all = time.monotonic()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = args.material
+    shipped = load_material(name)
+    sim = {"profile": "rig", "mismatch": {"draw": True, "seed": args.mismatch_seed}}
+    base = {"material": str(path_of(name)), "sim": sim, "backend": {"driver": "nidaq"}}
+
+    # the plant
+    probe = prepare_run(_cfg({**base, "controller": {"type": "open_loop"}}, "probe"), sim=True, seed=args.seed)
+    be = probe.backend_cls(probe.backend_setup, probe.backend_options)
+    print(f"plant: {name}, {be.describe()}")
+
+    # 1. free oscillation: an open-loop step of 2 V at 0.5 s
+    step = _cfg({**base, "duration_s": 3.0, "controller": {"type": "open_loop", "open_loop": {
+        "signal": "step", "amplitude_v": 2.0, "start_s": 0.5}}}, f"{name}_freeosc")
+    res = run_config(step, sim=True, out_dir=out / "runs", seed=args.seed)
+    assert res.path is not None and res.reason == "completed", res.reason
+    fo = free_oscillation_from_file(res.path)
+    print("\n1. " + format_freeosc(str(res.path), fo))
+    pert = getattr(getattr(be, "effects", None), "mismatch", None)
+    if pert is not None:
+        print(f"   true plant: f0 = {shipped.natural_frequency_hz * pert.freq:.4g} Hz, xi = "
+              f"{shipped.damping_ratio * pert.damping:.4g} (Table 1 x mismatch {pert.describe()})")
+
+    # 2. sweep
+    sweep = {} if not args.quick else {"n_frequencies": 8, "min_duration_s": 10.0}
+    scfg = _cfg({**base, "controller": {"type": "open_loop"}, "sweep": sweep}, f"{name}_roundtrip")
+    t0 = time.monotonic()
+    print("\n2. sweep")
+    sw, paths = run_sweep(scfg, sim=True, out_dir=out, seed=args.seed)
+    sweep_path = out / f"{name}_roundtrip_sweep.yaml"
+    write_new(sweep_path, dump_sweep(sw), force=True, what="sweep file")
+    print(f"   {len(sw.points)} frequencies, {len(paths)} runs, {time.monotonic() - t0:.0f} s wall; {sweep_path}")
+
+    # 3. fit from a perturbed start, f0 and xi from the free oscillation
+    rng = np.random.default_rng(args.start_seed)
+    start = shipped.replace(**{n: getattr(shipped, n) * math.exp(rng.normal(0.0, math.log(2.0))) for n in FITTED})
+    start = start.replace(natural_frequency_hz=fo.natural_frequency_hz, damping_ratio=fo.damping_ratio)
+    start_path = out / f"{name}_start.yaml"
+    write_new(start_path, material_yaml(dataclasses.replace(start, name=f"{name}_start"),
+                                        [f"the round trip's perturbed start (seed {args.start_seed})"], {}),
+              force=True, what="start material")
+    fit = fit_sweep(sw, start)
+    misfit = misfit_figures(fit.material, sw)
+    fitted_path = out / f"{name}_fitted.yaml"
+    write_new(fitted_path, fitted_material_text(fit, name=f"{name}_fitted", sweep_path=str(sweep_path),
+                                                start_where=f"start values from {start_path}",
+                                                freeosc=(str(res.path), fo), misfit=misfit),
+              force=True, what="material file")
+    plot_fit(sw, [("start", start), ("fitted", fit.material), ("Table 1", shipped)], out / f"{name}_fitted.png")
+    print("\n3. " + format_fit(fit, sw, str(sweep_path), misfit_figures(start, sw), misfit))
+    print(f"   wrote {fitted_path} and {out / f'{name}_fitted.png'}")
+    fitted = load_material(fitted_path)
+
+    # 4. against the true plant over the swept band
+    f = np.logspace(math.log10(sw.freqs_hz[0]), math.log10(sw.freqs_hz[-1]), 200)
+    Gt, Ht = true_responses(shipped, sim, f, scfg.rate_hz)
+    w = 2 * math.pi * f
+    rows = [(label, worst(actuation_response(m, w), Gt), worst(sensing_response(m, w), Ht))
+            for label, m in (("fitted", fitted), ("start", start), ("Table 1", shipped))]
+    print(f"\n4. responses against the true plant, {f[0]:.3g}-{f[-1]:.3g} Hz (200 frequencies): worst |error|")
+    for label, (ga, gp), (ha, hp) in rows:
+        print(f"   {label:8s} actuation G {ga:7.3f} dB {gp:6.2f} deg   sensing H {ha:7.3f} dB {hp:6.2f} deg")
+    (ga, gp), (ha, hp) = rows[0][1], rows[0][2]
+    ok_fit = max(ga, ha) <= TOL_DB and max(gp, hp) <= TOL_DEG
+    print(f"   criterion: within {TOL_DB} dB and {TOL_DEG} deg: {'PASS' if ok_fit else 'FAIL'}")
+
+    # 5. design on each material, a 1 mm step on the same plant
+    hinf = load_experiment(REPO / "configs" / f"hinf_{name}.yaml")
+    run_cfg = dataclasses.replace(hinf, sim=sim, duration_s=4.0, name=f"{name}_step")
+    print(f"\n5. H-infinity designs ({hinf.source}), 1 mm step at {hinf.reference.start_s:g} s on the plant, laser feedback")
+    results = {}
+    for label, mat in (("Table 1", str(path_of(name))), ("fitted", str(fitted_path))):
+        d = design(dataclasses.replace(hinf, material=mat, name=f"{name}_{label.replace(' ', '')}"))
+        art = d.artifact
+        prep = prepare_run(run_cfg, sim=True, seed=args.seed)  # the plant's material; the controller swapped in
+        prep = dataclasses.replace(prep, controller=art)
+        prep = replace_plan(prep, ctrl=(art.A, art.B, art.C, art.D), ctrl_L=np.asarray(art.L, float).reshape(-1, 1))
+        rres, sm, peak = step_run(prep, out / "runs", label)
+        results[label] = sm
+        design_ts = d.evaluation.limited.metrics.ts_s
+        print(f"   {label:8s} design t_s {design_ts:.3f} s (on its own model) | on the plant: t_s {sm.ts_s:.3f} s, "
+              f"PO {sm.po_pct:.1f} %, t_r {sm.tr_s:.3f} s, peak |u| {peak:.2f} V ({rres.reason}; {rres.path})")
+    a, b = results["fitted"].ts_s, results["Table 1"].ts_s
+    ok_step = math.isfinite(a) and (not math.isfinite(b) or a <= b)
+    print(f"   criterion: the fitted design settles at least as fast: {a:.3f} s vs {b:.3f} s: "
+          f"{'PASS' if ok_step else 'FAIL'}")
+    print(f"\nround trip: {'PASS' if ok_fit and ok_step else 'FAIL'} ({time.monotonic() - t_all:.0f} s wall)")
+    return 0 if ok_fit and ok_step else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
