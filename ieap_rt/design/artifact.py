@@ -7,7 +7,7 @@ An ``.npz`` file (numpy, no pickles) holding::
                input: tracking error r - y [m]; output: actuator voltage [V]
     L          anti-windup gain (n x 1): x+ = A x + B e + L (u_sat - u)
     dt_s       sample period [s]
-    kind       "pi" | "hinf"
+    kind       "pi" | "hinf" | "structured"
     material   the material's name
     report     the design report (text)
     design_key optional: hash of everything the design depended on (see build.design_key); ``ieap-rt
@@ -30,7 +30,7 @@ from .antiwindup import spectral_radius
 __all__ = ["FORMAT_VERSION", "ControllerArtifact", "save_artifact", "load_artifact"]
 
 FORMAT_VERSION = 1
-_KINDS = ("pi", "hinf")
+_KINDS = ("pi", "hinf", "structured")
 
 
 @dataclass(frozen=True)

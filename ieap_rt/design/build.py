@@ -24,6 +24,8 @@ from .discretize import DiscreteSS, FreqDeviation, compare_discretization, discr
 from .hinf import Reduction, reduce_controller, synthesize
 from .pi import PITuning, pi_ss, tune_pi
 from .simulate import LoopFigures, StepResult, loop_figures, step_limited, step_linear
+from .structured import describe as describe_structured
+from .structured import feedback_tf, prefilter_tf
 from .weights import default_weights, describe_weight, weight_tf
 
 __all__ = ["DesignResult", "design", "build_controller", "obtain_controller", "design_key", "evaluate", "Evaluation",
@@ -41,6 +43,7 @@ class Evaluation:
     linear: StepResult
     limited: StepResult
     u_max_v: float
+    prefilter: DiscreteSS | None = None  # a 2-DOF controller's reference prefilter (None: r_f = r)
 
 
 @dataclass(frozen=True)
@@ -60,8 +63,10 @@ def _plant(m: Material) -> ct.StateSpace:
     return ct.ss(actuation_tf(m, reduced=True))
 
 
-def evaluate(art: ControllerArtifact, m: Material, u_max_v: float) -> Evaluation:
+def evaluate(art: ControllerArtifact, m: Material, u_max_v: float, pre: DiscreteSS | None = None) -> Evaluation:
     """Simulate the artifact with the model (ZOH at the artifact's rate): linear and limited steps.
+
+    ``pre``: the reference prefilter of a two-degree-of-freedom controller (r -> r_f), or None.
 
     Raises
     ------
@@ -70,11 +75,11 @@ def evaluate(art: ControllerArtifact, m: Material, u_max_v: float) -> Evaluation
     """
     plant = discretize(_plant(m), art.dt_s, "zoh")
     ctrl = DiscreteSS(art.A, art.B, art.C, art.D, art.dt_s)
-    lin = step_linear(plant, ctrl, STEP_M)
+    lin = step_linear(plant, ctrl, STEP_M, pre=pre)
     figs = loop_figures(plant, ctrl)
     base = min(4.0, max(0.5, 3 * lin.metrics.ts_s if lin.metrics.settled else 2.0))
-    lim = step_limited(plant, ctrl, art.L, u_max_v, STEP_M, horizon_s=base)
-    return Evaluation(plant, figs, lin, lim, u_max_v)
+    lim = step_limited(plant, ctrl, art.L, u_max_v, STEP_M, horizon_s=base, pre=pre)
+    return Evaluation(plant, figs, lin, lim, u_max_v, pre)
 
 
 def _check_loop(plant_c: ct.StateSpace, ctrl: DiscreteSS, dt_s: float, what: str) -> None:
@@ -120,6 +125,15 @@ def _design_hinf(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
     return Kd, dev, res.gamma_opt, res.gamma, details
 
 
+def _aw_text(Kd: DiscreteSS, L: np.ndarray, dt_s: float) -> str:
+    aw = np.linalg.eigvals(Kd.A - L @ Kd.C).astype(complex)
+    shown = ", ".join(f"{abs(s):.3g}" for s in sorted(np.log(aw) / dt_s, key=abs))
+    return (
+        f"conditioned observer form, L from the dual Riccati equation (Q = BB', R = D^2): "
+        f"eig(A - L C) at |s| = {shown} rad/s"
+    )
+
+
 def _design_pi(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
     p = cfg.controller.pi
     if p.kp_v_per_m is None:
@@ -152,6 +166,17 @@ def _design_pi(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
     return Kd, dev, kp, ki, details
 
 
+def _design_structured(cfg: ExperimentConfig, m: Material, G: ct.StateSpace) -> tuple:
+    c = cfg.controller.structured
+    assert c is not None  # the config's validation requires it for this type
+    K = ct.ss(feedback_tf(c))
+    Kd = discretize(K, cfg.dt_s, cfg.controller.discretization)
+    _check_loop(G, Kd, cfg.dt_s, "the structured controller")
+    F = prefilter_tf(c)
+    Fd = None if F is None else discretize(ct.ss(F), cfg.dt_s, cfg.controller.discretization)
+    return Kd, Fd, compare_discretization(K, Kd), describe_structured(c)
+
+
 def design(cfg: ExperimentConfig) -> DesignResult:
     """Design (PI or H-infinity) the controller of ``cfg``, discretize it and simulate it.
 
@@ -167,15 +192,17 @@ def design(cfg: ExperimentConfig) -> DesignResult:
         raise DesignError(f"{cfg.source or 'config'}: controller type 'open_loop' applies a voltage signal: nothing to design")
     m = load_material(cfg.material)
     G = _plant(m)
-    if ctl.type == "hinf":
+    pre: DiscreteSS | None = None
+    if ctl.type == "structured":
+        Kd, pre, dev, details = _design_structured(cfg, m, G)
+        gamma = gamma_impl = None
+        L = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D)
+        aw_text = _aw_text(Kd, L, cfg.dt_s)
+        kind = "structured"
+    elif ctl.type == "hinf":
         Kd, dev, gamma, gamma_impl, details = _design_hinf(cfg, m, G)
         L = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D)
-        aw = np.linalg.eigvals(Kd.A - L @ Kd.C).astype(complex)
-        shown = ", ".join(f"{abs(s):.3g}" for s in sorted(np.log(aw) / cfg.dt_s, key=abs))
-        aw_text = (
-            f"conditioned observer form, L from the dual Riccati equation (Q = BB', R = D^2): "
-            f"eig(A - L C) at |s| = {shown} rad/s"
-        )
+        aw_text = _aw_text(Kd, L, cfg.dt_s)
         kind = "hinf"
     else:
         Kd, dev, kp, ki, details = _design_pi(cfg, m, G)
@@ -189,7 +216,7 @@ def design(cfg: ExperimentConfig) -> DesignResult:
         dt_s=float(cfg.dt_s), kind=kind, material=m.name, report="", design_key=design_key(cfg),
     )
     art.validate("designed controller")
-    ev = evaluate(art, m, cfg.u_max_v)
+    ev = evaluate(art, m, cfg.u_max_v, pre)
     res = DesignResult(art, ev, dev, gamma, gamma_impl, details, aw_text)
     from .report import report_text
 
@@ -224,7 +251,20 @@ def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
         if art.material != name:
             raise ArtifactError(f"{path}: controller was designed for {art.material}, the config's material is {name}")
         return art
+    _refuse_unrunnable(cfg)
     return design(cfg).artifact
+
+
+def _refuse_unrunnable(cfg: ExperimentConfig) -> None:
+    """A structured controller with a reference prefilter cannot run yet: the artifact and the loop
+    carry the feedback part only (issue 11's 2-DOF artifact brings the prefilter; until then running
+    the feedback alone would silently change the step)."""
+    c = cfg.controller.structured
+    if cfg.controller.type == "structured" and c is not None and c.prefilter_order > 0:
+        raise DesignError(
+            f"{cfg.source or 'config'}: controller.structured has a reference prefilter (order {c.prefilter_order}), "
+            "which the loop cannot apply yet; `ieap-rt design` evaluates it, runs need prefilter_order 0"
+        )
 
 
 def design_key(cfg: ExperimentConfig) -> str:
@@ -256,6 +296,7 @@ def obtain_controller(cfg: ExperimentConfig) -> tuple[ControllerArtifact, str]:
         return build_controller(cfg), f"loaded from {cfg.controller.path}"
     if cfg.controller.type == "open_loop":
         return build_controller(cfg), "none: open loop, the voltage signal of controller.open_loop"
+    _refuse_unrunnable(cfg)
     path = default_artifact_path(cfg)
     key = design_key(cfg)
     if path.is_file():

@@ -10,6 +10,8 @@
              gm_min_db: 6, pm_min_deg: 45}                    # keeping these margins (0: off)
       hinf: {order: 5, we: null, wu: null, gamma_backoff: 1.1}   # null weights: material defaults
       open_loop: {signal: sine, amplitude_v: 2.0, frequency_hz: 1.0} # type open_loop: the voltage applied
+      structured: {k_v_per_m, integral_zero_rad_s, zero_w_rad_s, zero_damping, pole_rad_s,
+                   pole_w_rad_s, pole_damping, prefilter_order, prefilter_rad_s}   # type structured
 
 A weight is ``{m, wb_rad_s, a, order}`` (the form below), ``{bessel_order, wb_rad_s, m, a, wh_rad_s}``
 (the inverse of a target sensitivity, see :func:`ieap_rt.design.weights.bessel_target_tf`) or
@@ -25,7 +27,7 @@ from typing import Literal
 from ..config import FieldError, param
 from .openloop import OpenLoopConfig
 
-__all__ = ["WeightConfig", "PIConfig", "HinfConfig", "ControllerConfig"]
+__all__ = ["WeightConfig", "PIConfig", "HinfConfig", "StructuredConfig", "ControllerConfig"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -109,18 +111,46 @@ class HinfConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class StructuredConfig:
+    """The fixed-structure 2-DOF controller (:mod:`ieap_rt.design.structured`): every parameter given.
+
+    K(s) = k (1 + w_i/s) (s^2/w_z^2 + 2 z_z s/w_z + 1) / ((s/p + 1)(s^2/w_p^2 + 2 z_p s/w_p + 1)) on
+    e = r_f - y, and r_f = F r with F the Bessel low-pass of ``prefilter_order`` at ``prefilter_rad_s``.
+    The shipped values come from ``tools/robust_search.py``.
+    """
+
+    k_v_per_m: float = param(gt=0, unit="V/m", doc="mid-band gain k")
+    integral_zero_rad_s: float = param(gt=0, unit="rad/s", doc="w_i: the PI zero")
+    zero_w_rad_s: float = param(gt=0, unit="rad/s", doc="w_z: the zero pair's natural frequency (near the resonance)")
+    zero_damping: float = param(gt=0, le=2, doc="z_z: the zero pair's damping ratio")
+    pole_rad_s: float = param(gt=0, unit="rad/s", doc="p: the real roll-off pole")
+    pole_w_rad_s: float = param(gt=0, unit="rad/s", doc="w_p: the roll-off pole pair's natural frequency")
+    pole_damping: float = param(gt=0, le=5, doc="z_p: the roll-off pole pair's damping ratio")
+    prefilter_order: int = param(3, ge=0, le=6, doc="order of the Bessel reference prefilter (0: none, r_f = r)")
+    prefilter_rad_s: float | None = param(None, gt=0, unit="rad/s", doc="the prefilter's -3 dB frequency")
+
+    def validate(self) -> None:
+        if self.prefilter_order > 0 and self.prefilter_rad_s is None:
+            raise FieldError("prefilter_rad_s", f"missing: a prefilter of order {self.prefilter_order} needs its frequency")
+
+
+@dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
     """Which controller the loop runs and how it is obtained."""
 
-    type: Literal["pi", "hinf", "file", "open_loop"] = param(
-        doc="pi, hinf, file (a saved artifact), or open_loop (a voltage signal, no feedback)"
+    type: Literal["pi", "hinf", "structured", "file", "open_loop"] = param(
+        doc="pi, hinf, structured (fixed-structure 2-DOF, parameters given), file (a saved artifact), "
+        "or open_loop (a voltage signal, no feedback)"
     )
     path: str | None = param(None, doc="type file: path of the controller artifact (.npz)")
     discretization: Literal["tustin", "zoh", "foh"] = param("tustin", doc="state-space methods only")
     pi: PIConfig = param(default_factory=PIConfig)
     hinf: HinfConfig = param(default_factory=HinfConfig)
     open_loop: OpenLoopConfig = param(default_factory=OpenLoopConfig, doc="type open_loop: the voltage applied")
+    structured: StructuredConfig | None = param(None, doc="type structured: its parameters")
 
     def validate(self) -> None:
         if self.type == "file" and not self.path:
             raise FieldError("path", "type 'file' needs the path of a controller artifact")
+        if self.type == "structured" and self.structured is None:
+            raise FieldError("structured", "type 'structured' needs its parameters (see tools/robust_search.py)")

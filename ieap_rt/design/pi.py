@@ -184,10 +184,12 @@ def tune_pi(
         nonlocal rejected
         ts = settling_batch(G, KP, KI, u_max_v, dt_search_s, horizon_s, height_m, tt_s, band=band_search)
         if floor:
-            gm, pm = pi_margins_batch(G, KP, KI, dt_loop_s)
-            bad = (gm < gm_min_db + _MARGIN_SLACK[0]) | (pm < pm_min_deg + _MARGIN_SLACK[1])
-            rejected += int(np.count_nonzero(bad))
-            ts = np.where(bad, np.inf, ts)
+            # margins only where the step settles (the others are out already)
+            live = np.flatnonzero(np.isfinite(ts))
+            gm, pm = pi_margins_batch(G, np.ravel(KP)[live], np.ravel(KI)[live], dt_loop_s)
+            bad = live[(gm < gm_min_db + _MARGIN_SLACK[0]) | (pm < pm_min_deg + _MARGIN_SLACK[1])]
+            rejected += int(bad.size)
+            ts[bad] = np.inf
         pool_ts.append(ts)
         pool_kp.append(np.ravel(KP))
         pool_ki.append(np.ravel(KI))

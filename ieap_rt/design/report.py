@@ -14,7 +14,8 @@ if TYPE_CHECKING:
 
 __all__ = ["report_text", "summary", "step_table"]
 
-_NAMES = {"pi": "PI", "hinf": "H-infinity mixed sensitivity"}
+_NAMES = {"pi": "PI", "hinf": "H-infinity mixed sensitivity",
+          "structured": "fixed-structure 2-DOF (PI, zero pair, roll-off; Bessel prefilter on r)"}
 
 
 def _f(x: float | None, fmt: str = "{:.3f}") -> str:
@@ -35,8 +36,10 @@ def step_table(kind: str, material: str, ev: "Evaluation") -> list[str]:
         f"  {'':<22}{'td [s]':>8}{'tr [s]':>8}{'tp [s]':>8}{'PO [%]':>8}{'ts [s]':>8}{'|u|max [V]':>11}",
         _row("linear (no limit)", lin.metrics.as_dict(), lin.u_peak_v),
     ]
-    paper = table3(kind, material)
-    lines.append(_row("paper Table 3", paper, None) if paper else f"  {'paper Table 3':<22}(no entry for {material})")
+    # the structured 2-DOF controller stands in the paper's H-infinity slot: compare with that row
+    paper = table3("hinf" if kind == "structured" else kind, material)
+    label = "paper Table 3 (H-inf)" if kind == "structured" else "paper Table 3"
+    lines.append(_row(label, paper, None) if paper else f"  {label:<22}(no entry for {material})")
     lines.append(_row(f"limited |u|<={ev.u_max_v:g} V", lim.metrics.as_dict(), lim.u_peak_v))
     return lines
 

@@ -1,0 +1,260 @@
+#!/usr/bin/env python3
+"""Offline search of the robust default controllers (the ``structured:`` sections of the configs).
+
+    nice -n 10 python3 tools/robust_search.py ipmc2 [--noise-v 0.05] [--random 3000] [--starts 3]
+    python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml    # re-measure a config
+
+Minimizes, over the parameters of :mod:`ieap_rt.design.structured` (8 numbers, searched in logs),
+
+    J = max_i t_s,i + 0.2 t_s,nominal + 0.005 max_i PO_i + max(0, max_i PO_i - 15 %)/10
+        + 2 max(0, |u|_peak,nominal - u_peak_max)
+
+where i runs over the search set (the default uncertainty set's 16 vertices plus 30 seeded random
+plants, ``UncertaintySet(n_random=30, seed=5)``, with the nominal model) and each t_s is the 5 % settling time of the 1 mm
+step of the loop as it runs: the controller and prefilter discretized by Tustin, the ZOH plant,
+|u| <= 3.5 V with the Riccati anti-windup of ``design/antiwindup.py`` (search at 2 kHz, horizon
+0.8 s; t_s capped at 1 s). ``u_peak_max`` is 3.4 V for ipmc2 and ipmc3 (within 3.5 V on the
+nominal step) and off for cpc1, whose 1 mm in 0.3 s needs the limit (at a constant 3.5 V the model
+takes 0.16 s). Constraints, checked first on a frequency grid (cheap, so most candidates never
+reach the time domain) and added as penalties:
+
+- nominal ||S||inf <= ``--s-nom`` (default 2: GM >= 6 dB, PM >= 29 deg) and ||S||inf <= ``--s-set``
+  (default 4) on every plant of the set;
+- the rms voltage from the laser's noise (10 um rms) and 40 um resolution (11.5 um rms), white at
+  10 kHz, through the nominal KS: <= ``--noise-v`` (default 0.05 V).
+
+Search: ``--random`` uniform draws in a box scaled by the material's slow pole and resonance,
+those feasible in the frequency domain scored in the time domain, Nelder-Mead from the ``--starts``
+best. The result is verified at the loop rate (10 kHz, horizon 1.5 s) on the default set and on
+the wider one (resonance +-15 %, gain +-25 %) and printed as the config section to paste.
+Minutes of CPU: run it niced, one at a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import asdict, replace
+
+import control as ct
+import numpy as np
+from scipy import optimize
+
+from ieap_rt.design.antiwindup import antiwindup_gain
+from ieap_rt.design.config import StructuredConfig
+from ieap_rt.design.discretize import DiscreteSS, dfreqresp, discretize, freqresp
+from ieap_rt.design.simulate import margins_batch
+from ieap_rt.design.structured import feedback_tf, prefilter_tf
+from ieap_rt.errors import DesignError
+from ieap_rt.experiment import load_experiment
+from ieap_rt.materials import load as load_material
+from ieap_rt.models import NOMINAL, actuation_constants, perturbed_actuation_tf
+from ieap_rt.uncertainty import DEFAULT_SET, UncertaintySet
+
+WIDE_SET = replace(DEFAULT_SET, freq=(0.85, 1.15), gain=(0.75, 1.25))
+SEARCH_SET = UncertaintySet(n_random=30, seed=5)
+SIGMA_M = math.hypot(10e-6, 40e-6 / math.sqrt(12))  # laser noise and resolution, rms
+STEP_M = 1e-3
+NAMES = ("k_v_per_m", "integral_zero_rad_s", "zero_w_rad_s", "zero_damping", "pole_rad_s", "pole_w_rad_s",
+         "pole_damping", "prefilter_rad_s")
+
+
+class Plants:
+    """The nominal model (index 0) and the plants of a set, discretized once per sample period, and
+    their frequency responses."""
+
+    def __init__(self, material: str, uset: UncertaintySet, w: np.ndarray):
+        m = load_material(material)
+        self.sys = [ct.ss(perturbed_actuation_tf(m, p, reduced=True)) for p in [NOMINAL, *uset.plants()]]
+        self.w = w
+        self.G = np.array([freqresp(g, w) for g in self.sys])
+        self._d: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def discrete(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if dt_s not in self._d:
+            ds = [discretize(g, dt_s, "zoh") for g in self.sys]
+            self._d[dt_s] = (np.array([d.A for d in ds]), np.array([d.B[:, 0] for d in ds]),
+                             np.array([d.C[0] for d in ds]))
+        return self._d[dt_s]
+
+
+def step_batch(K: ct.StateSpace, F: ct.StateSpace | None, plants: Plants, dt_s: float, T_s: float,
+               u_max_v: float = 3.5) -> dict[str, np.ndarray]:
+    """The limited 1 mm step of the 2-DOF loop on every plant at once (numpy over plants).
+
+    The loop of ``design/simulate.py``: e = r_f - y, u = Ck xk + Dk e, u_sat = clip(u),
+    xk+ = Ak xk + Bk e + L (u_sat - u), plant ZOH; r_f = F r simulated once.
+    """
+    Kd = discretize(K, dt_s, "tustin")
+    Fd = discretize(F if F is not None else ct.ss([], [], [], [[1.0]]), dt_s, "tustin")
+    L = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D)[:, 0]
+    Ak, Bk, Ck, Dk = Kd.A, Kd.B[:, 0], Kd.C[0], float(Kd.D[0, 0])
+    n = int(round(T_s / dt_s)) + 1
+    rf = np.empty(n)
+    xf = np.zeros(Fd.nstates)
+    for i in range(n):
+        rf[i] = Fd.C[0] @ xf + Fd.D[0, 0] * STEP_M
+        xf = Fd.A @ xf + Fd.B[:, 0] * STEP_M
+    Ag, Bg, Cg = plants.discrete(dt_s)
+    N, ng = Bg.shape
+    nk = Ak.shape[0]
+    Acl = np.zeros((N, ng + nk, ng + nk))
+    Acl[:, :ng, :ng] = Ag - Dk * Bg[:, :, None] * Cg[:, None, :]
+    Acl[:, :ng, ng:] = Bg[:, :, None] * Ck[None, None, :]
+    Acl[:, ng:, :ng] = -Bk[None, :, None] * Cg[:, None, :]
+    Acl[:, ng:, ng:] = Ak[None]
+    stable = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1) < 1.0
+    xg = np.zeros((N, ng))
+    xk = np.zeros((N, nk))
+    Y = np.empty((n, N))
+    upk = np.zeros(N)
+    for i in range(n):
+        y = np.einsum("ij,ij->i", Cg, xg)
+        e = rf[i] - y
+        u = xk @ Ck + Dk * e
+        us = np.clip(u, -u_max_v, u_max_v)
+        xk = xk @ Ak.T + np.outer(e, Bk) + np.outer(us - u, L)
+        xg = np.einsum("nij,nj->ni", Ag, xg) + Bg * us[:, None]
+        Y[i] = y
+        np.maximum(upk, np.abs(u), out=upk)
+    out = np.abs(Y - STEP_M) > 0.05 * STEP_M
+    last = n - 1 - np.argmax(out[::-1], axis=0)
+    ts = np.where(out.any(axis=0), (last + 1) * dt_s, 0.0)
+    ts = np.where(out[-1] | ~stable | ~np.isfinite(Y[-1]), np.inf, ts)
+    po = np.where(stable, np.maximum(0.0, 100 * (np.max(Y, axis=0) - STEP_M) / STEP_M), np.inf)
+    return {"stable": stable, "ts": ts, "po": po, "upk": upk}
+
+
+def freq_figures(K: ct.StateSpace, plants: Plants) -> dict[str, float]:
+    """Nominal and worst ||S||inf over the set, and the rms noise voltage through the nominal KS."""
+    Kw = freqresp(K, plants.w)
+    S = 1.0 / (1.0 + plants.G * Kw[None, :])
+    ks2 = np.abs(Kw * S[0]) ** 2
+    noise = SIGMA_M * math.sqrt(float(np.trapezoid(ks2, plants.w)) / plants.w[-1])
+    return {"S_nom": float(np.abs(S[0]).max()), "S_set": float(np.abs(S).max()), "noise_v": noise}
+
+
+def _ss_or_none(F: ct.TransferFunction | None) -> ct.StateSpace | None:
+    return None if F is None else ct.ss(F)
+
+
+def margins_over(K: ct.StateSpace, plants: Plants, dt_s: float = 1e-4) -> tuple[float, float]:
+    """Worst gain [dB] and phase [deg] margins of the discrete loops (ZOH plants, Tustin K) over the plants."""
+    f = np.logspace(-3, math.log10(0.49 / dt_s), 2000)
+    w = 2 * np.pi * f
+    Kw = dfreqresp(discretize(K, dt_s, "tustin"), w)
+    Ad, Bd, Cd = plants.discrete(dt_s)
+    Lw = np.array([dfreqresp(DiscreteSS(A, b[:, None], c[None, :], np.zeros((1, 1)), dt_s), w)
+                   for A, b, c in zip(Ad, Bd, Cd)]) * Kw[None, :]
+    gm, _, pm, _ = margins_batch(Lw, f)
+    return float(np.min(gm)), float(np.min(pm))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("material", choices=["cpc1", "ipmc2", "ipmc3"])
+    ap.add_argument("--noise-v", type=float, default=0.05)
+    ap.add_argument("--s-nom", type=float, default=2.0, help="bound on the nominal ||S||inf")
+    ap.add_argument("--s-set", type=float, default=4.0, help="bound on ||S||inf over the search set")
+    ap.add_argument("--random", type=int, default=3000)
+    ap.add_argument("--starts", type=int, default=3)
+    ap.add_argument("--maxfev", type=int, default=500)
+    ap.add_argument("--order", type=int, default=3, help="prefilter order")
+    ap.add_argument("--seed", type=int, default=2)
+    ap.add_argument("--check", metavar="CONFIG", help="only measure this config's structured section")
+    a = ap.parse_args()
+    mat = a.material
+    c = actuation_constants(load_material(mat))
+    ws, wn = -c.slow_pole_rad_s, 2 * math.pi * load_material(mat).natural_frequency_hz
+    w = np.logspace(-1, math.log10(math.pi * 1e4 * 0.999), 600)
+    search = Plants(mat, SEARCH_SET, w)
+    u_peak_max = math.inf if mat == "cpc1" else 3.4
+
+    def verify(cfg: StructuredConfig) -> None:
+        K, F = ct.ss(feedback_tf(cfg)), _ss_or_none(prefilter_tf(cfg))
+        print("frequency domain:", {k: float(f"{v:.3g}") for k, v in freq_figures(K, search).items()})
+        for name, uset in (("default", DEFAULT_SET), ("wide", WIDE_SET)):
+            pl = Plants(mat, uset, w)
+            r = step_batch(K, F, pl, 1e-4, 1.5)
+            gm, pm = margins_over(K, pl)
+            print(f"{name:8s} set at 10 kHz ({r['ts'].size} plants with the nominal): stable {r['stable'].mean():.3f}, "
+                  f"t_s nominal {r['ts'][0]:.3f} worst {r['ts'].max():.3f} s, PO nominal {r['po'][0]:.2f} "
+                  f"worst {r['po'].max():.2f} %, nominal peak |u| {r['upk'][0]:.2f} V, worst GM {gm:.2f} dB, "
+                  f"worst PM {pm:.1f} deg", flush=True)
+
+    if a.check:
+        cfg = load_experiment(a.check).controller.structured
+        if cfg is None:
+            print(f"{a.check}: no structured section", file=sys.stderr)
+            return 2
+        verify(cfg)
+        return 0
+
+    gain_ref = abs(search.G[0][np.argmin(abs(w - 30.0))])
+
+    def build(x: np.ndarray) -> tuple[ct.StateSpace, ct.StateSpace]:
+        v = np.exp(x)
+        cfg = StructuredConfig(prefilter_order=a.order, **dict(zip(NAMES, v)))
+        K = feedback_tf(cfg)
+        # the search's gain parameter is |G K| at 30 rad/s (well scaled); k_v_per_m follows from it
+        k = v[0] / (abs(complex(K(30j))) / cfg.k_v_per_m * gain_ref)
+        return ct.ss(feedback_tf(replace(cfg, k_v_per_m=k))), _ss_or_none(prefilter_tf(cfg))
+
+    def penalty(f: dict[str, float]) -> float:
+        return (20 * max(0.0, f["S_nom"] - a.s_nom) + 5 * max(0.0, f["S_set"] - a.s_set)
+                + 10 * max(0.0, f["noise_v"] / a.noise_v - 1))
+
+    def cost(x: np.ndarray) -> float:
+        try:
+            K, F = build(x)
+            pen = penalty(freq_figures(K, search))
+            if pen > 1:
+                return 10 + pen
+            r = step_batch(K, F, search, 5e-4, 0.8)
+        except (DesignError, ValueError, np.linalg.LinAlgError):
+            return 1e3  # a failing candidate (anti-windup Riccati, discretization, ...) is just bad
+        if not np.all(r["stable"]):
+            return 100 + 100 * (1 - r["stable"].mean())
+        ts, po = np.minimum(r["ts"], 1.0), r["po"]
+        return float(ts.max() + 0.2 * ts[0] + 0.005 * po.max() + max(0.0, po.max() - 15) / 10
+                     + 2 * max(0.0, r["upk"][0] - u_peak_max) + pen)
+
+    lo = np.log([0.2, ws / 3, wn * 0.6, 0.05, 30, 60, 0.2, 8])
+    hi = np.log([3.0, ws * 3, wn * 1.6, 1.0, 3000, 3000, 1.5, 60])
+    rng = np.random.default_rng(a.seed)
+    t0 = time.time()
+    X = lo + (hi - lo) * rng.random((a.random, lo.size))
+    feas = []
+    for x in X:
+        try:
+            if penalty(freq_figures(build(x)[0], search)) <= 0.5:
+                feas.append(x)
+        except (DesignError, ValueError, np.linalg.LinAlgError):
+            pass  # a draw whose structure cannot be built or solved is just not feasible
+    print(f"{len(feas)} of {a.random} draws meet the frequency-domain bounds ({time.time() - t0:.0f} s)", flush=True)
+    J = np.array([cost(x) for x in feas[:150]])
+    best = (math.inf, None)
+    for i in np.argsort(J)[: a.starts]:
+        res = optimize.minimize(cost, feas[i], method="Nelder-Mead",
+                                options={"maxfev": a.maxfev, "xatol": 1e-3, "fatol": 1e-4})
+        print(f"start {J[i]:.4f} -> {res.fun:.4f} ({time.time() - t0:.0f} s)", flush=True)
+        if res.fun < best[0]:
+            best = (res.fun, res.x)
+    v = np.exp(best[1])
+    cfg0 = StructuredConfig(prefilter_order=a.order, **dict(zip(NAMES, v)))
+    k = v[0] / (abs(complex(feedback_tf(cfg0)(30j))) / cfg0.k_v_per_m * gain_ref)
+    vals = {n: float(f"{getattr(cfg0, n):.5g}") for n in NAMES}
+    vals["k_v_per_m"] = float(f"{k:.5g}")
+    if a.order == 0:
+        vals.pop("prefilter_rad_s")  # searched, but no prefilter uses it
+    cfg = StructuredConfig(prefilter_order=a.order, **vals)
+    print(f"cost {best[0]:.4f}; config section:")
+    print("structured: {" + ", ".join(f"{k}: {v:g}" for k, v in asdict(cfg).items() if v is not None) + "}")
+    verify(cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
