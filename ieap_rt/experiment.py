@@ -54,12 +54,38 @@ __all__ = [
 
 @dataclass(frozen=True, kw_only=True)
 class EstimatorConfig:
-    """The inverse sensing model used for IEAP feedback (see models.inverse_sensing_ss)."""
+    """The position estimator of IEAP feedback, by kind (``ieap_rt.design.estimators``).
 
+    ``inverse``: the inverse sensing model (leak_hz, discretization). ``observer``: a steady-state
+    Kalman filter on [G; H G] driven by the applied voltage, with a random-walk bias state of the
+    sensor current (model_noise_v_per_sqrt_hz, bias_drift_a_per_sqrt_s, sensor_noise_a).
+    """
+
+    kind: str = param("inverse", doc="inverse | observer (ieap_rt.design.estimators.ESTIMATOR_KINDS)")
     leak_hz: float = param(0.02, gt=0, le=1.0, unit="Hz", doc="leaky-integrator corner, below the band")
     discretization: Literal["tustin", "zoh", "foh", "matched"] = param(
         "zoh", doc="zoh: F's far poles map to z ~ 0 (Tustin would put them near z = -1)"
     )
+    model_noise_v_per_sqrt_hz: float = param(
+        0.01, gt=0, unit="V/sqrt(Hz)",
+        doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD). "
+            "0.01 puts the crossover from model to sensor at 0.1-0.3 Hz for the shipped materials (DOMAIN.md "
+            "section 9: typically 0.05-0.5 Hz); larger trusts the sensor more (lower crossover, more drift)",
+    )
+    bias_drift_a_per_sqrt_s: float = param(
+        1e-13, gt=0, unit="A/sqrt(s)",
+        doc="observer: random walk of the sensor current's bias; 1e-13 lies within the simulated plant's "
+            "per-material guesses (2e-14 to 2e-13, unverified; the paper's abort times bound it to fA-pA)",
+    )
+    sensor_noise_a: float = param(
+        5e-14, gt=0, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
+    )
+
+    def validate(self) -> None:
+        from .design.estimators import ESTIMATOR_KINDS  # lazily: design imports this module
+
+        if self.kind not in ESTIMATOR_KINDS:
+            raise FieldError("kind", f"must be one of {', '.join(ESTIMATOR_KINDS)}, got {self.kind!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,6 +116,10 @@ class WatchdogConfig:
             "file's last row is 0 V); null: ramp_s; 0: one sample at 0 V",
     )
     laser_range: bool = param(True, doc="trip when the laser reads at or beyond its range")
+    estimate_error_mm: float | None = param(
+        None, gt=0, unit="mm",
+        doc="IEAP feedback: trip when |estimate - laser| exceeds this (the laser must be present); null: off",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -218,7 +218,7 @@ def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
             time.sleep(POLL_S)
     trip_k = int(header[H_TRIP_SAMPLE])
     trip_t_s = trip_k / rf.rate_hz if trip_k >= 0 else None
-    rf.finish(reason, stats.last_t_s, int(header[H_LATE]), trip_t_s=trip_t_s)
+    rf.finish(reason, stats.last_t_s, int(header[H_LATE]), trip_t_s=trip_t_s, rms_est_err_m=stats.rms_est_err_m)
     return EXIT_WRITE_ERROR if rf.space_low is not None else EXIT_OK
 
 

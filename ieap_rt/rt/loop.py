@@ -18,6 +18,7 @@ Watchdogs (a trip ramps the command linearly to 0 V over ``ramp_s``, then the lo
 ==================  =====================================================================
 saturation          |u| at the limit for more than ``saturation_window`` samples in a row
 late                ``late_max`` late samples in a row (paced runs)
+estimate error      |estimate - laser| beyond ``watchdog.estimate_error_mm`` (optional)
 range               the laser reads at or beyond its range
 nonfinite           NaN or inf in an input, the estimate or the command
 stop request        the supervisor's stop word in the ring header (SIGINT/SIGTERM, writer error)
@@ -62,6 +63,7 @@ __all__ = [
     "END_OVERRUN",
     "END_PARENT",
     "END_FINISH",
+    "END_ESTIMATE",
     "END_REASONS",
     "STOP_INTERRUPT",
     "STOP_WRITER",
@@ -78,6 +80,7 @@ END_STOPPED = 5  # the stop word's value is returned as well
 END_OVERRUN = 6
 END_PARENT = 7
 END_FINISH = 8  # completed: the last end_ramp_n samples ramped the command to 0 V
+END_ESTIMATE = 9
 END_REASONS = {
     END_COMPLETED: "completed",
     END_SATURATION: "watchdog:saturation",
@@ -88,6 +91,7 @@ END_REASONS = {
     END_OVERRUN: "error:recorder-overrun",
     END_PARENT: "error:supervisor-died",
     END_FINISH: "completed",
+    END_ESTIMATE: "watchdog:estimate-error",
 }
 
 from ..shm.ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER  # noqa: E402 - re-exported for the loop's users
@@ -136,6 +140,7 @@ class LoopPlan:
     #: samples of the ramp to 0 V that ends a completed run (the last of the n samples is 0 V);
     #: None: ramp_n, as a trip
     end_ramp_n: int | None = None
+    est_error_max_m: float | None = None  # |estimate - laser| beyond this trips; None: no such watchdog
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -298,6 +303,11 @@ def stage_estimate(g: LoopGen) -> None:
     _emit_kind(g, ESTIMATORS, g.plan.estimator_kind, "estimator")
     g.var["est"] = "est"
     g.finite.append("est")
+    if g.plan.est_error_max_m is not None:
+        lim = float(g.plan.est_error_max_m)
+        d = f"{g.var['est']} - {g.var['laser']}"
+        g.checks.append((f"{d} > {g.lit(lim, 'est_error_max_m')} or {d} < {g.lit(-lim, 'est_error_max_m')}",
+                         END_ESTIMATE))
     g.var["fb"] = "laser_m" if g.plan.feedback == "laser" else "est"
     g.a(f"fb = {g.var['fb']}")
     g.var["fb"] = "fb"

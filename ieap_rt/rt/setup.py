@@ -22,7 +22,8 @@ from ..experiment import ExperimentConfig
 from ..experiments.references import Reference, build_reference
 from ..materials import Material
 from ..materials import load as load_material
-from ..models import actuation_tf, inverse_sensing_ss, sensor_actuation_ss
+from ..design.estimators import DiscreteEstimator, build_estimator
+from ..models import actuation_tf, sensor_actuation_ss
 from .backend import Backend, BackendSetup, load_backend
 from .loop import LoopPlan
 
@@ -46,46 +47,91 @@ class Prepared:
     notes: list = dataclasses.field(default_factory=list)  # warnings for the user, one line each
 
 
-def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The inverse sensing model F(s) discretized at the loop rate, as (A, B, C, D).
-
-    ZOH is the default: F's far poles (up to ~1e6 rad/s, e.g. ipmc3) would land near z = -1 with
-    Tustin and ring at the Nyquist frequency; ZOH maps them to z ~ 0.
-    """
-    F = inverse_sensing_ss(material, leak_hz=cfg.estimator.leak_hz)
-    Fd = ct.sample_system(F, cfg.dt_s, method=cfg.estimator.discretization)
-    A, B, C, D = (np.asarray(x, float) for x in (Fd.A, Fd.B, Fd.C, Fd.D))
-    if np.max(np.abs(np.linalg.eigvals(A))) >= 1.0:
-        raise DesignError("estimator: the discretized inverse sensing model is not stable")
-    return A, B, C, D
+def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, ...]:
+    """The configured estimator (``cfg.estimator.kind``) at the loop rate, as (A, B, C, D)."""
+    return build_estimator(material, cfg.dt_s, cfg.estimator).abcd
 
 
-def closed_loop_radius(material: Material, ctrl: tuple, est: tuple, dt_s: float, feedback: str) -> float:
-    """Spectral radius of the discrete loop: full model (ZOH), controller, and for IEAP feedback the
-    estimator on the modelled sensor current. < 1: stable (setup).
+def closed_loop_matrix(material: Material, ctrl: tuple, est: tuple, dt_s: float, feedback: str,
+                       est_inputs: tuple[str, ...] = ("sensor",)) -> np.ndarray:
+    """The discrete loop's state matrix (r = 0, no limit): full model (ZOH), controller, estimator.
 
-    The design checks its controller against the reduced actuation model with the laser's position;
-    with IEAP feedback the loop also goes through H and the estimator F, whose all-pass phase lag
-    (the sensing model's right-half-plane zero) can destabilize a fast controller — cpc1's zero is at
-    only ~20 rad/s.
+    States [plant; controller; estimator]. The estimator's inputs are the modelled sensor current and,
+    if ``est_inputs`` says so (the observer), the applied voltage u (no feedthrough of u).
     """
     P = ct.sample_system(sensor_actuation_ss(material), dt_s, method="zoh")
     Ap, Bp, Cp = (np.asarray(x, float) for x in (P.A, P.B, P.C))
     Ac, Bc, Cc, Dc = (np.asarray(x, float) for x in ctrl)
     Ae, Be, Ce, De = (np.asarray(x, float) for x in est)
-    cx, cs = Cp[0:1], Cp[1:2]
     n_p, n_c, n_e = Ap.shape[0], Ac.shape[0], Ae.shape[0]
+    Be = Be.reshape(n_e, len(est_inputs))
+    De = De.reshape(1, len(est_inputs))
+    js = est_inputs.index("sensor")
+    Be_s, De_s = Be[:, js:js + 1], De[:, js:js + 1]
+    Be_u = Be[:, est_inputs.index("u_applied"):][:, :1] if "u_applied" in est_inputs else np.zeros((n_e, 1))
+    cx, cs = Cp[0:1], Cp[1:2]
     if feedback == "laser":
         Fx = np.hstack([cx, np.zeros((1, n_c + n_e))])
     else:
-        Fx = np.hstack([De @ cs, np.zeros((1, n_c)), Ce])
+        Fx = np.hstack([De_s @ cs, np.zeros((1, n_c)), Ce])
     Cu = np.hstack([np.zeros((1, n_p)), Cc, np.zeros((1, n_e))]) - Dc @ Fx  # u = Cu x (r = 0)
-    A = np.vstack([
+    return np.vstack([
         np.hstack([Ap, np.zeros((n_p, n_c + n_e))]) + Bp @ Cu,
         np.hstack([np.zeros((n_c, n_p)), Ac, np.zeros((n_c, n_e))]) - Bc @ Fx,
-        np.hstack([Be @ cs, np.zeros((n_e, n_c)), Ae]),
+        np.hstack([Be_s @ cs, np.zeros((n_e, n_c)), Ae]) + Be_u @ Cu,
     ])
+
+
+def closed_loop_radius(material: Material, ctrl: tuple, est: tuple, dt_s: float, feedback: str,
+                       est_inputs: tuple[str, ...] = ("sensor",)) -> float:
+    """Spectral radius of the discrete loop: full model (ZOH), controller, and for IEAP feedback the
+    estimator on the modelled sensor current (and the applied voltage, for the observer). < 1: stable.
+
+    The design checks its controller against the reduced actuation model with the laser's position;
+    with IEAP feedback the loop also goes through H and the estimator, whose phase lag (the inverse's
+    mirrored right-half-plane zero) can destabilize a fast controller — cpc1's zero is at only
+    ~20 rad/s. The observer does not invert H and has no such lag.
+    """
+    A = closed_loop_matrix(material, ctrl, est, dt_s, feedback, est_inputs)
     return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def _time_constant_s(z: np.ndarray, dt_s: float) -> float:
+    """Slowest time constant [s] of discrete eigenvalues z (|z| < 1)."""
+    r = float(np.max(np.abs(z)))
+    if r >= 1.0:
+        return math.inf
+    return 0.0 if r == 0.0 else -dt_s / math.log(r)
+
+
+def check_estimator(est: DiscreteEstimator, material: Material, ctrl: tuple, cfg: ExperimentConfig) -> list[str]:
+    """Setup checks of an observer's error dynamics; returns notes for the user.
+
+    With an exact model the estimation error evolves on its own, e+ = A (I - M Ci) e, whatever the
+    controller does: the loop's eigenvalues are those of the laser loop and those of the error. So
+    the error dynamics must be stable (else DesignError), and their slowest mode is compared with
+    the slowest mode of the loop closed with the laser (full model, same controller). The slowest
+    error mode is the separation of the bias from slow motion (the crossover from model to sensor);
+    where it is slower than the control loop a jump of the sensor's bias shows in the estimate for
+    about that long, and the note says so.
+    """
+    if est.kind != "observer":
+        return []
+    tau_e = _time_constant_s(est.error_poles, cfg.dt_s)
+    where = cfg.source or "config"
+    if not math.isfinite(tau_e):
+        raise DesignError(f"{where}: estimator: the observer's estimation error dynamics are not stable")
+    if cfg.feedback != "ieap":
+        return []
+    A_laser = closed_loop_matrix(material, ctrl, est.abcd, cfg.dt_s, "laser", est.inputs)
+    n_e = est.A.shape[0]
+    tau_c = _time_constant_s(np.linalg.eigvals(A_laser[:-n_e, :-n_e]), cfg.dt_s)
+    if tau_e < tau_c:
+        return []
+    note = (f"observer: the slowest estimation error mode (time constant {tau_e:.3g} s, the bias/motion separation) "
+            f"is slower than the control loop's slowest mode ({tau_c:.3g} s); a sensor bias jump shows in the estimate "
+            "for about that long (lower model_noise_v_per_sqrt_hz makes it faster and leans more on the model)")
+    return [note]
 
 
 def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: int | None):
@@ -108,8 +154,8 @@ def ieap_hold_s(material: Material, cfg: ExperimentConfig) -> float | None:
     laser feedback, zero level); 0: the level needs more than u_max even at rest.
     """
     ref = cfg.reference
-    if cfg.feedback != "ieap" or ref.kind not in ("step", "constant"):
-        return None
+    if cfg.feedback != "ieap" or ref.kind not in ("step", "constant") or cfg.estimator.kind != "inverse":
+        return None  # the observer takes DC from the model: it does not forget a held level
     level = abs(ref.amplitude_mm + ref.offset_mm) * 1e-3
     if level == 0.0:
         return None
@@ -179,19 +225,22 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         raise ConfigError(
             f"{cfg.source}: controller: artifact is for dt = {art.dt_s:g} s, the loop runs at {cfg.dt_s:g} s"
         )
-    est = discretize_estimator(material, cfg)
+    estimator = build_estimator(material, cfg.dt_s, cfg.estimator)
+    est = estimator.abcd
+    ctrl = (np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D))
     open_loop = cfg.controller.type == "open_loop"
     # open loop: no feedback, nothing to stabilize (the plant is stable); the signal is checked below
-    rho = 0.0 if open_loop else closed_loop_radius(material, (art.A, art.B, art.C, art.D), est, cfg.dt_s, cfg.feedback)
-    notes = []
+    rho = 0.0 if open_loop else closed_loop_radius(material, ctrl, est, cfg.dt_s, cfg.feedback, estimator.inputs)
+    notes = [] if open_loop else check_estimator(estimator, material, ctrl, cfg)
     if 1.0 - 1e-9 <= rho <= 1.0 + 1e-9:
         # PI with IEAP feedback: the sensor sees no DC (H(0) = 0), so the integrator is not closed at
         # DC and stays at z = 1: a constant estimate error integrates; the saturation watchdog guards
         notes.append(f"marginally stable loop (max |z| = {rho:.12f}): the integral action sees no DC "
                      "through the sensor, a constant estimate error integrates")
     elif rho > 1.0:
-        via = ("through the position estimator (IEAP feedback: the sensing model's right-half-plane zero "
-               "costs phase; use laser feedback or a slower controller)") if cfg.feedback == "ieap" else \
+        via = (f"through the position estimator ({estimator.kind}; IEAP feedback: the inverse's mirrored "
+               "right-half-plane zero costs phase; use estimator kind observer, laser feedback or a slower "
+               "controller)") if cfg.feedback == "ieap" else \
             "with the full actuation model"
         raise DesignError(
             f"{cfg.source or 'config'}: the {art.kind} controller does not stabilize the loop {via}: "
@@ -211,9 +260,11 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         n_samples=n_samples,
         feedback=cfg.feedback,
         u_max_v=cfg.u_max_v,
-        ctrl=(np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D)),
+        ctrl=ctrl,
         ctrl_L=np.asarray(art.L, float).reshape(-1, 1),
         est=est,
+        est_inputs=estimator.inputs,
+        est_error_max_m=None if wd.estimate_error_mm is None else wd.estimate_error_mm * 1e-3,
         ref_head=list(ref.head),
         ref_cycle=list(ref.cycle),
         laser_offset_v=lab.laser_offset_v,

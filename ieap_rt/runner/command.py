@@ -68,6 +68,8 @@ def run_command(
     line = (
         f"{res.reason} after {res.samples / cfg.rate_hz:.3f} s ({res.samples} samples): "
         + (f"rms error {res.rms_err_m * 1e3:.4f} mm" if math.isfinite(res.rms_err_m) else "open loop")
+        + (f", estimate - laser rms {res.rms_est_err_m * 1e3:.4f} mm"
+           if cfg.feedback == "ieap" and math.isfinite(res.rms_est_err_m) else "")
         + f", peak |u| {res.peak_u_v:.3f} V, late samples {res.late_samples}{where}"
     )
     if res.exit_code == 0:

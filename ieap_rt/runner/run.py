@@ -69,6 +69,7 @@ class RunResult:
     rate_hz: float = 0.0
     seed: int | None = None
     plant: str = ""  # the backend's summary (the simulated plant's profile and mismatch), or ""
+    rms_est_err_m: float = math.nan  # RMS of estimate - laser
 
     @property
     def completed(self) -> bool:
@@ -239,9 +240,9 @@ def run_experiment(
         restore(old_handlers)
     if stats is not None:
         stats.update(ring.consume())
-        rms, peak = stats.rms_err_m, stats.peak_u_v
+        rms, peak, rms_est = stats.rms_err_m, stats.peak_u_v, stats.rms_est_err_m
     else:
-        rms, peak = float(ring.stats[R.S_RMS_ERR_M]), float(ring.stats[R.S_PEAK_U_V])
+        rms, peak, rms_est = (float(ring.stats[i]) for i in (R.S_RMS_ERR_M, R.S_PEAK_U_V, R.S_RMS_EST_ERR_M))
     reason = ring.reason() or "error:unknown"
     if writer_pid is not None and ring.header[R.H_WRITER_ERROR] and not reason.startswith("error:recorder"):
         reason = f"error:recorder: {ring.writer_error()}"
@@ -256,6 +257,7 @@ def run_experiment(
         rate_hz=float(cfg.rate_hz),
         seed=prep.backend_setup.seed,
         plant=backend_summary,
+        rms_est_err_m=rms_est,
     )
     return result
 

@@ -103,6 +103,7 @@ STAT_SLOTS = 8  # float64: set by the writer for the display
 S_RMS_ERR_M = 0
 S_PEAK_U_V = 1
 S_T_S = 2
+S_RMS_EST_ERR_M = 3  # RMS of estimate - laser
 
 STATE_INIT = 0
 STATE_RUNNING = 1

@@ -1,0 +1,202 @@
+"""Position estimators for IEAP feedback, by kind: sensor current (and applied voltage) -> tip position.
+
+Two kinds (:data:`ESTIMATOR_KINDS`; the config picks one with ``estimator.kind``):
+
+``inverse``
+    The inverse sensing model F(s) (:func:`ieap_rt.models.inverse_sensing_ss`, a leaky integrator
+    with the right-half-plane zero mirrored), discretized at the loop rate. Input: the sensor current.
+    It forgets a static deflection (the leak) and its bias error is bounded only by the leak.
+
+``observer``
+    A steady-state Kalman filter on the joint plant [G; H G] (:func:`ieap_rt.models.sensor_actuation_ss`,
+    ZOH at the loop rate) driven by the applied voltage, with a random-walk bias state b of the sensor
+    current, measuring i = (H G) u + b + v (DOMAIN.md section 9). It never inverts H: the improper
+    sensing model and its right-half-plane zero need no special treatment. Below the crossover the
+    position comes from the actuation model driven by the known voltage, above it from the current;
+    a constant bias is estimated by b and rejected entirely. The price: the model's own low-frequency
+    error (gain mismatch, back-relaxation) shows up in the estimate as it is.
+
+    Noise model (config ``estimator``): ``model_noise_v_per_sqrt_hz`` — the model's error as a
+    white voltage disturbance at the actuator's input (one-sided ASD, per-sample variance
+    S / (2 dt)); ``bias_drift_a_per_sqrt_s`` — the bias's random walk (per-sample variance q^2 dt);
+    ``sensor_noise_a`` — white measurement noise, rms per sample. The gain is the steady-state
+    solution of the discrete Riccati equation (``scipy.linalg.solve_discrete_are``) at the loop rate.
+
+    No actuator zero-drift state: a constant offset of the voltage moves the tip by G(0) u_0 but
+    puts no current in the sensor (H(0) = 0), so such a state is unobservable from the current, and
+    the Riccati equation has no stabilizing solution with it (checked in the tests).
+
+    The loop form (:class:`DiscreteEstimator`) is the "current estimate" filter: with the predicted
+    state x_k^- and the innovation gain M,
+
+        est_k = Cx (x_k^- + M (i_k - Ci x_k^-))            (output: the measured i_k only)
+        x_{k+1}^- = A (I - M Ci) x_k^- + A M i_k + B u_k   (update: after the write, u_k applied)
+
+    i.e. a linear system with inputs [i, u], no feedthrough of u; the loop generates it as any other.
+
+Every builder returns a :class:`DiscreteEstimator`; setup (:mod:`ieap_rt.rt.setup`) checks its
+stability and the closed loop with it on the full model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import control as ct
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from ..errors import DesignError
+from ..materials import Material
+from ..models import inverse_sensing_ss, sensor_actuation_ss
+
+__all__ = [
+    "DiscreteEstimator",
+    "ESTIMATOR_KINDS",
+    "build_estimator",
+    "inverse_estimator",
+    "observer_estimator",
+    "ObserverModel",
+    "observer_model",
+]
+
+
+@dataclass(frozen=True)
+class DiscreteEstimator:
+    """A discrete position estimator at the loop rate.
+
+    ``A, B, C, D``: state space from ``inputs`` (roles of the loop: ``"sensor"`` the sensor current
+    [A], ``"u_applied"`` the voltage at the actuator [V]) to the position estimate [m]; the column of
+    D of ``u_applied`` is 0 (the voltage is known only after the write). ``error_poles``: eigenvalues
+    (z) of the estimation error dynamics. ``info``: figures for the run file and the setup notes.
+    """
+
+    kind: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    inputs: tuple[str, ...]
+    error_poles: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def abcd(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self.A, self.B, self.C, self.D
+
+
+def inverse_estimator(material: Material, dt_s: float, cfg: Any) -> DiscreteEstimator:
+    """The inverse sensing model F(s), discretized (``cfg.discretization``, ZOH by default).
+
+    ZOH: F's far poles (up to ~1e6 rad/s, e.g. ipmc3) would land near z = -1 with Tustin and ring at
+    the Nyquist frequency; ZOH maps them to z ~ 0.
+    """
+    F = inverse_sensing_ss(material, leak_hz=cfg.leak_hz)
+    Fd = ct.sample_system(F, dt_s, method=cfg.discretization)
+    A, B, C, D = (np.asarray(x, float) for x in (Fd.A, Fd.B, Fd.C, Fd.D))
+    poles = np.linalg.eigvals(A)
+    if np.max(np.abs(poles)) >= 1.0:
+        raise DesignError("estimator: the discretized inverse sensing model is not stable")
+    return DiscreteEstimator("inverse", A, B, C, D, ("sensor",), poles, {"leak_hz": float(cfg.leak_hz)})
+
+
+@dataclass(frozen=True)
+class ObserverModel:
+    """The observer's discrete model: x+ = A x + B u, i = Ci x (+ bias state last), position = Cx x.
+
+    States are those of :func:`sensor_actuation_ss` divided by their response to 1 V at 1 Hz (so
+    the Riccati equation sees comparable magnitudes), then the bias [A] divided by the current's
+    response to 1 V at 1 Hz."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Ci: np.ndarray
+    Cx: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+
+
+def observer_model(material: Material, dt_s: float, model_noise_v_per_sqrt_hz: float, bias_drift_a_per_sqrt_s: float,
+                   sensor_noise_a: float, *, zero_drift_v_per_sqrt_s: float | None = None) -> ObserverModel:
+    """The augmented discrete model and its noise covariances (see the module doc).
+
+    ``zero_drift_v_per_sqrt_s``: add an actuator zero-drift state (a random walk added to the
+    voltage); it is unobservable from the current (H(0) = 0) — kept only to show that.
+    """
+    P = sensor_actuation_ss(material)
+    Pd = ct.sample_system(P, dt_s, method="zoh")
+    A, B, C = (np.asarray(x, float) for x in (Pd.A, Pd.B, Pd.C))
+    n = A.shape[0]
+    w = 2.0 * math.pi
+    scale = np.abs(np.linalg.solve(1j * w * np.eye(n) - np.asarray(P.A, float), np.asarray(P.B, float))).ravel()
+    if not np.all(scale > 0):
+        raise DesignError("observer: a state of the plant model does not respond to the voltage at 1 Hz")
+    A = np.diag(1.0 / scale) @ np.asarray(Pd.A, float) @ np.diag(scale)
+    B = np.diag(1.0 / scale) @ np.asarray(Pd.B, float)
+    C = np.asarray(Pd.C, float) @ np.diag(scale)
+    i_scale = abs(complex((C[1:2] @ np.linalg.solve(np.exp(1j * w * dt_s) * np.eye(n) - A, B)).item()))
+    extra = 1 if zero_drift_v_per_sqrt_s is None else 2
+    na = n + extra
+    Aa = np.eye(na)
+    Aa[:n, :n] = A
+    Ba = np.zeros((na, 1))
+    Ba[:n] = B
+    Ci = np.zeros((1, na))
+    Ci[0, :n] = C[1]
+    Ci[0, n] = i_scale  # bias, in units of the current's 1 V / 1 Hz response
+    Cx = np.zeros((1, na))
+    Cx[0, :n] = C[0]
+    Q = np.zeros((na, na))
+    Q[:n, :n] = model_noise_v_per_sqrt_hz**2 / (2.0 * dt_s) * (B @ B.T)
+    Q[n, n] = bias_drift_a_per_sqrt_s**2 * dt_s / i_scale**2
+    if zero_drift_v_per_sqrt_s is not None:  # u + d drives the plant: x+ = A x + B (u + d)
+        Aa[:n, n + 1] = B[:, 0]
+        Q[n + 1, n + 1] = zero_drift_v_per_sqrt_s**2 * dt_s
+    R = np.array([[sensor_noise_a**2]])
+    return ObserverModel(Aa, Ba, Ci, Cx, Q, R)
+
+
+def kalman_gain(model: ObserverModel) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state a-priori covariance P and innovation gain M = P Ci' (Ci P Ci' + R)^-1."""
+    try:
+        Pp = solve_discrete_are(model.A.T, model.Ci.T, model.Q, model.R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"observer: the Riccati equation has no stabilizing solution ({exc})") from None
+    if not np.all(np.isfinite(Pp)):
+        raise DesignError("observer: the Riccati equation has no finite solution")
+    S = model.Ci @ Pp @ model.Ci.T + model.R
+    return Pp, Pp @ model.Ci.T @ np.linalg.inv(S)
+
+
+def observer_estimator(material: Material, dt_s: float, cfg: Any) -> DiscreteEstimator:
+    """The steady-state Kalman filter of the module doc, in the loop's form (inputs sensor, u_applied)."""
+    model = observer_model(material, dt_s, cfg.model_noise_v_per_sqrt_hz, cfg.bias_drift_a_per_sqrt_s,
+                           cfg.sensor_noise_a)
+    _Pp, M = kalman_gain(model)
+    na = model.A.shape[0]
+    I_MC = np.eye(na) - M @ model.Ci
+    A = model.A @ I_MC
+    B = np.hstack([model.A @ M, model.B])
+    C = model.Cx @ I_MC
+    D = np.array([[float((model.Cx @ M).item()), 0.0]])
+    poles = np.linalg.eigvals(A)
+    if np.max(np.abs(poles)) >= 1.0:
+        raise DesignError(f"observer: the estimation error dynamics are not stable (max |z| = {np.max(np.abs(poles)):.9f})")
+    info = {"model_noise_v_per_sqrt_hz": float(cfg.model_noise_v_per_sqrt_hz),
+            "bias_drift_a_per_sqrt_s": float(cfg.bias_drift_a_per_sqrt_s), "sensor_noise_a": float(cfg.sensor_noise_a)}
+    return DiscreteEstimator("observer", A, B, C, D, ("sensor", "u_applied"), poles, info)
+
+
+#: estimator kind -> builder(material, dt_s, estimator config) -> DiscreteEstimator
+ESTIMATOR_KINDS: dict[str, Callable[[Material, float, Any], DiscreteEstimator]] = {
+    "inverse": inverse_estimator,
+    "observer": observer_estimator,
+}
+
+
+def build_estimator(material: Material, dt_s: float, cfg: Any) -> DiscreteEstimator:
+    """The estimator of kind ``cfg.kind`` (the config has validated the kind against the registry)."""
+    return ESTIMATOR_KINDS[cfg.kind](material, dt_s, cfg)

@@ -1,0 +1,174 @@
+#!/usr/bin/env python3
+"""Inverse vs observer with IEAP feedback on the simulated plant, side by side (issue 12 item 4).
+
+Runs ``ieap-rt run --sim --no-realtime`` (nice 10, one at a time) on configs built from the shipped
+ones, reads the run files, prints one JSON line per run and a markdown table at the end; each run
+file is deleted once analysed (a 2 h run is ~7 GB). Parts:
+
+``step``   1 mm step at 0.5 s, 15 s; cpc1/ipmc2/ipmc3 x hinf/pi x {laser, ieap+inverse, ieap+observer}:
+           end reason, time of the first trip, tip (laser) within +-10 % of 1 mm from 1 s to 15 s,
+           t_s (5 %) of the tip, RMS(estimate - laser)
+``sine``   1 Hz 1 mm sine, hinf, 60 s; cpc1/ipmc2 x {laser, inverse, observer}: RMS(tip - reference)
+           in % of the amplitude's RMS
+``long``   1 Hz 1 mm sine, hinf, IEAP + observer (or ``--estimator inverse``), DURATION s (default 7200):
+           trip or not, RMS error per period: first and last 10 min, slope of a line fit [%/h]
+
+Usage::
+
+    python3 tools/observer_table.py step [--seeds 1 2 3] [--profile default]
+    python3 tools/observer_table.py sine
+    python3 tools/observer_table.py long --materials cpc1 ipmc2 --duration 7200 --seeds 1
+
+``--sim-extra 'KEY: VALUE, ...'`` adds keys to every run's ``sim:`` section (e.g. a plant profile
+once the simulated plant has one); the plant profile used is printed with every line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "configs"
+
+
+def make_config(tmp: Path, material: str, controller: str, feedback: str, estimator: str, reference: dict,
+                duration_s: float, sim_extra: dict) -> Path:
+    base = yaml.safe_load((CONFIGS / f"{controller}_{material}.yaml").read_text())
+    base["feedback"] = feedback
+    base["estimator"] = {"kind": estimator}
+    base["reference"] = reference
+    base["duration_s"] = duration_s
+    base.setdefault("sim", {}).update(sim_extra)
+    base.setdefault("watchdog", {})
+    # a controller designed once per config name and reused (runs/controllers/NAME.npz)
+    name = f"{controller}_{material}_{feedback}_{estimator}"
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(base))
+    return path
+
+
+def run(cfg: Path, seed: int, out: Path) -> tuple[int, Path | None, str]:
+    """One free-running run; returns (exit code, run file, the summary line)."""
+    before = set(out.glob("*.h5"))
+    p = subprocess.run(["nice", "-n", "10", sys.executable, "-m", "ieap_rt.cli", "run", str(cfg), "--sim",
+                        "--no-realtime", "--seed", str(seed), "--out", str(out)],
+                       capture_output=True, text=True, cwd=cfg.parent)
+    new = sorted(set(out.glob("*.h5")) - before)
+    line = (p.stdout.strip().splitlines() or [""])[-1] if p.returncode == 0 else p.stderr.strip().splitlines()[-1]
+    return p.returncode, (new[0] if new else None), line
+
+
+def _cols(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    from ieap_rt.datalog import open_run
+
+    with open_run(path) as r:
+        return {n: np.asarray(r.samples[n]) for n in names} | {"_reason": r.end_reason, "_trip": r.meta.get("trip_t_s")}
+
+
+def step_figures(path: Path) -> dict:
+    from ieap_rt.experiments.metrics import step_metrics
+
+    c = _cols(path, ("t_s", "ref_m", "laser_m", "est_m", "u_v"))
+    t, x, est = c["t_s"], c["laser_m"], c["est_m"]
+    win = (t >= 1.0) & (t <= 15.0)
+    within = bool(win.any() and np.all(np.abs(x[win] - 1e-3) <= 0.1e-3) and t[-1] >= 15.0 - 1e-3)
+    m = step_metrics(t, x, 1e-3, t0=0.5)
+    ok = np.isfinite(est) & np.isfinite(x)
+    return {"end": c["_reason"], "trip_t_s": c["_trip"], "end_t_s": float(t[-1]), "tip_within_10pct": within,
+            "ts_s": m.ts_s if m.settled else None, "tip_at_end_mm": float(x[-1] * 1e3),
+            "rms_est_minus_laser_mm": float(np.sqrt(np.mean((est[ok] - x[ok]) ** 2)) * 1e3)}
+
+
+def sine_figures(path: Path, period_s: float = 1.0, skip_s: float = 2.0, minutes: float = 10.0) -> dict:
+    """Per-period RMS of tip - reference [% of the reference's RMS], read in blocks (2 h runs)."""
+    from ieap_rt.datalog import open_run
+
+    with open_run(path) as r:
+        rate = r.rate_hz
+        n_per = int(round(period_s * rate))
+        per, est_sq, n_est = [], 0.0, 0
+        cols = [r.samples[c] for c in ("ref_m", "laser_m", "est_m")]
+        block = n_per * 1000
+        for k in range(0, r.n_samples, block):
+            ref, x, est = (c[k:k + block] for c in cols)
+            m = (len(ref) // n_per) * n_per
+            e = (x[:m] - ref[:m]).reshape(-1, n_per)
+            per.extend(np.sqrt(np.mean(e**2, axis=1)))
+            d = est - x
+            d = d[np.isfinite(d)]
+            est_sq += float(d @ d)
+            n_est += d.size
+        reason, trip, end_t = r.end_reason, r.meta.get("trip_t_s"), r.n_samples / rate
+    per_a = np.asarray(per)
+    ref_rms = 1e-3 / math.sqrt(2.0)
+    pct = per_a / ref_rms * 100.0
+    t_mid = (np.arange(pct.size) + 0.5) * period_s
+    keep = t_mid >= skip_s
+    pct, t_mid = pct[keep], t_mid[keep]
+    nwin = max(1, int(minutes * 60 / period_s))
+    slope = float(np.polyfit(t_mid / 3600.0, pct, 1)[0]) if pct.size > 10 else math.nan
+    return {"end": reason, "trip_t_s": trip, "end_t_s": end_t, "rms_pct_all": float(np.sqrt(np.mean(pct**2))),
+            "rms_pct_first": float(np.sqrt(np.mean(pct[:nwin] ** 2))), "rms_pct_last": float(np.sqrt(np.mean(pct[-nwin:] ** 2))),
+            "slope_pct_per_h": slope, "rms_est_minus_laser_mm": math.sqrt(est_sq / n_est) * 1e3 if n_est else math.nan}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("part", choices=["step", "sine", "long"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--materials", nargs="+", default=None)
+    ap.add_argument("--controllers", nargs="+", default=None)
+    ap.add_argument("--estimator", default="observer", help="long: the estimator kind")
+    ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to every run's sim section")
+    ap.add_argument("--keep", action="store_true", help="keep the run files")
+    args = ap.parse_args(argv)
+    sim_extra = yaml.safe_load("{" + args.sim_extra + "}") if args.sim_extra else {}
+    profile = sim_extra.get("profile", "default") if isinstance(sim_extra, dict) else "default"
+    tmp = Path(tempfile.mkdtemp(prefix="observer_table_"))
+    out = tmp / "runs"
+    out.mkdir()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    cases = []
+    if args.part == "step":
+        ref = {"kind": "step", "amplitude_mm": 1.0, "start_s": 0.5}
+        for mat in args.materials or ["cpc1", "ipmc2", "ipmc3"]:
+            for ctl in args.controllers or ["hinf", "pi"]:
+                for fb, est in (("laser", "inverse"), ("ieap", "inverse"), ("ieap", "observer")):
+                    cases.append((mat, ctl, fb, est, ref, args.duration or 15.0, step_figures))
+    elif args.part == "sine":
+        ref = {"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 1.0}
+        for mat in args.materials or ["cpc1", "ipmc2"]:
+            for fb, est in (("laser", "inverse"), ("ieap", "inverse"), ("ieap", "observer")):
+                cases.append((mat, "hinf", fb, est, ref, args.duration or 60.0, sine_figures))
+    else:
+        ref = {"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 1.0}
+        for mat in args.materials or ["cpc1", "ipmc2", "ipmc3"]:
+            cases.append((mat, "hinf", "ieap", args.estimator, ref, args.duration or 7200.0, sine_figures))
+    for mat, ctl, fb, est, ref, dur, fig in cases:
+        cfg = make_config(tmp, mat, ctl, fb, est, ref, dur, sim_extra)
+        for seed in args.seeds:
+            code, path, line = run(cfg, seed, out)
+            rec = {"part": args.part, "material": mat, "controller": ctl, "feedback": fb,
+                   "estimator": est if fb == "ieap" else "-", "seed": seed, "duration_s": dur,
+                   "profile": profile, "exit": code, "summary": line}
+            if path is not None:
+                rec.update(fig(path))
+                if not args.keep:
+                    path.unlink()
+            print(json.dumps(rec), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
