@@ -16,7 +16,8 @@ Estimators: ``observer`` (this project's steady-state Kalman filter, defaults of
 wc/(s+wc) G u, with wc at 0.1 Hz; ``cf2`` its second-order version (sensor path (s/(s+wc))^2 i/(k_v s),
 model path its complement); ``inverse`` the leaky inverse of the sensing model.
 
-    python3 tools/estimator_compare.py
+    python3 tools/estimator_compare.py              # the table above
+    python3 tools/estimator_compare.py --mismatch   # the observer under a +-10 % actuation gain error
 """
 
 from __future__ import annotations
@@ -94,6 +95,48 @@ def main() -> int:
             print(f"{name:6s} {est:9s} rms_um {rms * 1e6:10.3f}   bias_um {dc_i * 1e-12 * 1e6:10.4f}   "
                   f"band_err_pct {max(errs) * 100:7.2f}", flush=True)
     return 0
+
+
+def mismatch(gains=(0.9, 1.1), materials_=("cpc1", "ipmc2", "ipmc3")) -> None:
+    """What the observer's reliance on the model costs: the plant's actuation gain off by -10 %/+10 %
+    (coupling_actuator_j_c scaled; the sensing model unchanged), the observer's model nominal. H-inf,
+    IEAP feedback, the shipped hinf_*_observer configs, 15 s with the 1 mm step, sim noise and drift on
+    (seed 1): the tip's offset at the end (mean of the last second) and RMS(estimate - laser)."""
+    import dataclasses
+
+    from ieap_rt.experiment import load_experiment
+    from ieap_rt.rt.loop import END_REASONS, build_loop, run_plan
+    from ieap_rt.rt.setup import prepare
+    from ieap_rt.shm.ring import CH, Ring
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    for name in materials_:
+        cfg = load_experiment(root / "configs" / f"hinf_{name}_observer.yaml")
+        prep = prepare(cfg, sim=True, pacing="free", seed=1)
+        for g in gains:
+            m = prep.material
+            plant = m.replace(coupling_actuator_j_c=m.coupling_actuator_j_c * g)
+            setup = dataclasses.replace(prep.backend_setup, material=plant)
+            be = prep.backend_cls(setup, prep.backend_options)
+            be.configure()
+            be.arm()
+            n = prep.plan.n_samples
+            ring = Ring(n + 4096)
+            fn, _ = build_loop(prep.plan)
+            end, k, *_ = run_plan(fn, prep.plan, be, ring)
+            be.safe_stop()
+            rec = ring.data[:k]
+            last = slice(max(0, k - 10_000), k)
+            x_end = float(np.mean(rec[last, CH["laser_m"]]))
+            d = rec[:, CH["est_m"]] - rec[:, CH["laser_m"]]
+            print(f"{name:6s} plant gain x{g:.2f}: {END_REASONS[end]}, tip at the end {x_end * 1e3:.4f} mm "
+                  f"(reference 1 mm: offset {(x_end - 1e-3) / 1e-3 * 100:+.1f} %), RMS(est - laser) "
+                  f"{float(np.sqrt(np.mean(d**2))) * 1e3:.4f} mm", flush=True)
+
+
+if __name__ == "__main__" and "--mismatch" in sys.argv:
+    mismatch()
+    sys.exit(0)
 
 
 if __name__ == "__main__":
