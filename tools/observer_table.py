@@ -15,12 +15,13 @@ file is deleted once analysed (a 2 h run is ~7 GB). Parts:
 
 Usage::
 
-    python3 tools/observer_table.py step [--seeds 1 2 3] [--profile default]
+    python3 tools/observer_table.py step [--seeds 1 2 3] [--profile rig]
     python3 tools/observer_table.py sine
     python3 tools/observer_table.py long --materials cpc1 ipmc2 --duration 7200 --seeds 1
 
-``--sim-extra 'KEY: VALUE, ...'`` adds keys to every run's ``sim:`` section (e.g. a plant profile
-once the simulated plant has one); the plant profile used is printed with every line.
+``--profile rig`` runs on the simulated plant's rig-like profile (model mismatch, back-relaxation,
+...; default: ``instruments``); ``--sim-extra 'KEY: VALUE, ...'`` adds keys to every run's ``sim:``
+section. The plant profile is printed with every line.
 """
 
 from __future__ import annotations
@@ -80,8 +81,9 @@ def step_figures(path: Path) -> dict:
 
     c = _cols(path, ("t_s", "ref_m", "laser_m", "est_m", "u_v"))
     t, x, est = c["t_s"], c["laser_m"], c["est_m"]
-    win = (t >= 1.0) & (t <= 15.0)
-    within = bool(win.any() and np.all(np.abs(x[win] - 1e-3) <= 0.1e-3) and t[-1] >= 15.0 - 1e-3)
+    # from 1 s to the end, the closing ramp to 0 V of a completed run (the last 10 ms) left out
+    win = (t >= 1.0) & (t <= 15.0 - 0.02)
+    within = bool(win.any() and np.all(np.abs(x[win] - 1e-3) <= 0.1e-3) and t[-1] >= 15.0 - 0.02)
     m = step_metrics(t, x, 1e-3, t0=0.5)
     ok = np.isfinite(est) & np.isfinite(x)
     return {"end": c["_reason"], "trip_t_s": c["_trip"], "end_t_s": float(t[-1]), "tip_within_10pct": within,
@@ -130,11 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controllers", nargs="+", default=None)
     ap.add_argument("--estimator", default="observer", help="long: the estimator kind")
     ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--profile", default=None, choices=["ideal", "instruments", "rig"],
+                    help="the simulated plant's profile (default: the sim plugin's, instruments)")
     ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to every run's sim section")
     ap.add_argument("--keep", action="store_true", help="keep the run files")
     args = ap.parse_args(argv)
     sim_extra = yaml.safe_load("{" + args.sim_extra + "}") if args.sim_extra else {}
-    profile = sim_extra.get("profile", "default") if isinstance(sim_extra, dict) else "default"
+    if args.profile:
+        sim_extra["profile"] = args.profile
+    profile = sim_extra.get("profile", "instruments")
     tmp = Path(tempfile.mkdtemp(prefix="observer_table_"))
     out = tmp / "runs"
     out.mkdir()

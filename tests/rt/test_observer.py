@@ -13,7 +13,7 @@ from ieap_rt.design.estimators import kalman_gain, observer_estimator, observer_
 from ieap_rt.errors import ConfigError, DesignError
 from ieap_rt.experiment import EstimatorConfig, load_experiment
 from ieap_rt.experiments.references import ReferenceConfig
-from ieap_rt.rt.loop import END_COMPLETED, END_ESTIMATE, END_SATURATION, build_loop, run_plan
+from ieap_rt.rt.loop import END_ESTIMATE, END_FINISH, END_SATURATION, build_loop, run_plan
 from ieap_rt.shm.ring import CH, FLAG_WATCHDOG, Ring
 
 from ._plans import DT, IDEAL, make_plan, make_sim
@@ -60,12 +60,14 @@ def test_observer_loop_matches_dlsim_of_the_interconnection(material):
     ring = Ring(n + 256)
     fn, src = build_loop(plan)
     end, k, *_ = run_plan(fn, plan, be, ring)
-    assert end == END_COMPLETED and k == n
+    assert end == END_FINISH and k == n
     rec = ring.data[:n]
     assert np.max(np.abs(rec[:, CH["u_v"]])) < 3.5, "test must stay out of saturation"
     # the applied voltage drives the observer's state update, after the write
     assert "(us)" in src[src.index("write("):]
 
+    n -= plan.ramp_n  # a completed run's last ramp_n samples ramp to 0 V; compare the closed loop before
+    rec = rec[:n]
     Ap, Bp, Cp, Dp = be.discrete_plant()
     plant = ct.ss(Ap, Bp, Cp[:2], Dp[:2], DT, inputs=["u"], outputs=["x", "i"])
     obs = ct.ss(*plan.est, DT, inputs=["i", "u"], outputs=["est"])
@@ -88,12 +90,12 @@ def test_constant_sensor_bias_is_rejected_in_steady_state():
     n = 100_000  # 10 s
     bias = 1e-10
     ref = ReferenceConfig(kind="step", amplitude_mm=0.5, start_s=0.01)
-    tail = slice(n - 10_000, n)
+    tail = slice(n - 10_000, n - 200)  # before the completed run's closing ramp to 0 V
     m, lab, plan = observer_plan("ipmc2", n=n, ref=ref, laser_range_m=None)
     be = Biased(make_sim(m, lab, **IDEAL), bias, lab.sensor_amp_gain_v_per_a)
     ring = Ring(n + 256)
     fn, _ = build_loop(plan)
-    assert run_plan(fn, plan, be, ring)[0] == END_COMPLETED
+    assert run_plan(fn, plan, be, ring)[0] == END_FINISH
     d = ring.data[tail, CH["est_m"]] - ring.data[tail, CH["laser_m"]]
     assert np.max(np.abs(d)) < 1e-9, "observer: bias rejected to < 1 nm"
     assert np.max(np.abs(ring.data[tail, CH["laser_m"]] - 0.5e-3)) < 1e-9, "the tip holds the reference"
@@ -122,10 +124,10 @@ def test_held_step_with_drift_holds(material):
     ring = Ring(n + 256)
     fn, _ = build_loop(plan)
     end, k, *_ = run_plan(fn, plan, be, ring)
-    assert end == END_COMPLETED and k == n
+    assert end == END_FINISH and k == n
     t = ring.data[:n, CH["t_s"]]
     x = ring.data[:n, CH["laser_m"]]
-    assert np.max(np.abs(x[t >= 5.0] - 1e-3)) <= 0.1e-3
+    assert np.max(np.abs(x[(t >= 5.0) & (t < (n - plan.ramp_n) * DT)] - 1e-3)) <= 0.1e-3
     if material == "ipmc2":  # the inverse forgets the deflection and saturates (the 3.7-3.9 s)
         _, _, inv = make_plan(material, feedback="ieap", n=n, ref=ref, ctrl=ctrl, sat_window=10_000)
         ring2 = Ring(n + 256)
