@@ -2,8 +2,9 @@
 """Inverse vs observer with IEAP feedback on the simulated plant, side by side (issue 12 item 4).
 
 Runs ``ieap-rt run --sim --no-realtime`` (nice 10, one at a time) on configs built from the shipped
-ones, reads the run files, prints one JSON line per run and a markdown table at the end; each run
-file is deleted once analysed (a 2 h run is ~7 GB). Parts:
+ones, reads the run files and prints one JSON line per run; each run file is deleted once analysed
+(a 2 h run is ~7 GB). ``table --table OUT.jsonl ...`` turns such output into the markdown tables of
+docs/observer.md. Parts:
 
 ``step``   1 mm step at 0.5 s, 15 s; cpc1/ipmc2/ipmc3 x hinf/pi x {laser, ieap+inverse, ieap+observer}:
            end reason, time of the first trip, tip (laser) within +-10 % of 1 mm from 1 s to 15 s,
@@ -124,9 +125,64 @@ def sine_figures(path: Path, period_s: float = 1.0, skip_s: float = 2.0, minutes
             "slope_pct_per_h": slope, "rms_est_minus_laser_mm": math.sqrt(est_sq / n_est) * 1e3 if n_est else math.nan}
 
 
+def _fmt(v: object, spec: str = ".3g") -> str:
+    return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def markdown(paths: list[str]) -> str:
+    """The side-by-side tables from the JSON lines of earlier invocations (one row per case, the
+    seeds' figures joined with '/')."""
+    rows: dict[tuple, list[dict]] = {}
+    for p in paths:
+        for line in Path(p).read_text().splitlines():
+            if line.startswith("{"):
+                r = json.loads(line)
+                r["profile"] = {"default": "instruments"}.get(r["profile"], r["profile"])  # before the sim had profiles
+                key = (r["part"], r["profile"], r["material"], r["controller"], r["feedback"], r["estimator"], r["duration_s"])
+                rows.setdefault(key, []).append(r)
+    out = []
+    for part in ("step", "sine", "long"):
+        keys = [k for k in rows if k[0] == part]
+        if not keys:
+            continue
+        if part == "step":
+            out += ["| profile | material | controller | feedback | seeds | end (trip at s) | tip within ±10 % 1–15 s | t_s 5 % [s] | RMS(est − laser) [mm] |",
+                    "|---|---|---|---|---|---|---|---|---|"]
+        else:
+            out += ["| profile | material | feedback | duration | seeds | end (at s) | RMS(tip − ref) [% of ref RMS] | first / last 10 min [%] | trend [%/h] | RMS(est − laser) [mm] |",
+                    "|---|---|---|---|---|---|---|---|---|---|"]
+        for k in keys:
+            rs = sorted(rows[k], key=lambda r: r["seed"])
+            fb = k[4] if k[4] == "laser" else f"ieap + {k[5]}"
+            seeds = "/".join(str(r["seed"]) for r in rs)
+            if any("end" not in r for r in rs):
+                why = rs[0]["summary"].split(": ")[-1][:90]
+                ends = f"refused at setup ({why})"
+                figs = ["–"] * (3 if part == "step" else 4)
+            else:
+                trip = part == "step"
+                ends = "/".join(r["end"].replace("watchdog:", "") + (f" {r['trip_t_s']:.1f}" if trip and r.get("trip_t_s") else "")
+                                for r in rs)
+                if part == "step":
+                    figs = ["/".join("yes" if r["tip_within_10pct"] else "no" for r in rs),
+                            "/".join(_fmt(r["ts_s"]) for r in rs), "/".join(_fmt(r["rms_est_minus_laser_mm"]) for r in rs)]
+                else:
+                    figs = ["/".join(_fmt(r["rms_pct_all"]) for r in rs),
+                            "; ".join(f"{_fmt(r['rms_pct_first'])} / {_fmt(r['rms_pct_last'])}" for r in rs),
+                            "/".join(_fmt(r["slope_pct_per_h"], ".2g") for r in rs),
+                            "/".join(_fmt(r["rms_est_minus_laser_mm"]) for r in rs)]
+            if part == "step":
+                out.append(f"| {k[1]} | {k[2]} | {k[3]} | {fb} | {seeds} | {ends} | " + " | ".join(figs) + " |")
+            else:
+                ends = "/".join(e + (f" {r['end_t_s']:.0f}" if "end" in r else "") for e, r in zip(ends.split("/"), rs)) if "refused" not in ends else ends
+                out.append(f"| {k[1]} | {k[2]} | {fb} | {k[6]:.0f} s | {seeds} | {ends} | " + " | ".join(figs) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("part", choices=["step", "sine", "long"])
+    ap.add_argument("part", choices=["step", "sine", "long", "table"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--materials", nargs="+", default=None)
     ap.add_argument("--controllers", nargs="+", default=None)
@@ -136,7 +192,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="the simulated plant's profile (default: the sim plugin's, instruments)")
     ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to every run's sim section")
     ap.add_argument("--keep", action="store_true", help="keep the run files")
+    ap.add_argument("--table", nargs="+", metavar="JSONL", help="print the markdown tables of earlier output and exit")
     args = ap.parse_args(argv)
+    if args.table:
+        print(markdown(args.table))
+        return 0
     sim_extra = yaml.safe_load("{" + args.sim_extra + "}") if args.sim_extra else {}
     if args.profile:
         sim_extra["profile"] = args.profile
