@@ -69,6 +69,8 @@ def test_short_experiment_completes_on_the_stub_with_the_kepco_switched(stub_rig
         assert p.returncode == 0, p.stderr
         assert "completed after 0.300 s (3000 samples)" in p.stdout
         assert bop.output_history == [False, True, False], "output OFF at setup, ON while armed, OFF at the end"
+        on = bop.received.index("OUTP ON")
+        assert bop.received[on:] == ["OUTP ON", "OUTP?", "OUTP OFF", "OUTP?"], "no SCPI while the loop runs"
         assert bop.state["volt_mode"] == "EXT" and bop.state["func"] == "VOLT" and bop.state["remote"]
         assert bop.state["curr_lim"] == pytest.approx(2.0)
     with _run_file(tmp_path / "runs") as run:
