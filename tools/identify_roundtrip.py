@@ -9,7 +9,8 @@ the rod's bending mode) with a model mismatch *drawn* from the design's uncertai
 seed, so that every run of the round trip meets the same plant). The steps, each through the
 commands' own code:
 
-1. **free oscillation**: an open-loop voltage step on that plant; f0 and xi by the damped-sinusoid
+1. **free oscillation**: an open-loop voltage step on that plant (``--stimulus burst``: 1 s of a sine
+   at Table 1's f0, then 0 V, for cpc1 whose slow actuator barely excites its resonance with a step); f0 and xi by the damped-sinusoid
    fit (``identify freeosc``). This is how the mismatch in the resonance (``freq``, ``damping``) is
    recovered: the paper measures f0 and xi directly, the fitted Table-1 parameters cannot express them.
 2. **sweep**: open-loop sines (``identify sweep``; ``--quick``: 8 frequencies, 10 s each).
@@ -21,8 +22,8 @@ commands' own code:
    Pass: within 0.5 dB and 3 deg. What the model cannot express stays as a residual: the
    back-relaxation (a pole-zero pair near 0.1 rad/s: ~1 deg of phase at 0.2 Hz) and the rod's bending
    mode (120 Hz: < 0.01 dB in band).
-5. **design and run**: the H-infinity design of ``configs/hinf_<material>.yaml`` on the fitted
-   material and on the shipped one; each controller's 1 mm step (laser feedback) on the same plant,
+5. **design and run**: the H-infinity design of ``configs/hinf_<material>.yaml`` (its weights, or
+   the shipped material's default weights, for both) on the fitted material and on the shipped one; each controller's 1 mm step (laser feedback) on the same plant,
    the 5 % settling time and overshoot from the run files. Pass: the fitted design settles at least
    as fast.
 
@@ -71,15 +72,31 @@ def _cfg(data: dict, name: str) -> ExperimentConfig:
     return dataclasses.replace(cfg, name=name, source=f"<roundtrip {name}>")
 
 
-def true_responses(material, sim: dict, freqs_hz: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """G = X/U and H = I/X of the sim's own plant (its exact discrete form, the DAC's hold removed)."""
+def describing_gain(knee_v: float, amplitude_v: float) -> float:
+    """The fundamental's gain of N(V) = k tanh(V / k) for a sine of ``amplitude_v`` (1 when linear)."""
+    if knee_v <= 0:
+        return 1.0
+    th = np.linspace(0.0, 2.0 * math.pi, 4001)[:-1]
+    v = amplitude_v * np.sin(th)
+    return float(2.0 * np.mean(knee_v * np.tanh(v / knee_v) * np.sin(th)) / amplitude_v)
+
+
+def true_responses(material, sim: dict, freqs_hz: np.ndarray, rate_hz: float,
+                   amplitude_v: float) -> tuple[np.ndarray, np.ndarray]:
+    """G = X/U and H = I/X of the sim's own plant (its exact discrete form, the DAC's hold removed).
+
+    With the rig profile's gain nonlinearity N (ipmc3) the plant is N followed by a linear part; a
+    sine of the sweep's amplitude then sees N's describing gain, exactly, on the fundamental."""
     from ieap_rt.experiment import LabConfig
     from ieap_rt.rt.backend import BackendSetup, load_backend
 
     cls = load_backend("sim")
     be = cls(BackendSetup(rate_hz=rate_hz, lab=LabConfig(), material=material, seed=0, source="<roundtrip>"),
              parse(cls.options_schema, sim, source="<roundtrip>", path="sim"))
-    A, B, C, D = be.discrete_plant()
+    A, B2, C, D2 = be.discrete_plant_2()  # inputs [N(V), V]
+    n_gain = describing_gain(be.effects.gain_knee_v, amplitude_v)
+    B = B2[:, :1] * n_gain + B2[:, 1:]
+    D = D2[:, :1] * n_gain + D2[:, 1:]
     z = np.exp(2j * math.pi * freqs_hz / rate_hz)
     P = np.array([(C @ np.linalg.solve(zk * np.eye(A.shape[0]) - A, B) + D).ravel() for zk in z])
     return P[:, 0] / zoh_factor(freqs_hz, rate_hz), P[:, 1] / P[:, 0]
@@ -109,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=11, help="seed of the runs' noise")
     ap.add_argument("--out", default="runs/roundtrip")
     ap.add_argument("--quick", action="store_true", help="8 frequencies of 10 s (a check, not the criterion)")
+    ap.add_argument("--stimulus", choices=("step", "burst"), default="step",
+                    help="free oscillation after a 2 V step, or after 1 s of a 2 V sine at Table 1's f0 "
+                         "(a burst: for an actuator slower than its resonance, cpc1)")
     args = ap.parse_args(argv)
     t_all = time.monotonic()
     out = Path(args.out)
@@ -124,8 +144,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"plant: {name}, {be.describe()}")
 
     # 1. free oscillation: an open-loop step of 2 V at 0.5 s
-    step = _cfg({**base, "duration_s": 3.0, "controller": {"type": "open_loop", "open_loop": {
-        "signal": "step", "amplitude_v": 2.0, "start_s": 0.5}}}, f"{name}_freeosc")
+    if args.stimulus == "step":
+        stim = {"signal": "step", "amplitude_v": 2.0, "start_s": 0.5}
+    else:
+        stim = {"signal": "sine", "amplitude_v": 2.0, "frequency_hz": shipped.natural_frequency_hz, "start_s": 0.5,
+                "stop_s": 1.5}
+    step = _cfg({**base, "duration_s": 3.5, "controller": {"type": "open_loop", "open_loop": stim}},
+                f"{name}_freeosc")
     res = run_config(step, sim=True, out_dir=out / "runs", seed=args.seed)
     assert res.path is not None and res.reason == "completed", res.reason
     fo = free_oscillation_from_file(res.path)
@@ -167,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # 4. against the true plant over the swept band
     f = np.logspace(math.log10(sw.freqs_hz[0]), math.log10(sw.freqs_hz[-1]), 200)
-    Gt, Ht = true_responses(shipped, sim, f, scfg.rate_hz)
+    Gt, Ht = true_responses(shipped, sim, f, scfg.rate_hz, sw.amplitude_v)
     w = 2 * math.pi * f
     rows = [(label, worst(actuation_response(m, w), Gt), worst(sensing_response(m, w), Ht))
             for label, m in (("fitted", fitted), ("start", start), ("Table 1", shipped))]
@@ -180,6 +205,14 @@ def main(argv: list[str] | None = None) -> int:
 
     # 5. design on each material, a 1 mm step on the same plant
     hinf = load_experiment(REPO / "configs" / f"hinf_{name}.yaml")
+    # the same weights for both designs: the shipped material's defaults (a material of another name,
+    # as the fitted one is, would otherwise get ipmc2's; see ieap_rt.design.weights.default_weights)
+    from ieap_rt.design.weights import default_weights
+
+    we, wu = default_weights(name)
+    h = hinf.controller.hinf
+    h = dataclasses.replace(h, we=h.we or we, wu=h.wu or wu)
+    hinf = dataclasses.replace(hinf, controller=dataclasses.replace(hinf.controller, hinf=h))
     run_cfg = dataclasses.replace(hinf, sim=sim, duration_s=4.0, name=f"{name}_step")
     print(f"\n5. H-infinity designs ({hinf.source}), 1 mm step at {hinf.reference.start_s:g} s on the plant, laser feedback")
     results = {}

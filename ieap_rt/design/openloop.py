@@ -5,7 +5,7 @@
     controller:
       type: open_loop
       open_loop: {signal: sine, amplitude_v: 2.0, frequency_hz: 1.0}
-      # signal: sine (amplitude_v, frequency_hz) | multisine (amplitude_v = the peak, frequencies_hz)
+      # signal: sine (amplitude_v, frequency_hz; until stop_s if given: a burst) | multisine (amplitude_v = the peak, frequencies_hz)
       #         | step (amplitude_v from start_s, back to 0 V at stop_s if given) | zero (the default)
 
 The loop, its backends, its watchdogs and its run file are those of a closed-loop run: the command
@@ -45,7 +45,7 @@ class OpenLoopConfig:
     frequencies_hz: tuple[float, ...] | None = param(None, gt=0, unit="Hz", doc="multisine: its tones")
     base_hz: float | None = param(None, gt=0, unit="Hz", doc="multisine: the base frequency (default: the lowest tone)")
     start_s: float = param(0.0, ge=0, unit="s", doc="0 V until then")
-    stop_s: float | None = param(None, gt=0, unit="s", doc="step: back to 0 V here (a pulse)")
+    stop_s: float | None = param(None, gt=0, unit="s", doc="step, sine: back to 0 V here (a pulse, a burst)")
 
     def validate(self) -> None:
         if self.signal == "sine" and self.frequency_hz is None:
@@ -102,6 +102,10 @@ def build_voltage_signal(cfg: OpenLoopConfig, rate_hz: float) -> VoltageSignal:
         assert cfg.frequency_hz is not None
         n = max(2, int(round(rate_hz / cfg.frequency_hz)))
         w = 2.0 * math.pi / n
+        if cfg.stop_s is not None:  # a burst, then 0 V: the free oscillation after a resonant drive
+            k1 = int(round(cfg.stop_s * rate_hz))
+            burst = [cfg.amplitude_v * math.sin(w * i) for i in range(k1 - k0)]
+            return VoltageSignal(head + burst, [0.0], None, (rate_hz / n,), cfg.amplitude_v)
         cycle = [cfg.amplitude_v * math.sin(w * i) for i in range(n)]
         return VoltageSignal(head, cycle, n / rate_hz, (rate_hz / n,), cfg.amplitude_v)
     assert cfg.frequencies_hz

@@ -136,9 +136,11 @@ def log_decrement(t: np.ndarray, y: np.ndarray, noise_m: float, wd_rad_s: float)
     fc = 3.0 * wd_rad_s / (2.0 * math.pi) * dt * 2.0  # 3 x the oscillation, as a fraction of Nyquist
     if fc < 0.9 and y.size > 30:
         # zero-phase low-pass: the extrema of the oscillation, not of the noise (no shift of the peaks)
-        sos = signal.butter(4, fc, output="sos")
-        y = signal.sosfiltfilt(sos, y)
-        noise_m *= math.sqrt(fc)
+        try:
+            y = signal.sosfiltfilt(signal.butter(4, fc, output="sos"), y)
+            noise_m *= math.sqrt(fc)
+        except (ValueError, np.linalg.LinAlgError):
+            pass  # a filter this narrow is degenerate: the extrema are taken unfiltered
     distance = max(1, int(0.35 * 2.0 * math.pi / wd_rad_s / dt))
     peaks = np.sort(np.concatenate([signal.find_peaks(y, distance=distance)[0],
                                     signal.find_peaks(-y, distance=distance)[0]]))
@@ -255,6 +257,13 @@ def fit_free_oscillation(t_s: np.ndarray, x_m: np.ndarray, *, start_s: float | N
     sigma, wd = float(p[4]), float(p[5])
     if not (sigma > 0 and wd > 0 and fit.success):
         raise ConfigError(f"{where}: the damped-sinusoid fit did not converge (sigma {sigma:g}, wd {wd:g} rad/s)")
+    periods = wd * float(t[-1]) / (2.0 * math.pi)
+    if periods < 2.0 or sigma * 2.0 * math.pi / wd > 6.0:  # < 2 periods, or decayed by e^6 in one
+        raise ConfigError(
+            f"{where}: no oscillation found (the best damped sinusoid has {periods:.3g} periods in the record and "
+            f"decays by e^{sigma * 2 * math.pi / wd:.3g} per period): a voltage step barely excites a link whose "
+            "actuator is slower than its resonance (cpc1): knock the link, or give --start at a release"
+        )
     resid = fit.fun * scale
     dof = max(1, t.size - p.size)
     s2 = float(resid @ resid) / dof

@@ -122,6 +122,10 @@ def test_signal_tables():
     assert np.max(np.abs(y)) == pytest.approx(1.5)
     spec = np.abs(np.fft.rfft(y)) / y.size
     assert set(np.flatnonzero(spec > 1e-6)) == {1, 3, 8}  # the tones are harmonics of 0.5 Hz, nothing else
+    burst = build_voltage_signal(OpenLoopConfig(signal="sine", amplitude_v=2.0, frequency_hz=10.0, start_s=0.1,
+                                                stop_s=0.6), rate)
+    assert len(burst.head) == 6000 and burst.cycle == [0.0] and burst.period_s is None
+    assert burst.head[1000 + 250] == pytest.approx(2.0) and max(burst.head[:1000]) == 0.0  # 5 periods of 10 Hz
     st = build_voltage_signal(OpenLoopConfig(signal="step", amplitude_v=1.0, start_s=0.1, stop_s=0.3), rate)
     assert st.head.count(1.0) == 2000 and st.head[:1000] == [0.0] * 1000 and st.cycle == [0.0]
 
