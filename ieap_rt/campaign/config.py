@@ -29,14 +29,12 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import re
-import typing
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal
 
 from ..config import dump_yaml, param, parse, read_yaml
-from ..design.config import ControllerConfig
 from ..errors import ConfigError
 from ..experiment import ExperimentConfig, load_experiment
 from ..experiments.references import ReferenceConfig
@@ -103,8 +101,10 @@ _SAFE = re.compile(r"[^A-Za-z0-9._=-]+")
 
 
 def _controller_types() -> tuple[str, ...]:
-    """The controller types the schema accepts (its Literal), or () when it checks them otherwise."""
-    return tuple(get_args(typing.get_type_hints(ControllerConfig).get("type", str)))
+    """The controller types a config accepts: the registered kinds (ieap_rt.design.kinds) and file."""
+    from ..design.kinds import kind_names
+
+    return (*kind_names(), "file")
 
 
 def _known_material(name: str, where: str, base_dir: Path) -> None:

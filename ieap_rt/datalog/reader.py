@@ -113,6 +113,9 @@ class Run:
             n = _trim_unwritten(grp, names, n)
         self.n_samples = n
         self.samples: dict[str, Column] = {c: Column(grp[c], n) for c in names}
+        if "ref_raw_m" not in self.samples and "ref_m" in self.samples:
+            # files from before two-degree-of-freedom controllers: the reference was not prefiltered
+            self.samples["ref_raw_m"] = self.samples["ref_m"]
         self.controller = _read_group(f, "controller")
         self.estimator = _read_group(f, "estimator")
 

@@ -6,8 +6,12 @@ An ``.npz`` file (numpy, no pickles) holding::
     A B C D    discrete state space (n x n, n x 1, 1 x n, 1 x 1), float64
                input: tracking error r - y [m]; output: actuator voltage [V]
     L          anti-windup gain (n x 1): x+ = A x + B e + L (u_sat - u)
+    F_A F_B F_C F_D
+               optional (format 2): the discrete reference prefilter r -> r_f at the same rate
+               (m x m, m x 1, 1 x m, 1 x 1): a two-degree-of-freedom controller; the feedback part
+               A..D then acts on e = r_f - y. Without them r_f = r (format 1 files are read so).
     dt_s       sample period [s]
-    kind       "pi" | "hinf" | "structured"
+    kind       a registered controller kind (ieap_rt.design.kinds: "pi", "hinf", ...)
     material   the material's name
     report     the design report (text)
     design_key optional: hash of everything the design depended on (see build.design_key); ``ieap-rt
@@ -21,16 +25,19 @@ import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..errors import ArtifactError
 from .antiwindup import spectral_radius
+from .discretize import DiscreteSS
+from .kinds import kind_names
 
 __all__ = ["FORMAT_VERSION", "ControllerArtifact", "save_artifact", "load_artifact"]
 
-FORMAT_VERSION = 1
-_KINDS = ("pi", "hinf", "structured")
+FORMAT_VERSION = 2
+_READS = (1, 2)  # format 1: no prefilter
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,14 @@ class ControllerArtifact:
     material: str
     report: str = field(default="", repr=False)
     design_key: str = field(default="", repr=False)
+    #: (F_A, F_B, F_C, F_D) of the discrete prefilter r -> r_f, or None (r_f = r)
+    prefilter: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def prefilter_ss(self) -> DiscreteSS | None:
+        """The prefilter as a DiscreteSS at the controller's rate, or None."""
+        if self.prefilter is None:
+            return None
+        return DiscreteSS(*self.prefilter, self.dt_s)
 
     @property
     def order(self) -> int:
@@ -56,11 +71,30 @@ class ControllerArtifact:
     def validate(self, where: str = "controller") -> None:
         """Shape, finiteness and stability checks; raises ArtifactError (one line)."""
         _check(self.A, self.B, self.C, self.D, self.L, self.dt_s, self.kind, where)
+        if self.prefilter is not None:
+            _check_prefilter(self.prefilter, where)
+
+
+def _check_prefilter(F, where: str) -> None:
+    if not (isinstance(F, tuple) and len(F) == 4):
+        raise ArtifactError(f"{where}: the prefilter must be (F_A, F_B, F_C, F_D)")
+    for name, x in zip(("F_A", "F_B", "F_C", "F_D"), F):
+        if not isinstance(x, np.ndarray) or x.ndim != 2 or not np.issubdtype(x.dtype, np.floating):
+            raise ArtifactError(f"{where}: {name} must be a 2-D float array")
+        if not np.all(np.isfinite(x)):
+            raise ArtifactError(f"{where}: {name} has non-finite entries")
+    m = F[0].shape[0]
+    for name, x, shape in zip(("F_A", "F_B", "F_C", "F_D"), F, ((m, m), (m, 1), (1, m), (1, 1))):
+        if x.shape != shape:
+            raise ArtifactError(f"{where}: {name} has shape {x.shape}, expected {shape} (SISO prefilter of order {m})")
+    rho = spectral_radius(F[0])
+    if rho >= 1.0:
+        raise ArtifactError(f"{where}: the prefilter is not stable (max |eig(F_A)| = {rho:.9g})")
 
 
 def _check(A, B, C, D, L, dt_s, kind, where: str) -> None:  # arrays of unknown shape
-    if kind not in _KINDS:
-        raise ArtifactError(f"{where}: kind must be one of {', '.join(_KINDS)}, got {kind!r}")
+    if kind not in kind_names():
+        raise ArtifactError(f"{where}: kind must be a registered controller kind ({', '.join(kind_names())}), got {kind!r}")
     for name, x in (("A", A), ("B", B), ("C", C), ("D", D), ("L", L)):
         if not isinstance(x, np.ndarray) or x.ndim != 2 or not np.issubdtype(x.dtype, np.floating):
             raise ArtifactError(f"{where}: {name} must be a 2-D float array")
@@ -97,17 +131,19 @@ def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp")
+        arrays: dict[str, Any] = dict(
+            format=np.int64(FORMAT_VERSION),
+            A=art.A, B=art.B, C=art.C, D=art.D, L=art.L,
+            dt_s=np.float64(art.dt_s),
+            kind=np.str_(art.kind),
+            material=np.str_(art.material),
+            report=np.str_(art.report),
+            design_key=np.str_(art.design_key),
+        )
+        if art.prefilter is not None:
+            arrays.update(zip(("F_A", "F_B", "F_C", "F_D"), art.prefilter))
         with open(tmp, "wb") as fh:
-            np.savez(
-                fh,
-                format=np.int64(FORMAT_VERSION),
-                A=art.A, B=art.B, C=art.C, D=art.D, L=art.L,
-                dt_s=np.float64(art.dt_s),
-                kind=np.str_(art.kind),
-                material=np.str_(art.material),
-                report=np.str_(art.report),
-                design_key=np.str_(art.design_key),
-            )
+            np.savez(fh, **arrays)
         os.replace(tmp, p)
     except OSError as exc:
         raise ArtifactError(f"{p}: cannot write the controller artifact: {exc.strerror or exc}") from exc
@@ -146,15 +182,19 @@ def load_artifact(path: str | Path, *, dt_s: float | None = None) -> ControllerA
         version = int(data["format"])
     except (TypeError, ValueError) as exc:
         raise ArtifactError(f"{p}: format must be an integer") from exc
-    if version != FORMAT_VERSION:
-        raise ArtifactError(f"{p}: controller format {version}, this ieap-rt reads format {FORMAT_VERSION}")
+    if version not in _READS:
+        raise ArtifactError(f"{p}: controller format {version}, this ieap-rt reads formats {', '.join(map(str, _READS))}")
+    fkeys = ("F_A", "F_B", "F_C", "F_D")
+    has_f = [k in data for k in fkeys]
+    if any(has_f) and not all(has_f):
+        raise ArtifactError(f"{p}: a prefilter needs all of F_A, F_B, F_C, F_D (missing {', '.join(k for k in fkeys if k not in data)})")
     mats = {}
-    for k in ("A", "B", "C", "D", "L"):
+    for k in ("A", "B", "C", "D", "L", *(fkeys if all(has_f) else ())):
         x = data[k]
         if not np.issubdtype(x.dtype, np.number) or np.iscomplexobj(x):
             raise ArtifactError(f"{p}: {k} must be a real numeric array")
         mats[k] = np.array(x, dtype=float, copy=True)
-        if mats[k].ndim == 0 and mats[k].size == 1 and k == "D":
+        if mats[k].ndim == 0 and mats[k].size == 1 and k in ("D", "F_D"):
             mats[k] = mats[k].reshape(1, 1)
     try:
         file_dt = float(data["dt_s"])
@@ -164,6 +204,7 @@ def load_artifact(path: str | Path, *, dt_s: float | None = None) -> ControllerA
         A=mats["A"], B=mats["B"], C=mats["C"], D=mats["D"], L=mats["L"],
         dt_s=file_dt, kind=str(data["kind"]), material=str(data["material"]), report=str(data["report"]),
         design_key=str(data["design_key"]) if "design_key" in data else "",
+        prefilter=tuple(mats[k] for k in fkeys) if all(has_f) else None,  # type: ignore[arg-type]
     )
     art.validate(str(p))
     if dt_s is not None and abs(file_dt - dt_s) > 1e-9 * dt_s:

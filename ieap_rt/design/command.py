@@ -23,31 +23,30 @@ def design_command(config: str, *, out: str | None = None, as_json: bool = False
     """
     from .artifact import save_artifact
     from .build import build_controller, default_artifact_path, design, evaluate
-    from .report import report_text, step_table, summary
+    from .report import robust_lines, step_table, summary
 
     cfg = load_experiment(config)
     if cfg.controller.type == "file":
         art = build_controller(cfg)
         from ..materials import load as load_material
 
-        ev = evaluate(art, load_material(cfg.material), cfg.u_max_v)
+        ev = evaluate(art, load_material(cfg.material), cfg.u_max_v, cfg.controller.uncertainty)
         path = Path(cfg.controller.path or "")
         if as_json:
             print(json.dumps(summary(art.kind, art.material, art.order, None, ev, str(path))))
             return 0
         print(f"controller file {path}: {art.kind}, order {art.order}, {1 / art.dt_s:g} Hz, material {art.material}")
         print("\n".join(step_table(art.kind, art.material, ev)))
+        print("\n".join(robust_lines(ev)))
         print("stored report:")
         print(art.report)
         return 0
-    res = design(cfg)
     path = Path(out) if out else default_artifact_path(cfg)
+    res = design(cfg, artifact_path=path)
     art = res.artifact
-    text = report_text(cfg, res, artifact_path=path)
-    art = type(art)(**{**art.__dict__, "report": text})
     save_artifact(art, path)
     if as_json:
         print(json.dumps(summary(art.kind, art.material, art.order, res.gamma, res.evaluation, str(path))))
     else:
-        print(text)
+        print(art.report)
     return 0

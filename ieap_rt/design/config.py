@@ -3,8 +3,9 @@
 ::
 
     controller:
-      type: hinf            # pi | hinf | file | open_loop
+      type: hinf            # a registered kind (ieap_rt.design.kinds: pi, hinf, open_loop, ...) | file
       path: null            # type file: a saved controller artifact (.npz from `ieap-rt design`)
+      options: {}           # options of a kind without its own section (parsed by its schema)
       discretization: tustin
       pi:   {kp_v_per_m: null, ki_v_per_m_s: null, tt_s: null,   # null gains: tuned automatically,
              gm_min_db: 6, pm_min_deg: 45}                    # keeping these margins (0: off)
@@ -12,6 +13,8 @@
       open_loop: {signal: sine, amplitude_v: 2.0, frequency_hz: 1.0} # type open_loop: the voltage applied
       structured: {k_v_per_m, integral_zero_rad_s, zero_w_rad_s, zero_damping, pole_rad_s,
                    pole_w_rad_s, pole_damping, prefilter_order, prefilter_rad_s}   # type structured
+      uncertainty: {freq: [0.9, 1.1], gain: [0.8, 1.2], damping: [0.7, 1.5], slow_pole: [0.8, 1.2],
+                    n_random: 200, seed: 0}   # the robustness check's plants (ieap_rt.uncertainty)
 
 A weight is ``{m, wb_rad_s, a, order}`` (the form below), ``{bessel_order, wb_rad_s, m, a, wh_rad_s}``
 (the inverse of a target sensitivity, see :func:`ieap_rt.design.weights.bessel_target_tf`) or
@@ -21,11 +24,14 @@ in :mod:`ieap_rt.design.weights`.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from typing import Literal
 
 from ..config import FieldError, param
+from ..errors import ConfigError
 from .openloop import OpenLoopConfig
+from ..uncertainty import UncertaintySet
 
 __all__ = ["WeightConfig", "PIConfig", "HinfConfig", "StructuredConfig", "ControllerConfig"]
 
@@ -138,19 +144,37 @@ class StructuredConfig:
 class ControllerConfig:
     """Which controller the loop runs and how it is obtained."""
 
-    type: Literal["pi", "hinf", "structured", "file", "open_loop"] = param(
-        doc="pi, hinf, structured (fixed-structure 2-DOF, parameters given), file (a saved artifact), "
-        "or open_loop (a voltage signal, no feedback)"
-    )
+    type: str = param(doc="a registered controller kind (ieap_rt.design.kinds: pi, hinf, open_loop, ...) or file")
     path: str | None = param(None, doc="type file: path of the controller artifact (.npz)")
     discretization: Literal["tustin", "zoh", "foh"] = param("tustin", doc="state-space methods only")
     pi: PIConfig = param(default_factory=PIConfig)
     hinf: HinfConfig = param(default_factory=HinfConfig)
     open_loop: OpenLoopConfig = param(default_factory=OpenLoopConfig, doc="type open_loop: the voltage applied")
     structured: StructuredConfig | None = param(None, doc="type structured: its parameters")
+    options: dict = param(
+        default_factory=dict, doc="options of a registered kind that has no section of its own (its schema)"
+    )
+    uncertainty: UncertaintySet = param(
+        default_factory=UncertaintySet,
+        doc="the plants the design's robustness is evaluated over (see ieap_rt.uncertainty)",
+    )
 
     def validate(self) -> None:
-        if self.type == "file" and not self.path:
-            raise FieldError("path", "type 'file' needs the path of a controller artifact")
+        from .kinds import get_kind, kind_names, parse_options
+
+        if self.type == "file":
+            if not self.path:
+                raise FieldError("path", "type 'file' needs the path of a controller artifact")
+            return
         if self.type == "structured" and self.structured is None:
             raise FieldError("structured", "type 'structured' needs its parameters (see tools/robust_search.py)")
+        known = [*kind_names(), "file"]
+        if self.type not in known:
+            near = difflib.get_close_matches(self.type, known, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise FieldError("type", f"unknown controller kind {self.type!r}; known: {', '.join(known)}{hint}")
+        try:
+            parse_options(get_kind(self.type), self.options, source="\0", path="options")
+        except ConfigError as exc:  # re-blame the key inside this section: "\0: options.x: problem"
+            key, _, problem = str(exc).removeprefix("\0: ").partition(": ")
+            raise FieldError(key, problem) from None

@@ -29,10 +29,19 @@ import numpy as np
 import scipy.linalg
 from slycot import sb10ad
 
-from ..errors import DesignError
-from .discretize import freqresp
+from typing import TYPE_CHECKING
 
-__all__ = ["HinfResult", "synthesize", "reduce_controller", "Reduction", "closed_loop_poles"]
+from ..errors import DesignError
+from .antiwindup import antiwindup_gain
+from .discretize import compare_discretization, discretize, freqresp
+from .kinds import ControllerKind, KindDesign, check_loop
+from .weights import default_weights, describe_weight, weight_tf
+
+if TYPE_CHECKING:
+    from ..experiment import ExperimentConfig
+    from ..materials import Material
+
+__all__ = ["HinfResult", "synthesize", "reduce_controller", "Reduction", "closed_loop_poles", "design_hinf", "KIND"]
 
 _MM = 1e3  # metres -> millimetres
 GAMMA_MAX = 1e3  # start of SB10AD's gamma iteration
@@ -201,3 +210,47 @@ def reduce_controller(G: ct.StateSpace, K: ct.StateSpace, order: int) -> Reducti
     den, how2 = _hinf_norm(K, w)
     method = how if how == how2 else f"{how} / {how2}"
     return Reduction(Kr, n, order, num / den, method)
+
+
+def design_hinf(cfg: "ExperimentConfig", m: "Material", G: ct.StateSpace) -> KindDesign:
+    """The H-infinity kind: mixed-sensitivity synthesis, balanced reduction, discretization, Riccati anti-windup."""
+    h = cfg.controller.hinf
+    we_d, wu_d = default_weights(m.name)
+    we_cfg = h.we or we_d
+    wu_cfg = h.wu or wu_d
+    We = weight_tf(we_cfg, "W_e")
+    Wu = weight_tf(wu_cfg, "W_u")
+    res = synthesize(G, We, Wu, h.gamma_backoff)
+    red: Reduction = reduce_controller(G, res.K, h.order)
+    Kd = discretize(red.Kr, cfg.dt_s, cfg.controller.discretization)
+    check_loop(G, Kd, cfg.dt_s, f"the order-{red.order} H-infinity controller")
+    dev = compare_discretization(red.Kr, Kd)
+    src_e = "config" if h.we else f"default for {m.name}"
+    src_u = "config" if h.wu else f"default for {m.name}"
+    details = [
+        f"  W_e (on S)    {describe_weight(we_cfg)}  [{src_e}]",
+        f"  W_u (on KS)   {describe_weight(wu_cfg)}  [{src_u}; 1/|W_u| in V/m]",
+        f"  gamma         {res.gamma_opt:.4g} optimal (SB10AD on augw(G, W_e, W_u), as mixsyn); controller at {res.gamma:.4g} "
+        f"({h.gamma_backoff:g} x, central suboptimal controller)"
+        + ("" if res.gamma_opt <= 1.0 else
+           f"; gamma > 1: the weights' bounds |W_e S| <= 1, |W_u K S| <= 1 are exceeded by up to {res.gamma_opt:.3g} x"),
+    ]
+    if red.order < red.order_full:
+        details.append(
+            f"  reduction     {red.order_full} -> {red.order} states (balanced truncation, balred); "
+            f"||K - Kr||inf / ||K||inf = {red.rel_error:.3g} ({red.method}); reduced loop stable"
+        )
+    else:
+        details.append(f"  reduction     none needed: the full controller has {red.order_full} <= {h.order} states")
+    L = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D)
+    aw = np.linalg.eigvals(Kd.A - L @ Kd.C).astype(complex)
+    shown = ", ".join(f"{abs(s):.3g}" for s in sorted(np.log(aw) / cfg.dt_s, key=abs))
+    aw_text = (
+        f"conditioned observer form, L from the dual Riccati equation (Q = BB', R = D^2): "
+        f"eig(A - L C) at |s| = {shown} rad/s"
+    )
+    return KindDesign(Kd=Kd, L=L, aw_text=aw_text, details=details, deviation=dev, gamma=res.gamma_opt,
+                      gamma_implemented=res.gamma)
+
+
+KIND = ControllerKind(name="hinf", title="H-infinity mixed sensitivity", design=design_hinf)

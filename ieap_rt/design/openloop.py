@@ -129,3 +129,19 @@ def open_loop_artifact(dt_s: float, material: str):
     return ControllerArtifact(A=z((0, 0)), B=z((0, 1)), C=z((1, 0)), D=z((1, 1)), L=z((0, 1)), dt_s=float(dt_s),
                               kind="open_loop", material=material,
                               report="open loop: no controller; the voltage signal of controller.open_loop")
+
+
+def _design_open_loop(cfg, m, G):
+    from ..errors import DesignError
+
+    raise DesignError(f"{cfg.source or 'config'}: controller type 'open_loop' applies a voltage signal: nothing to design")
+
+
+def _kind():
+    from .kinds import ControllerKind
+
+    return ControllerKind(name="open_loop", title="open loop (a voltage signal)", design=_design_open_loop,
+                          loop_stage="open_loop", closed_loop=False)
+
+
+KIND = _kind()

@@ -27,11 +27,19 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from ..errors import DesignError
-from .discretize import dfreqresp, discretize
+from .antiwindup import pi_backcalculation_gain
+from .discretize import compare_discretization, dfreqresp, discretize
+from .kinds import ControllerKind, KindDesign, check_loop
 from .simulate import loop_figures, margins_batch
 
-__all__ = ["pi_ss", "PITuning", "tune_pi", "settling_batch", "search_ranges", "pi_margins_batch"]
+if TYPE_CHECKING:
+    from ..experiment import ExperimentConfig
+    from ..materials import Material
+
+__all__ = ["pi_ss", "PITuning", "tune_pi", "settling_batch", "search_ranges", "pi_margins_batch", "design_pi", "KIND"]
 
 _MARGIN_SLACK = (0.05, 0.2)  # dB, deg: the coarser search grid's margins against loop_figures' 4000 points
 
@@ -246,3 +254,42 @@ def _keeps_floor(G: ct.StateSpace, kp: float, ki: float, dt_s: float, gm_min_db:
     """The design's own margins (loop_figures on the Tustin-discretized PI) meet the floor."""
     figs = loop_figures(discretize(ct.ss(G), dt_s, "zoh"), discretize(pi_ss(kp, ki), dt_s, "tustin"))
     return figs.gm_db >= gm_min_db and figs.pm_deg >= pm_min_deg
+
+
+def design_pi(cfg: "ExperimentConfig", m: "Material", G: ct.StateSpace) -> KindDesign:
+    """The PI kind: gains from the config or the tuner (with its margin floor), Tustin, back-calculation."""
+    p = cfg.controller.pi
+    if p.kp_v_per_m is None:
+        tun: PITuning = tune_pi(G, cfg.u_max_v, height_m=1e-3, dt_loop_s=cfg.dt_s, tt_s=p.tt_s,
+                                gm_min_db=p.gm_min_db, pm_min_deg=p.pm_min_deg)
+        kp, ki = tun.kp_v_per_m, tun.ki_v_per_m_s
+        floor = (
+            f"keeping GM >= {tun.gm_min_db:g} dB and PM >= {tun.pm_min_deg:g} deg ({tun.rejected} candidates refused)"
+            if tun.gm_min_db > 0 or tun.pm_min_deg > 0 else "no margin floor (gm_min_db = pm_min_deg = 0)"
+        )
+        how = (
+            f"auto-tuned: shortest 5 % settling of the 1 mm step with |u| <= {cfg.u_max_v:g} V "
+            f"and anti-windup, {floor}; {tun.evaluations} simulations, grids at {tun.dt_search_s * 1e3:g} ms, "
+            f"best ones verified at the loop rate"
+        )
+    else:
+        kp = p.kp_v_per_m
+        ki = p.ki_v_per_m_s if p.ki_v_per_m_s is not None else 0.0  # the config gives both or neither
+        how = "from the config"
+    if not (kp > 0 and ki > 0):
+        raise DesignError(f"PI gains must be positive (kp {kp:g} V/m, ki {ki:g} V/(m s))")
+    K = pi_ss(kp, ki)
+    Kd = discretize(K, cfg.dt_s, cfg.controller.discretization)
+    check_loop(G, Kd, cfg.dt_s, "the PI controller")
+    dev = compare_discretization(K, Kd)
+    details = [
+        f"  gains         kp = {kp:.5g} V/m ({kp * 1e-3:.4g} V/mm), ki = {ki:.5g} V/(m s), Ti = {kp / ki:.4g} s",
+        f"  tuning        {how}",
+    ]
+    tt = p.tt_s if p.tt_s is not None else kp / ki
+    L = pi_backcalculation_gain(cfg.dt_s, tt)
+    aw_text = f"back-calculation, L = dt/Tt with Tt = {tt:.4g} s ({'config' if p.tt_s else 'Ti'})"
+    return KindDesign(Kd=Kd, L=L, aw_text=aw_text, details=details, deviation=dev)
+
+
+KIND = ControllerKind(name="pi", title="PI", design=design_pi)

@@ -6,16 +6,15 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from .kinds import get_kind
 from .paper import table3
+from .result import DesignResult, Evaluation
+from .robust import robust_summary
 
 if TYPE_CHECKING:
     from ..experiment import ExperimentConfig
-    from .build import DesignResult, Evaluation
 
-__all__ = ["report_text", "summary", "step_table"]
-
-_NAMES = {"pi": "PI", "hinf": "H-infinity mixed sensitivity",
-          "structured": "fixed-structure 2-DOF (PI, zero pair, roll-off; Bessel prefilter on r)"}
+__all__ = ["report_text", "summary", "step_table", "robust_lines"]
 
 
 def _f(x: float | None, fmt: str = "{:.3f}") -> str:
@@ -76,20 +75,61 @@ def _physics_note(material: str, u_max_v: float, ev: "Evaluation") -> str | None
     return f"  at a constant {u_max_v:g} V the model reaches 1 mm after {k[0] * plant.dt_s:.3f} s (bound on any controller)"
 
 
+def robust_lines(ev: "Evaluation") -> list[str]:
+    """The robustness section: the controller over the uncertainty set (measured, per plant)."""
+    rep = ev.robust
+    if rep is None:
+        return []
+    n = rep.n_plants
+    n_stable = sum(p.stable for p in rep.plants)
+    lines = [
+        f"robustness: {n} plants ({rep.uset.describe()}), discrete loop, 1 mm step with |u| <= {rep.u_max_v:g} V",
+        f"  stable        {n_stable} of {n} ({100 * rep.stable_fraction:.1f} %)"
+        + ("" if n_stable == n else f"; e.g. unstable at {next(p for p in rep.plants if not p.stable).pert.describe()}"),
+    ]
+    g, ph = rep.worst("gm_db"), rep.worst("pm_deg")
+    lines.append(
+        f"  worst margins gain {_f(g.gm_db, '{:.2f}')} dB ({g.pert.describe()}); "
+        f"phase {_f(ph.pm_deg, '{:.1f}')} deg ({ph.pert.describe()})"
+    )
+    settled = [p for p in rep.plants if math.isfinite(p.ts_s)]
+    if settled:
+        ts = max(settled, key=lambda p: p.ts_s)
+        ts_text = (f"{ts.ts_s:.3f} s ({ts.pert.describe()})" if not rep.n_unsettled else
+                   f"- ({rep.n_unsettled} plant(s) unstable or unsettled within {rep.horizon_s:g} s; "
+                   f"the slowest settled: {ts.ts_s:.3f} s at {ts.pert.describe()})")
+    else:
+        ts_text = f"- (no plant settles within {rep.horizon_s:g} s)"
+    po = rep.worst("po_pct")
+    lines.append(f"  worst step    t_s {ts_text}")
+    lines.append(f"                PO {_f(rep.worst_po_pct, '{:.1f}')} % ({po.pert.describe()})")
+    return lines
+
+
 def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str | Path | None = None) -> str:
     """The whole report (without the artifact line unless ``artifact_path`` is given)."""
     art, ev = res.artifact, res.evaluation
-    lf = ev.loop
     lines = [
         f"design {cfg.name}: material {art.material}, {cfg.feedback} feedback, {cfg.rate_hz:g} Hz, |u| <= {cfg.u_max_v:g} V",
         (
-            f"  controller    {_NAMES[art.kind]}, order {art.order}, discretized "
+            f"  controller    {get_kind(art.kind).title}, order {art.order}, discretized "
             f"{cfg.controller.discretization} at {cfg.rate_hz:g} Hz (state space)"
         ),
         *res.details,
     ]
+    if art.prefilter is not None:
+        lines.append(
+            f"  prefilter     order {art.prefilter[0].shape[0]} (two degrees of freedom: r -> r_f, the feedback "
+            f"part acts on e = r_f - y; the loop records r_f as ref_m and r as ref_raw_m)"
+        )
     if res.deviation is not None:
         lines.append(f"  discretized   {res.deviation.text()}")
+    if ev is None:
+        lines.append("  open loop     no feedback on the position: no closed-loop figures")
+        if artifact_path is not None:
+            lines.append(f"artifact {artifact_path}")
+        return "\n".join(lines)
+    lf = ev.loop
     gm = "inf (no phase crossover)" if not math.isfinite(lf.gm_db) else f"{lf.gm_db:.2f} dB at {lf.gm_hz:.3g} Hz"
     lines += [
         f"  margins       gain {gm}; phase {lf.pm_deg:.1f} deg at {lf.pm_hz:.3g} Hz (discrete loop)",
@@ -103,19 +143,21 @@ def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str
         note = _physics_note(art.material, ev.u_max_v, ev)
         if note:
             lines.append(note)
+    lines += robust_lines(ev)
     if artifact_path is not None:
         lines.append(f"artifact {artifact_path}")
     return "\n".join(lines)
 
 
-def summary(art_kind: str, material: str, order: int, gamma: float | None, ev: "Evaluation", path: str) -> dict:
+def summary(art_kind: str, material: str, order: int, gamma: float | None, ev: "Evaluation | None", path: str) -> dict:
     """The ``--json`` object of issue 3."""
     return {
         "controller": art_kind,
         "material": material,
         "order": order,
         "gamma": None if gamma is None else float(gamma),
-        "step": ev.linear.metrics.as_dict(),
-        "u_peak_v": float(ev.linear.u_peak_v),
+        "step": None if ev is None else ev.linear.metrics.as_dict(),
+        "u_peak_v": None if ev is None else float(ev.linear.u_peak_v),
+        "robust": None if ev is None or ev.robust is None else robust_summary(ev.robust),
         "artifact": str(path),
     }

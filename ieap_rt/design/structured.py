@@ -97,3 +97,35 @@ def describe(c: StructuredConfig) -> list[str]:
         "default uncertainty set, H-infinity bounds on S and the noise through KS)"
     )
     return [feedback, prefilter, tuning]
+
+
+def design_structured(cfg, m, G: ct.StateSpace):
+    """The structured kind: build K and F from the config, Tustin, Riccati anti-windup; F is the artifact's prefilter."""
+    from .antiwindup import antiwindup_gain
+    from .discretize import compare_discretization, discretize
+    from .kinds import KindDesign, check_loop
+
+    c = cfg.controller.structured
+    assert c is not None  # the config's validation requires it for this type
+    K = ct.ss(feedback_tf(c))
+    Kd = discretize(K, cfg.dt_s, cfg.controller.discretization)
+    check_loop(G, Kd, cfg.dt_s, "the structured controller")
+    F = prefilter_tf(c)
+    Fd = None if F is None else discretize(ct.ss(F), cfg.dt_s, cfg.controller.discretization)
+    L = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D)
+    aw = np.linalg.eigvals(Kd.A - L @ Kd.C).astype(complex)
+    shown = ", ".join(f"{abs(s):.3g}" for s in sorted(np.log(aw) / cfg.dt_s, key=abs))
+    aw_text = (f"conditioned observer form, L from the dual Riccati equation (Q = BB', R = D^2): "
+               f"eig(A - L C) at |s| = {shown} rad/s")
+    return KindDesign(Kd=Kd, L=L, aw_text=aw_text, details=describe(c), deviation=compare_discretization(K, Kd),
+                      prefilter=Fd)
+
+
+def _kind():
+    from .kinds import ControllerKind
+
+    return ControllerKind(name="structured", title="fixed-structure 2-DOF (PI, zero pair, roll-off; Bessel prefilter on r)",
+                          design=design_structured)
+
+
+KIND = _kind()

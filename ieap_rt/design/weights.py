@@ -24,7 +24,9 @@ within 3.5 V wherever the model allows it. ``gamma_backoff`` 1.1 throughout. Wha
   sag). That family's best (t_s 0.073 s, peak 3.97 V) was the default before.
   Like every S/KS design of this plant, the controller cancels the plant's lightly damped resonance
   (zeta 0.10 at 54.6 rad/s) with a pair of zeros: the step is sensitive to where the resonance really
-  is (a 10 % shift of its frequency on the model gives t_s 0.26-0.59 s; the first family's: 0.30-0.91 s).
+  is. Measured by the design's robustness check over the default uncertainty set (``ieap-rt design
+  configs/hinf_ipmc2.yaml``, 216 plants): 1 unstable (freq 0.9, gain 1.2, damping 0.7, slow_pole 1.2;
+  worst gain margin -1.7 dB), worst PO 24 %, the slowest settled plant 1.6 s.
 - ipmc3: t_s ~0.048 s, PO ~5 %, peak |u| 3.3 V: within the 3.5 V limit. Its W_u is flat in effect
   (M ~ A ~ 4.1e3 V/m: zero and pole nearly cancel); they sit at ~3.0e3 rad/s, so the reduced
   controller's fastest pole (~3.0e3 rad/s) is a decade below the Nyquist frequency (3.1e4 rad/s).

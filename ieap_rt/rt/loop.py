@@ -137,6 +137,8 @@ class LoopPlan:
     estimator_kind: str = "linear"
     est_inputs: tuple[str, ...] = ("sensor",)
     controller_kind: str = "ss"
+    #: (F_A, F_B, F_C, F_D): a discrete reference prefilter r -> r_f (two degrees of freedom), or None
+    prefilter: tuple | None = None
     #: samples of the ramp to 0 V that ends a completed run (the last of the n samples is 0 V);
     #: None: ramp_n, as a trip
     end_ramp_n: int | None = None
@@ -326,6 +328,14 @@ def stage_reference(g: LoopGen) -> None:
     g.a("if jc == ncyc:", 3)
     g.a("jc = 0", 4)
     g.var.update(ref="r", ref_raw="r")
+    if g.plan.prefilter is not None:
+        # two degrees of freedom: the error uses r_f = F r (recorded as ref_m), r is ref_raw_m
+        frags, _T = _state("prefilter", "xf", g.plan.prefilter, ["r"], ["rf"], {"r"})
+        g.init += frags.init
+        for line in frags.output:
+            g.a(line)
+        g.post += frags.update
+        g.var["ref"] = "rf"
 
 
 # ---- control (kinds) -------------------------------------------------------------------------------

@@ -280,9 +280,17 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         pacing=pacing,
         spin_ns=int(cfg.realtime.spin_us * 1000),
         late_ns=int(0.5 * cfg.dt_s * 1e9),
-        controller_kind="open_loop" if open_loop else "ss",
+        controller_kind=get_kind(art.kind).loop_stage,
+        prefilter=None if art.prefilter is None else tuple(np.asarray(x, float) for x in art.prefilter),
     )
     return Prepared(cfg, material, art, est, ref, cls, bsetup, bopts, plan, art_where, notes)
+
+
+def get_kind(name: str) -> Any:
+    """The controller kind of an artifact (its loop emitter), from the design package's registry."""
+    from ..design.kinds import get_kind as _get
+
+    return _get(name)
 
 
 def replace_plan(prep: Prepared, **changes: Any) -> Prepared:

@@ -54,6 +54,7 @@ __all__ = [
 CHANNELS: tuple[str, ...] = (
     "t_s",
     "ref_m",
+    "ref_raw_m",
     "laser_m",
     "sensor_a",
     "est_m",

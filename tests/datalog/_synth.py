@@ -61,6 +61,7 @@ def expected(k0: int, k1: int) -> np.ndarray:
     out = np.empty((k1 - k0, len(CHANNELS)))
     out[:, CH["t_s"]] = kf / RATE_HZ
     out[:, CH["ref_m"]] = 1e-3 * np.sin(kf * 3.1e-4)
+    out[:, CH["ref_raw_m"]] = 1e-3 * np.sin(kf * 3.0e-4)
     out[:, CH["laser_m"]] = out[:, CH["ref_m"]] + 2e-6 * np.cos(kf * 0.7)
     out[:, CH["sensor_a"]] = 1e-10 * np.sin(kf * 1.3e-3)
     out[:, CH["est_m"]] = out[:, CH["laser_m"]] + 1e-7

@@ -63,7 +63,7 @@ def test_round_trip_every_dataset_and_attribute(tmp_path):
         assert run.controller["dt_s"] == 1e-4 and run.estimator["leak_hz"] == 0.05
         assert run.duration_s == pytest.approx(1.2345)
         np.testing.assert_array_equal(run.array("t_s"), expected(0, 12_345)[:, 0])
-        assert run["u_v"][-1] == expected(12_344, 12_345)[0, 6]
+        assert run["u_v"][-1] == expected(12_344, 12_345)[0, CHANNELS.index("u_v")]
         assert sum(len(b) for b in run["t_s"].blocks(1000)) == 12_345
     with h5py.File(path, "r") as f:  # a finished file opens plainly too, and is chunked ~ one flush
         assert f["samples/t_s"].chunks == (4096,)
@@ -239,3 +239,14 @@ def test_kill_inside_finish_leaves_a_readable_file(tmp_path, kill_at):
             assert (run.end_reason, run.meta["end_t_s"], run.meta["late_samples"]) == ("completed", 1.9999, 0)
         else:
             assert run.end_reason is None and "end_t_s" not in run.meta
+
+
+def test_files_without_ref_raw_m_read_it_as_ref_m(tmp_path):
+    """Run files from before the 2-DOF channel: the reference was not prefiltered, ref_raw_m = ref_m."""
+    path = tmp_path / "r.h5"
+    w = _write(path)
+    w.finish("completed", 1.0, 0)
+    with h5py.File(path, "a") as f:
+        del f["samples/ref_raw_m"]
+    with open_run(path) as run:
+        np.testing.assert_array_equal(run.array("ref_raw_m"), run.array("ref_m"))

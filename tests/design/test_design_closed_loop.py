@@ -130,13 +130,18 @@ def test_cli_json_matches_the_artifact(tmp_path: Path, capsys: pytest.CaptureFix
     out = tmp_path / "sub" / "k.npz"
     assert main(["design", str(CONFIGS / "hinf_ipmc3.yaml"), "--out", str(out), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert set(d) == {"controller", "material", "order", "gamma", "step", "u_peak_v", "artifact"}
+    assert set(d) == {"controller", "material", "order", "gamma", "step", "u_peak_v", "robust", "artifact"}
     assert set(d["step"]) == {"td_s", "tr_s", "tp_s", "po_pct", "ts_s"}
+    rob = _designed("hinf_ipmc3")[1].evaluation.robust
+    assert d["robust"]["n_plants"] == rob.n_plants == 216
+    assert d["robust"]["stable_fraction"] == rob.stable_fraction
+    assert d["robust"]["worst_gm_db"] == pytest.approx(rob.worst_gm_db)
+    assert {"worst_ts_s", "worst_po_pct", "worst_pm_deg"} <= set(d["robust"])
     assert d["controller"] == "hinf" and d["material"] == "ipmc3" and d["order"] == 5
     assert d["gamma"] > 0 and math.isfinite(d["u_peak_v"]) and d["artifact"] == str(out)
     art = load_artifact(out)
     assert d["step"]["ts_s"] == pytest.approx(_designed("hinf_ipmc3")[1].evaluation.linear.metrics.ts_s)
-    assert "paper Table 3" in art.report and "artifact" in art.report
+    assert "paper Table 3" in art.report and "artifact" in art.report and "robustness: 216 plants" in art.report
 
 
 def test_cli_text_report_and_default_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

@@ -59,15 +59,19 @@ def test_design_step_is_python_controls_two_dof_loop(tmp_path: Path) -> None:
     assert res.artifact.kind == "structured" and res.artifact.order == 4
 
 
-def test_runs_refuse_a_prefilter_the_loop_cannot_apply(tmp_path: Path) -> None:
+def test_the_artifact_carries_the_prefilter_the_loop_applies(tmp_path: Path) -> None:
     from ieap_rt.design import build_controller
-    from ieap_rt.errors import DesignError
 
     fields = ", ".join(f"{k}: {v}" for k, v in vars(C).items())
     p = tmp_path / "s.yaml"
     p.write_text(f"material: ipmc2\ncontroller: {{type: structured, structured: {{{fields}}}}}\n")
-    with pytest.raises(DesignError, match="prefilter"):
-        build_controller(load_experiment(p))
+    art = build_controller(load_experiment(p))
+    assert art.prefilter is not None and art.prefilter[0].shape == (3, 3)
+    F = ct.c2d(ct.ss(prefilter_tf(C)), 1e-4, "tustin")
+    Fa = ct.ss(*art.prefilter, 1e-4)
+    for w in (1.0, 30.0, 200.0):
+        z = np.exp(1j * w * 1e-4)
+        assert complex(Fa(z)) == pytest.approx(complex(F(z)), rel=1e-9)
     one = fields.replace("prefilter_order: 3", "prefilter_order: 0").replace(", prefilter_rad_s: 60.0", "")
     p.write_text(f"material: ipmc2\ncontroller: {{type: structured, structured: {{{one}}}}}\n")
     art = build_controller(load_experiment(p))

@@ -118,3 +118,31 @@ def test_anti_windup_term_matches_reference_implementation():
         xp = Ap @ xp + Bp * us
         us_all.append(us)
     assert np.max(np.abs(rec[:, CH["u_v"]] - np.array(us_all))) < 1e-9 * 3.5
+
+
+def test_two_degree_of_freedom_loop_matches_dlsim():
+    """A prefilter F (r -> r_f): the loop records r_f as ref_m and r as ref_raw_m, and equals dlsim
+    of F in series with the same closed loop to 1e-9."""
+    from scipy.signal import lfilter
+
+    n = 4000
+    a = float(np.exp(-DT / 0.02))
+    F = (np.array([[a]]), np.array([[1.0]]), np.array([[1.0 - a]]), np.array([[0.0]]))
+    ref = ReferenceConfig(kind="sine", amplitude_mm=0.3, frequency_hz=2.0, start_s=0.0)
+    m, lab, plan = make_plan("ipmc2", feedback="laser", n=n, ref=ref, laser_range_m=None, prefilter=F)
+    be = make_sim(m, lab, **IDEAL)
+    ring = Ring(n + 256)
+    fn, _ = build_loop(plan)
+    end, k, *_ = run_plan(fn, plan, be, ring)
+    assert end == END_FINISH and k == n
+    n -= plan.ramp_n  # the completed run's last samples ramp to 0 V (test_loop_matches_dlsim checks it)
+    rec = ring.data[:n]
+    A, B, C, D, dt = closed_loop(be.discrete_plant(), plan.ctrl, plan.est, "laser")
+    r = np.array([plan.ref_head[i] if i < len(plan.ref_head) else plan.ref_cycle[(i - len(plan.ref_head)) % len(plan.ref_cycle)] for i in range(n)])
+    rf = lfilter([0.0, 1.0 - a], [1.0, -a], r)
+    _, y, _ = dlsim((A, B, C, D, dt), rf.reshape(-1, 1))
+    assert np.max(np.abs(rec[:, CH["ref_m"]] - rf)) <= 1e-12 * np.max(np.abs(rf))
+    assert np.array_equal(rec[:, CH["ref_raw_m"]], r)
+    for j, ch in enumerate(("laser_m", "est_m", "u_v")):
+        want = y[:, j]
+        assert np.max(np.abs(rec[:, CH[ch]] - want)) <= 1e-9 * np.max(np.abs(want)), ch
