@@ -84,7 +84,8 @@ def main() -> int:
         t0 = time.perf_counter()
         report_command(report_files, out=str(args.out / "report"), as_json=False, stdout=devnull)
         wall_report = time.perf_counter() - t0
-    report_what = f"{len(files)} short run files" + ("" if len(files) >= 96 else f", repeated to {len(report_files)}")
+    report_what = f"{len(files)} short run files" + ("" if len(files) >= 96 else f", repeated to {len(report_files)}: "
+                                                   f"{96 - len(files)} runs failed at setup")
     thirty = next(f for f in files if "random_0.1-2hz" in f)
     best = float("inf")
     for _ in range(5):
@@ -96,13 +97,14 @@ def main() -> int:
         wall_long = campaign(args.out / "long", ["*_long_*"], args.jobs)
         long_text = f"the six long runs ({long_s:.0f} s simulated): {wall_long:.0f} s wall, measured"
     else:
-        one = next(r for r in runs if r.label == ONE_LONG)
         wall_one = campaign(args.out / "one_long", [ONE_LONG], 1)
-        per_s = wall_one / one.duration_s
+        with open_run(next((args.out / "one_long" / "runs" / ONE_LONG).glob("*.h5"))) as r:
+            one_s = r.duration_s  # what it simulated (a watchdog may have stopped it before the end)
+        per_s = wall_one / one_s
         # the long runs go `jobs` at a time; the longest (2 h) bounds it from below
         wall_long = max(long_s * per_s / jobs, 7200 * per_s)
         long_text = (f"the six long runs ({long_s:.0f} s simulated): ~{wall_long:.0f} s wall, EXTRAPOLATED from one "
-                     f"{one.duration_s:.0f} s run ({wall_one:.0f} s wall, {1 / per_s:.1f}x real time) at {jobs} at a time")
+                     f"{one_s:.0f} s run ({wall_one:.0f} s wall, {1 / per_s:.1f}x real time) at {jobs} at a time")
     load1 = os.getloadavg()
     print(f"load average at start {load0[0]:.1f}, at end {load1[0]:.1f} ({os.cpu_count()} CPUs)")
     print(short_text)

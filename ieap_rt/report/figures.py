@@ -48,6 +48,12 @@ def _thin(*arrays: np.ndarray) -> list[np.ndarray]:
     return [np.asarray(a)[::step] for a in arrays]
 
 
+def _layout(fig) -> None:
+    """Fixed margins (tight_layout drew every figure twice: 40 % of the report's time)."""
+    n = len(fig.axes)
+    fig.subplots_adjust(left=0.25 / n + 0.02, right=0.98, bottom=0.15, top=0.84, wspace=0.28)
+
+
 def _legend(ax) -> None:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="upper right")  # "best" searches every line: 3x the figure time
@@ -81,7 +87,7 @@ def _panels(plt, runs: Sequence[RunAnalysis], title: str, xlabel: str, ylabel: s
         _legend(ax)
     axes[0][0].set_ylabel(ylabel)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    _layout(fig)
     return fig
 
 
@@ -183,6 +189,6 @@ def write_figures(runs: Sequence[RunAnalysis], out_dir: Path, *, profile: str | 
             _legend(ax)
         axes[0][0].set_ylabel(ylabel)
         fig.suptitle(f"Fig. {num}: long sine runs" + tag, fontsize=10)
-        fig.tight_layout()
+        _layout(fig)
         save(fig, name)
     return written
