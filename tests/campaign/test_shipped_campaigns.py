@@ -49,3 +49,12 @@ def test_quick_campaign_has_the_same_matrix_shorter() -> None:
 def test_check_validates_a_campaign(name: str) -> None:
     text = describe(CAMPAIGNS / name)
     assert f"campaign '{name[:-5]}': 102 runs in " in text and "every run config validates" in text
+
+
+def test_estimators_campaign_is_a_further_axis() -> None:
+    _, runs = load_campaign(CAMPAIGNS / "estimators.yaml")
+    assert len(runs) == 3 * 2 * 3 * 2
+    assert {r.cfg.estimator.kind for r in runs} == {"inverse", "observer"}
+    assert all(r.feedback == "ieap" for r in runs)
+    assert {r.label for r in runs if r.material == "ipmc2" and r.controller == "hinf" and r.reference_name == "step"} == {
+        "hinf_ipmc2_ieap_step_estimator.kind=inverse", "hinf_ipmc2_ieap_step_estimator.kind=observer"}
