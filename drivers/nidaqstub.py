@@ -147,6 +147,9 @@ class StubRig:
     def state(self) -> StubState:
         """Read the shared state file (what the device holds now)."""
         data = self.state_path.read_bytes()[: _STATE.size]
+        # a process that creates the file opens it (size 0) before it ftruncates it to its size: a
+        # reader in between sees a short file whose missing bytes are the zeros ftruncate will add
+        data += bytes(_STATE.size - len(data))
         v = _STATE.unpack(data)
         return StubState(tuple(v[1:17]), *v[17:])
 
