@@ -2,7 +2,7 @@
 """Offline search of the robust default controllers (the ``structured:`` sections of the configs).
 
     nice -n 10 python3 tools/robust_search.py ipmc2 [--noise-v 0.05] [--random 3000] [--starts 3]
-    python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml    # re-measure a config
+    python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml    # re-measure any config
 
 Minimizes, over the parameters of :mod:`ieap_rt.design.structured` (8 numbers, searched in logs),
 
@@ -13,7 +13,7 @@ where i runs over the search set (the default uncertainty set's 16 vertices plus
 plants, ``UncertaintySet(n_random=30, seed=5)``, with the nominal model) and each t_s is the 5 % settling time of the 1 mm
 step of the loop as it runs: the controller and prefilter discretized by Tustin, the ZOH plant,
 |u| <= 3.5 V with the Riccati anti-windup of ``design/antiwindup.py`` (search at 2 kHz, horizon
-0.8 s; t_s capped at 1 s). ``u_peak_max`` is 3.4 V for ipmc2 and ipmc3 (within 3.5 V on the
+0.8 s, band ``--band-search``; t_s capped at 1 s). ``u_peak_max`` is 3.4 V for ipmc2 and ipmc3 (within 3.5 V on the
 nominal step) and off for cpc1, whose 1 mm in 0.3 s needs the limit (at a constant 3.5 V the model
 takes 0.16 s). Constraints, checked first on a frequency grid (cheap, so most candidates never
 reach the time domain) and added as penalties:
@@ -43,6 +43,7 @@ import numpy as np
 from scipy import optimize
 
 from ieap_rt.design.antiwindup import antiwindup_gain
+from ieap_rt.design.build import DesignResult, design
 from ieap_rt.design.config import StructuredConfig
 from ieap_rt.design.discretize import DiscreteSS, dfreqresp, discretize, freqresp
 from ieap_rt.design.simulate import margins_batch
@@ -80,16 +81,20 @@ class Plants:
         return self._d[dt_s]
 
 
-def step_batch(K: ct.StateSpace, F: ct.StateSpace | None, plants: Plants, dt_s: float, T_s: float,
-               u_max_v: float = 3.5) -> dict[str, np.ndarray]:
+def step_batch(K: ct.StateSpace | DiscreteSS, F: ct.StateSpace | DiscreteSS | None, plants: Plants, dt_s: float,
+               T_s: float, u_max_v: float = 3.5, L_aw: np.ndarray | None = None, band: float = 0.05
+               ) -> dict[str, np.ndarray]:
     """The limited 1 mm step of the 2-DOF loop on every plant at once (numpy over plants).
 
     The loop of ``design/simulate.py``: e = r_f - y, u = Ck xk + Dk e, u_sat = clip(u),
-    xk+ = Ak xk + Bk e + L (u_sat - u), plant ZOH; r_f = F r simulated once.
+    xk+ = Ak xk + Bk e + L (u_sat - u), plant ZOH; r_f = F r simulated once. K and F continuous
+    (discretized here by Tustin, L from the Riccati anti-windup) or already discrete with ``L_aw``.
     """
-    Kd = discretize(K, dt_s, "tustin")
-    Fd = discretize(F if F is not None else ct.ss([], [], [], [[1.0]]), dt_s, "tustin")
-    L = antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D)[:, 0]
+    Kd = K if isinstance(K, DiscreteSS) else discretize(K, dt_s, "tustin")
+    if F is None:
+        F = ct.ss([], [], [], [[1.0]])
+    Fd = F if isinstance(F, DiscreteSS) else discretize(F, dt_s, "tustin")
+    L = (antiwindup_gain(Kd.A, Kd.B, Kd.C, Kd.D) if L_aw is None else L_aw)[:, 0]
     Ak, Bk, Ck, Dk = Kd.A, Kd.B[:, 0], Kd.C[0], float(Kd.D[0, 0])
     n = int(round(T_s / dt_s)) + 1
     rf = np.empty(n)
@@ -119,7 +124,7 @@ def step_batch(K: ct.StateSpace, F: ct.StateSpace | None, plants: Plants, dt_s: 
         xg = np.einsum("nij,nj->ni", Ag, xg) + Bg * us[:, None]
         Y[i] = y
         np.maximum(upk, np.abs(u), out=upk)
-    out = np.abs(Y - STEP_M) > 0.05 * STEP_M
+    out = np.abs(Y - STEP_M) > band * STEP_M
     last = n - 1 - np.argmax(out[::-1], axis=0)
     ts = np.where(out.any(axis=0), (last + 1) * dt_s, 0.0)
     ts = np.where(out[-1] | ~stable | ~np.isfinite(Y[-1]), np.inf, ts)
@@ -140,11 +145,11 @@ def _ss_or_none(F: ct.TransferFunction | None) -> ct.StateSpace | None:
     return None if F is None else ct.ss(F)
 
 
-def margins_over(K: ct.StateSpace, plants: Plants, dt_s: float = 1e-4) -> tuple[float, float]:
+def margins_over(K: ct.StateSpace | DiscreteSS, plants: Plants, dt_s: float = 1e-4) -> tuple[float, float]:
     """Worst gain [dB] and phase [deg] margins of the discrete loops (ZOH plants, Tustin K) over the plants."""
     f = np.logspace(-3, math.log10(0.49 / dt_s), 2000)
     w = 2 * np.pi * f
-    Kw = dfreqresp(discretize(K, dt_s, "tustin"), w)
+    Kw = dfreqresp(K if isinstance(K, DiscreteSS) else discretize(K, dt_s, "tustin"), w)
     Ad, Bd, Cd = plants.discrete(dt_s)
     Lw = np.array([dfreqresp(DiscreteSS(A, b[:, None], c[None, :], np.zeros((1, 1)), dt_s), w)
                    for A, b, c in zip(Ad, Bd, Cd)]) * Kw[None, :]
@@ -163,21 +168,29 @@ def main() -> int:
     ap.add_argument("--maxfev", type=int, default=500)
     ap.add_argument("--order", type=int, default=3, help="prefilter order")
     ap.add_argument("--seed", type=int, default=2)
-    ap.add_argument("--check", metavar="CONFIG", help="only measure this config's structured section")
+    ap.add_argument("--check", metavar="CONFIG", help="only measure this config over both sets")
+    ap.add_argument("--search-random", type=int, default=30, help="random plants of the search set")
+    ap.add_argument("--band-search", type=float, default=0.05, help="settling band of the search (the figures: 0.05)")
+    ap.add_argument("--start", metavar="CONFIG", help="refine this config's structured section (no random draws)")
     a = ap.parse_args()
     mat = a.material
     c = actuation_constants(load_material(mat))
     ws, wn = -c.slow_pole_rad_s, 2 * math.pi * load_material(mat).natural_frequency_hz
     w = np.logspace(-1, math.log10(math.pi * 1e4 * 0.999), 600)
-    search = Plants(mat, SEARCH_SET, w)
+    search = Plants(mat, replace(SEARCH_SET, n_random=a.search_random), w)
     u_peak_max = math.inf if mat == "cpc1" else 3.4
 
-    def verify(cfg: StructuredConfig) -> None:
-        K, F = ct.ss(feedback_tf(cfg)), _ss_or_none(prefilter_tf(cfg))
-        print("frequency domain:", {k: float(f"{v:.3g}") for k, v in freq_figures(K, search).items()})
+    def verify(cfg: StructuredConfig | None, art: DesignResult | None = None, T_s: float = 1.5) -> None:
+        if art is None:
+            assert cfg is not None
+            K, F, L_aw = ct.ss(feedback_tf(cfg)), _ss_or_none(prefilter_tf(cfg)), None
+            print("frequency domain:", {k: float(f"{v:.3g}") for k, v in freq_figures(K, search).items()})
+        else:  # any designed config: its artifact as the loop runs it
+            a_ = art.artifact
+            K, F, L_aw = DiscreteSS(a_.A, a_.B, a_.C, a_.D, a_.dt_s), art.evaluation.prefilter, a_.L
         for name, uset in (("default", DEFAULT_SET), ("wide", WIDE_SET)):
             pl = Plants(mat, uset, w)
-            r = step_batch(K, F, pl, 1e-4, 1.5)
+            r = step_batch(K, F, pl, 1e-4, T_s, L_aw=L_aw)
             gm, pm = margins_over(K, pl)
             print(f"{name:8s} set at 10 kHz ({r['ts'].size} plants with the nominal): stable {r['stable'].mean():.3f}, "
                   f"t_s nominal {r['ts'][0]:.3f} worst {r['ts'].max():.3f} s, PO nominal {r['po'][0]:.2f} "
@@ -185,11 +198,11 @@ def main() -> int:
                   f"worst PM {pm:.1f} deg", flush=True)
 
     if a.check:
-        cfg = load_experiment(a.check).controller.structured
-        if cfg is None:
-            print(f"{a.check}: no structured section", file=sys.stderr)
-            return 2
-        verify(cfg)
+        exp = load_experiment(a.check)
+        if exp.controller.structured is not None:
+            verify(exp.controller.structured)
+        else:
+            verify(None, design(exp), T_s=4.0)
         return 0
 
     gain_ref = abs(search.G[0][np.argmin(abs(w - 30.0))])
@@ -212,7 +225,9 @@ def main() -> int:
             pen = penalty(freq_figures(K, search))
             if pen > 1:
                 return 10 + pen
-            r = step_batch(K, F, search, 5e-4, 0.8)
+            # a tighter band than the 5 % the figures use: a response that creeps along the band's edge
+            # at the coarse search step must not look settled (as in the PI tuner)
+            r = step_batch(K, F, search, 5e-4, 0.8, band=a.band_search)
         except (DesignError, ValueError, np.linalg.LinAlgError):
             return 1e3  # a failing candidate (anti-windup Riccati, discretization, ...) is just bad
         if not np.all(r["stable"]):
@@ -221,6 +236,16 @@ def main() -> int:
         return float(ts.max() + 0.2 * ts[0] + 0.005 * po.max() + max(0.0, po.max() - 15) / 10
                      + 2 * max(0.0, r["upk"][0] - u_peak_max) + pen)
 
+    if a.start:
+        c0 = load_experiment(a.start).controller.structured
+        if c0 is None:
+            print(f"{a.start}: no structured section", file=sys.stderr)
+            return 2
+        kc = abs(complex(feedback_tf(c0)(30j))) * gain_ref  # the search's gain parameter, |G K| at 30 rad/s
+        x0 = np.log([kc, *(getattr(c0, n) for n in NAMES[1:-1]), c0.prefilter_rad_s or 30.0])
+        res = optimize.minimize(cost, x0, method="Nelder-Mead", options={"maxfev": a.maxfev, "xatol": 1e-3, "fatol": 1e-4})
+        print(f"start {cost(x0):.4f} -> {res.fun:.4f}", flush=True)
+        return _finish(a, res.fun, res.x, gain_ref, verify)
     lo = np.log([0.2, ws / 3, wn * 0.6, 0.05, 30, 60, 0.2, 8])
     hi = np.log([3.0, ws * 3, wn * 1.6, 1.0, 3000, 3000, 1.5, 60])
     rng = np.random.default_rng(a.seed)
@@ -242,7 +267,12 @@ def main() -> int:
         print(f"start {J[i]:.4f} -> {res.fun:.4f} ({time.time() - t0:.0f} s)", flush=True)
         if res.fun < best[0]:
             best = (res.fun, res.x)
-    v = np.exp(best[1])
+    return _finish(a, best[0], best[1], gain_ref, verify)
+
+
+def _finish(a: argparse.Namespace, cost_value: float, x: np.ndarray, gain_ref: float, verify) -> int:
+    """Print the config section of the search's point ``x`` and verify it over both sets."""
+    v = np.exp(x)
     cfg0 = StructuredConfig(prefilter_order=a.order, **dict(zip(NAMES, v)))
     k = v[0] / (abs(complex(feedback_tf(cfg0)(30j))) / cfg0.k_v_per_m * gain_ref)
     vals = {n: float(f"{getattr(cfg0, n):.5g}") for n in NAMES}
@@ -250,7 +280,7 @@ def main() -> int:
     if a.order == 0:
         vals.pop("prefilter_rad_s")  # searched, but no prefilter uses it
     cfg = StructuredConfig(prefilter_order=a.order, **vals)
-    print(f"cost {best[0]:.4f}; config section:")
+    print(f"cost {cost_value:.4f}; config section:")
     print("structured: {" + ", ".join(f"{k}: {v:g}" for k, v in asdict(cfg).items() if v is not None) + "}")
     verify(cfg)
     return 0

@@ -6,7 +6,9 @@ Bessel reference prefilter, tuned offline over the plant set (``tools/robust_sea
     feedback (e = r_f - y [m] -> u [V]):
         K(s) = k (1 + w_i / s) (s^2/w_z^2 + 2 z_z s/w_z + 1) / ((s/p + 1)(s^2/w_p^2 + 2 z_p s/w_p + 1))
     prefilter (r -> r_f):
-        F(s) = the order-n Bessel low-pass with its -3 dB frequency at w_f (unit DC gain)
+        F(s) = the order-n Bessel low-pass with its -3 dB frequency at w_f (unit DC gain);
+        n = 0: none (r_f = r, one degree of freedom -- what the shipped configs use while the
+        loop applies no prefilter)
 
 Why this structure (issue 11; the evidence is in the README's design-figures section and the
 tool's output): every mixed-sensitivity (S/KS, S/KS/T) design of these plants that reaches a
@@ -22,8 +24,9 @@ model:
   rather than cancelling the model's mode exactly;
 - the real pole ``p`` and the pole pair ``(w_p, z_p)``: roll-off (|K| falls above them: laser noise
   and the rod's unmodelled bending mode above the band see little gain);
-- ``F``: the reference is shaped so that the step does not excite the mode and stays within the
-  voltage limit; the feedback then only has to correct the model's error, not to make the step.
+- ``F`` (optional): the reference is shaped so that the step does not excite the mode and stays
+  within the voltage limit; the feedback then only has to correct the model's error. Without it
+  the same search finds feedback alone that meets the worst-case targets (README, design figures).
 
 The optimization (``tools/robust_search.py``): minimize the worst 5 % settling time of the 1 mm
 step over the default uncertainty set (the loop as it runs: Tustin at the loop rate, the voltage

@@ -21,7 +21,7 @@ from ieap_rt.materials import load as load_material
 from ieap_rt.models import actuation_tf
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-NAMES = [f"{k}_{m}" for k in ("pi", "hinf") for m in ("cpc1", "ipmc2", "ipmc3")]
+NAMES = [f"{k}_{m}" for k in ("pi", "hinf") for m in ("cpc1", "ipmc2", "ipmc3")] + ["hinf_ipmc2_fast"]
 
 
 @functools.lru_cache(maxsize=None)
@@ -94,30 +94,37 @@ def test_limited_response_follows_the_antiwindup_contract(name: str) -> None:
 
 @pytest.mark.parametrize("material", ["cpc1", "ipmc2", "ipmc3"])
 def test_targets_hinf_faster_than_pi(material: str) -> None:
+    # the robust defaults' targets are worst-case ones (tests/design/test_robust_defaults.py); on the
+    # model they are still faster than PI, with little overshoot and a small controller
     _, h = _designed(f"hinf_{material}")
     _, p = _designed(f"pi_{material}")
-    mh, mp = h.evaluation.linear.metrics, p.evaluation.linear.metrics
-    assert mh.ts_s <= 0.10
+    mh, mp = h.evaluation.limited.metrics, p.evaluation.limited.metrics
+    assert mh.ts_s <= 0.20
     assert mh.po_pct <= 15.0
     assert mh.ts_s < mp.ts_s
-    assert h.artifact.order == 5
+    assert h.artifact.order <= 5
+
+
+def test_fast_option_meets_issue_3s_nominal_targets() -> None:
+    _, h = _designed("hinf_ipmc2_fast")
+    m = h.evaluation.linear.metrics
+    assert m.ts_s <= 0.10 and m.po_pct <= 15.0 and h.artifact.order == 5 and h.artifact.kind == "hinf"
 
 
 def test_report_names_the_limit_where_the_model_cannot_keep_it() -> None:
     _, res = _designed("hinf_cpc1")
     assert res.evaluation.linear.u_peak_v > 3.5
     assert "does NOT stay" in res.artifact.report
-    for name in ("hinf_ipmc2", "hinf_ipmc3"):  # the model allows 1 mm within 3.5 V in < 0.10 s
+    for name in ("hinf_ipmc2", "hinf_ipmc3", "hinf_ipmc2_fast"):  # the model allows 1 mm within 3.5 V
         _, ok = _designed(name)
         assert ok.evaluation.linear.u_peak_v <= 3.5, name
-        assert ok.evaluation.linear.metrics.ts_s <= 0.10, name
         assert "stays within the limit" in ok.artifact.report, name
         # the limit never engages, so the limited response is the linear one
         assert ok.evaluation.limited.metrics.ts_s == pytest.approx(ok.evaluation.linear.metrics.ts_s)
 
 
 def test_build_controller_loads_a_file_config(tmp_path: Path) -> None:
-    cfg, res = _designed("hinf_ipmc2")
+    cfg, res = _designed("hinf_ipmc2_fast")
     save_artifact(res.artifact, tmp_path / "k.npz")
     f = tmp_path / "file.yaml"
     f.write_text("material: ipmc2\ncontroller: {type: file, path: k.npz}\n")
@@ -128,19 +135,19 @@ def test_build_controller_loads_a_file_config(tmp_path: Path) -> None:
 
 def test_cli_json_matches_the_artifact(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sub" / "k.npz"
-    assert main(["design", str(CONFIGS / "hinf_ipmc3.yaml"), "--out", str(out), "--json"]) == 0
+    assert main(["design", str(CONFIGS / "hinf_ipmc2_fast.yaml"), "--out", str(out), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert set(d) == {"controller", "material", "order", "gamma", "step", "u_peak_v", "robust", "artifact"}
     assert set(d["step"]) == {"td_s", "tr_s", "tp_s", "po_pct", "ts_s"}
-    rob = _designed("hinf_ipmc3")[1].evaluation.robust
+    rob = _designed("hinf_ipmc2_fast")[1].evaluation.robust
     assert d["robust"]["n_plants"] == rob.n_plants == 216
     assert d["robust"]["stable_fraction"] == rob.stable_fraction
     assert d["robust"]["worst_gm_db"] == pytest.approx(rob.worst_gm_db)
     assert {"worst_ts_s", "worst_po_pct", "worst_pm_deg"} <= set(d["robust"])
-    assert d["controller"] == "hinf" and d["material"] == "ipmc3" and d["order"] == 5
+    assert d["controller"] == "hinf" and d["material"] == "ipmc2" and d["order"] == 5
     assert d["gamma"] > 0 and math.isfinite(d["u_peak_v"]) and d["artifact"] == str(out)
     art = load_artifact(out)
-    assert d["step"]["ts_s"] == pytest.approx(_designed("hinf_ipmc3")[1].evaluation.linear.metrics.ts_s)
+    assert d["step"]["ts_s"] == pytest.approx(_designed("hinf_ipmc2_fast")[1].evaluation.linear.metrics.ts_s)
     assert "paper Table 3" in art.report and "artifact" in art.report and "robustness: 216 plants" in art.report
 
 
