@@ -187,7 +187,7 @@ def main() -> int:
             print("frequency domain:", {k: float(f"{v:.3g}") for k, v in freq_figures(K, search).items()})
         else:  # any designed config: its artifact as the loop runs it
             a_ = art.artifact
-            K, F, L_aw = DiscreteSS(a_.A, a_.B, a_.C, a_.D, a_.dt_s), art.evaluation.prefilter, a_.L
+            K, F, L_aw = DiscreteSS(a_.A, a_.B, a_.C, a_.D, a_.dt_s), a_.prefilter_ss(), a_.L
         for name, uset in (("default", DEFAULT_SET), ("wide", WIDE_SET)):
             pl = Plants(mat, uset, w)
             r = step_batch(K, F, pl, 1e-4, T_s, L_aw=L_aw)
