@@ -120,6 +120,11 @@ class WatchdogConfig:
         None, gt=0, unit="mm",
         doc="IEAP feedback: trip when |estimate - laser| exceeds this (the laser must be present); null: off",
     )
+    guardian_timeout_s: float = param(
+        0.04, gt=0, le=1.0, unit="s",
+        doc="the guardian (a process outside the run's group) stops the output when the loop has not beaten "
+            "for this long and is dead, stopped or blocked; 40 ms + its 5 ms poll keeps the stop within 100 ms",
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -408,11 +408,12 @@ class RunFileWriter:
         return time.monotonic() - self._last_flush >= self.flush_s
 
     def finish(self, end_reason: str, end_t_s: float, late_samples: int, trip_t_s: float | None = None,
-               rms_est_err_m: float | None = None) -> None:
+               rms_est_err_m: float | None = None, extra: Mapping[str, str] | None = None) -> None:
         """Write the end attributes and close the file (the only place they are written).
 
         ``trip_t_s``: time of the sample at which a watchdog tripped or a stop began (None: none).
         ``rms_est_err_m``: RMS of estimate - laser over the run (None or NaN: not written).
+        ``extra``: more end attributes (the guardian's report).
 
         Raises
         ------
@@ -441,6 +442,8 @@ class RunFileWriter:
                 f.attrs["trip_t_s"] = float(trip_t_s)
             if rms_est_err_m is not None and math.isfinite(rms_est_err_m):
                 f.attrs["rms_est_err_m"] = float(rms_est_err_m)
+            for k, v in (extra or {}).items():
+                f.attrs[k] = str(v)
             f.attrs["end_reason"] = str(end_reason)
             f.flush()
             os.fsync(f.id.get_vfd_handle())

@@ -47,6 +47,7 @@ import numpy as np
 from ..errors import RecorderError
 from ..shm.ring import (
     STOP_WRITER,
+    H_GUARDIAN,
     H_LATE,
     H_TRIP_SAMPLE,
     H_LOOP_STATE,
@@ -218,7 +219,9 @@ def _run(ring: Ring, rf: RunFileWriter, term: _Term, parent_pid: int) -> int:
             time.sleep(POLL_S)
     trip_k = int(header[H_TRIP_SAMPLE])
     trip_t_s = trip_k / rf.rate_hz if trip_k >= 0 else None
-    rf.finish(reason, stats.last_t_s, int(header[H_LATE]), trip_t_s=trip_t_s, rms_est_err_m=stats.rms_est_err_m)
+    extra = {"guardian": ring.guardian_report()} if header[H_GUARDIAN] else None
+    rf.finish(reason, stats.last_t_s, int(header[H_LATE]), trip_t_s=trip_t_s, rms_est_err_m=stats.rms_est_err_m,
+              extra=extra)
     return EXIT_WRITE_ERROR if rf.space_low is not None else EXIT_OK
 
 

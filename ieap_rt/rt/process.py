@@ -84,6 +84,7 @@ def loop_main(prep: Prepared, ring: R.Ring, parent_pid: int) -> int:
         enter_realtime(rt.priority if paced else None, rt.cpu, rt.mlockall and paced, paced)
         try:
             backend.arm()
+            ring.header[R.H_BEAT] = time.perf_counter_ns()  # the guardian watches the heartbeat from now on
             ring.header[R.H_LOOP_STATE] = R.STATE_RUNNING
             try:
                 end_code, samples, trip_k, late_total, stopword = run_plan(fn, prep.plan, backend, ring,
@@ -93,6 +94,7 @@ def loop_main(prep: Prepared, ring: R.Ring, parent_pid: int) -> int:
                     ramp_to_zero(backend, ring, prep)
                 raise
             finally:
+                ring.header[R.H_BEAT] = -1  # done sampling: the guardian now waits for the clean end
                 backend.safe_stop()
         finally:
             leave_realtime()
@@ -115,6 +117,7 @@ def loop_main(prep: Prepared, ring: R.Ring, parent_pid: int) -> int:
             except Exception:
                 pass
         ring.header[R.H_EXIT_CODE] = status
+        ring.header[R.H_SAFE] = 1  # safe_stop is done (or the output was never armed): a clean end
         ring.header[R.H_LOOP_STATE] = R.STATE_DONE
     return status
 

@@ -46,6 +46,7 @@ from ..shm.ring import STOP_WRITER
 from ..shm.signals import restore, stop_on_signals
 from ..shm.stats import RunStats
 from .exitcodes import exit_code_for
+from .guardian import start_guardian
 
 __all__ = ["run_experiment", "run_config", "RunResult"]
 
@@ -90,6 +91,15 @@ def _show(text: str) -> bool:
         return True
     except (OSError, ValueError):
         return False
+
+
+def _wait_guardian(pid: int, timeout_s: float = 15.0) -> None:
+    """The guardian exits once the loop ended cleanly, or after it acted and recorded; reap it."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if _reap(pid)[0]:
+            return
+        time.sleep(0.005)
 
 
 def _reap(pid: int | None) -> tuple[bool, int]:
@@ -198,10 +208,13 @@ def run_experiment(
                 raise RecorderError(msg if str(path) in msg else f"{path}: {msg}")
         else:
             stats = RunStats()
+        # the guardian before the loop: it is watching before the backend arms
         try:
+            guardian_pid = start_guardian(prep, ring, path, writer_pid)
             loop_pid = fork_child(loop_main, prep, ring, me)
         except OSError as exc:  # the writer waits for the loop's end: give it one, then fail in one line
-            ring.set_reason(f"error:cannot start the loop process: {exc.strerror or exc}")
+            ring.set_reason(f"error:cannot start the run's processes: {exc.strerror or exc}")
+            ring.header[R.H_SAFE] = 1  # nothing was armed: the guardian (if it started) may go
             ring.header[R.H_LOOP_STATE] = R.STATE_DONE
             if writer_pid is not None:
                 os.waitpid(writer_pid, 0)
@@ -236,6 +249,7 @@ def run_experiment(
                 break
         if tty:
             _show(_live_line(ring, cfg.duration_s, stats) + "\n")
+        _wait_guardian(guardian_pid)
     finally:
         restore(old_handlers)
     if stats is not None:

@@ -1,0 +1,215 @@
+"""The guardian brings the output to 0 V when the loop stops beating without a clean end.
+
+Real processes (supervisor, writer, guardian, loop) through the runner, on the simulated plant with a
+backend whose AO value and ``emergency_stop`` calls are visible from outside (``_guarded_run.py``):
+after ``kill -9`` of the whole group, of the loop alone, or a SIGSTOPped loop, the guardian — in its
+own session — has called ``emergency_stop``, the AO holds 0 V, the run file says what it did, and
+the guardian has exited. After a clean end it does nothing. (The time it takes is measured by
+``tools/guardian_latency.py``, not asserted here.)
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from ieap_rt.datalog import open_run
+from ieap_rt.errors import RecorderError
+
+HELPER = Path(__file__).with_name("_guarded_run.py")
+
+
+def wait_for(pred, timeout_s: float = 30.0, what: str = "condition"):
+    """Poll until pred() is truthy (a hang guard, not a timing test); returns its value."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        v = pred()
+        if v:
+            return v
+        if time.monotonic() > t_end:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.01)
+
+
+def _stat(pid: int) -> list[str] | None:
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].decode().split()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+
+
+class Guarded:
+    """One run of the helper in its own session, its processes found by a mark in their environment."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.out, self.ao, self.ev = tmp / "runs", tmp / "ao", tmp / "evidence"
+        self.mark = f"IEAP_TEST_MARK={uuid.uuid4().hex}".encode()
+        env = dict(os.environ, IEAP_TEST_MARK=self.mark.split(b"=")[1].decode())
+        self.proc = subprocess.Popen([sys.executable, str(HELPER), str(self.out), str(self.ao), str(self.ev)],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     start_new_session=True, env=env)
+        self.path: Path | None = None
+
+    def ao_v(self) -> float:
+        return struct.unpack("d", self.ao.read_bytes()[:8])[0] if self.ao.exists() else 0.0
+
+    def processes(self) -> dict[int, int]:
+        """pid -> session id of every live process of this run."""
+        found = {}
+        for d in Path("/proc").iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                if self.mark not in (d / "environ").read_bytes().split(b"\0"):
+                    continue
+            except OSError:
+                continue
+            st = _stat(int(d.name))
+            if st is not None and st[0] not in ("Z", "X"):
+                found[int(d.name)] = int(st[3])
+        return found
+
+    def roles(self) -> dict[str, int]:
+        procs = self.processes()
+        sid = self.proc.pid  # start_new_session: the supervisor leads its session and group
+        guardian = [p for p, s in procs.items() if s != sid]
+        writer = [p for p in procs if p != sid and p not in guardian and self._has_file_open(p)]
+        loop = [p for p, s in procs.items() if s == sid and p != self.proc.pid and p not in writer]
+        assert len(guardian) == 1 and len(writer) == 1 and len(loop) == 1, procs
+        return {"guardian": guardian[0], "writer": writer[0], "loop": loop[0]}
+
+    def _has_file_open(self, pid: int) -> bool:
+        try:
+            return any(os.readlink(f) == str(self.path) for f in Path(f"/proc/{pid}/fd").iterdir())
+        except OSError:
+            return False
+
+    def wait_driving(self) -> None:
+        """Until the run records and the actuator is driven (|AO| > 50 mV)."""
+        def ready() -> bool:
+            assert self.proc.poll() is None, self.proc.communicate()
+            files = list(self.out.glob("*.h5"))
+            if not files:
+                return False
+            self.path = files[0]
+            try:
+                with open_run(self.path) as run:
+                    n = run.n_samples
+            except RecorderError:
+                return False
+            return n > 2000 and abs(self.ao_v()) > 0.05
+
+        wait_for(ready, timeout_s=120, what="the run to drive the actuator")
+
+    def evidence(self) -> list[tuple[int, int, int]]:
+        if not self.ev.exists():
+            return []
+        return [tuple(int(x) for x in line.split()) for line in self.ev.read_text().splitlines() if line.strip()]
+
+    def guardian_stops(self, guardian_sid: int) -> list[tuple[int, int, int]]:
+        return [e for e in self.evidence() if e[1] == guardian_sid]
+
+    def file_attrs(self) -> dict:
+        with open_run(self.path) as run:
+            return dict(run.meta)
+
+    def cleanup(self) -> None:
+        for pid in self.processes():
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(10)
+
+
+@pytest.fixture
+def guarded(tmp_path):
+    runs: list[Guarded] = []
+
+    def start() -> Guarded:
+        runs.append(Guarded(tmp_path / f"r{len(runs)}"))
+        runs[-1].out.parent.mkdir(parents=True, exist_ok=True)
+        return runs[-1]
+
+    yield start
+    for r in runs:
+        r.cleanup()
+
+
+def _after_the_guardian_acted(r: Guarded, guardian: int, what: str) -> dict:
+    """Common checks: the guardian called emergency_stop, the AO is at 0 V, the file says so, it exited."""
+    gsid = guardian  # the guardian leads its own session
+    stops = wait_for(lambda: r.guardian_stops(gsid), timeout_s=30, what="the guardian's emergency_stop")
+    assert stops[0][0] == guardian
+    assert r.ao_v() == 0.0, "the AO holds 0 V"
+    attrs = wait_for(lambda: (a := _attrs_or_none(r)) and "guardian" in a and a, timeout_s=30,
+                     what="the guardian's record in the run file")
+    assert what in attrs["guardian"] and "emergency_stop" in attrs["guardian"], attrs["guardian"]
+    assert attrs["end_reason"].startswith("error:"), attrs["end_reason"]
+    wait_for(lambda: not r.processes(), timeout_s=30, what="every process of the run, the guardian too, to exit")
+    return attrs
+
+
+def _attrs_or_none(r: Guarded) -> dict | None:
+    try:
+        return r.file_attrs()
+    except RecorderError:
+        return None
+
+
+def test_kill_9_of_the_whole_group(guarded):
+    r = guarded()
+    r.wait_driving()
+    roles = r.roles()
+    assert os.getsid(roles["guardian"]) != os.getpgid(r.proc.pid), "outside the run's group and session"
+    os.killpg(r.proc.pid, signal.SIGKILL)  # supervisor, writer, loop: all at once, no handler runs
+    r.proc.wait(10)
+    attrs = _after_the_guardian_acted(r, roles["guardian"], "loop process died")
+    assert attrs["end_reason"] == "error:guardian: loop process died"
+
+
+def test_kill_9_of_the_loop_alone(guarded):
+    r = guarded()
+    r.wait_driving()
+    roles = r.roles()
+    os.kill(roles["loop"], signal.SIGKILL)
+    out, err = r.proc.communicate(timeout=60)
+    assert r.proc.returncode == 1, err
+    _after_the_guardian_acted(r, roles["guardian"], "loop process died")
+
+
+def test_a_stopped_loop(guarded):
+    r = guarded()
+    r.wait_driving()
+    roles = r.roles()
+    os.kill(roles["loop"], signal.SIGSTOP)  # not catchable: only the guardian can act
+    out, err = r.proc.communicate(timeout=60)
+    assert r.proc.returncode == 1, err
+    attrs = _after_the_guardian_acted(r, roles["guardian"], "loop stopped")
+    assert attrs["end_reason"] == "error:guardian: loop stopped (SIGSTOP or a debugger)"
+    assert _stat(roles["loop"]) is None, "the stopped loop was killed: it can never write again"
+
+
+def test_a_clean_end_leaves_the_guardian_nothing_to_do(guarded):
+    r = guarded()
+    r.wait_driving()
+    roles = r.roles()
+    os.killpg(r.proc.pid, signal.SIGTERM)
+    out, err = r.proc.communicate(timeout=60)
+    assert r.proc.returncode == 143, err
+    wait_for(lambda: not r.processes(), timeout_s=30, what="the guardian to exit")
+    assert _stat(roles["guardian"]) is None
+    assert r.evidence() == [] and r.ao_v() == 0.0
+    attrs = r.file_attrs()
+    assert attrs["end_reason"] == "interrupted:SIGTERM" and "guardian" not in attrs
