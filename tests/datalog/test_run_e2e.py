@@ -36,6 +36,13 @@ def _check_samples(run) -> None:
     np.testing.assert_allclose(t, np.arange(run.n_samples) / rate, rtol=0, atol=1e-9)
 
 
+def _sid(pid: int) -> int:
+    try:
+        return os.getsid(pid)
+    except ProcessLookupError:
+        return -1
+
+
 class _Run:
     """A long ``ieap-rt run --sim`` in its own session, with its run file and its processes.
 
@@ -71,8 +78,10 @@ class _Run:
         return self.n_live
 
     def children(self) -> list[int]:
+        """The writer and the loop (the guardian, in its own session, is not one of the run's group)."""
         with open(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children") as fh:
-            return [int(p) for p in fh.read().split()]
+            kids = [int(p) for p in fh.read().split()]
+        return [p for p in kids if _sid(p) == self.proc.pid]
 
     def writer_pid(self) -> int:
         for pid in self.children():
@@ -185,5 +194,7 @@ def test_kill_9_of_the_loop_is_recorded(long_run):
     out, err = r.proc.communicate(timeout=60)
     assert r.proc.returncode != 0
     with open_run(r.path) as run:
-        assert run.end_reason is not None and run.end_reason.startswith("error:loop-died"), run.end_reason
+        # the supervisor or the guardian, whichever sees the death first
+        assert run.end_reason in ("error:loop-died (killed by SIGKILL)", "error:guardian: loop process died"), \
+            run.end_reason
         _check_samples(run)
