@@ -249,13 +249,17 @@ def tmpfs(tmp_path):
         subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
-def _fill_until_the_writer_stops(disk, expect_in_msg):
-    """Produce as fast as possible until the writer stops the loop; check the protocol; -> (path, k, msg)."""
+def _fill_until_the_writer_stops(disk, expect_in_msg, first=None):
+    """Produce as fast as possible until the writer stops the loop; check the protocol; -> (path, k, msg).
+
+    ``first(prod)``: called before the flood (to produce a first part and wait for it to be flushed)."""
     ring = Ring(int(5 * RATE_HZ))
     path = disk / "run.h5"
     proc = start_writer_process(ring, path, meta(), controller(), None, 0.05)
     wait_for(lambda: ring.header[H_WRITER_STATE] != 0, what="the writer to start")
     prod = Producer(ring)
+    if first is not None:
+        first(prod)
     while prod.push(prod.k + 500):  # the writer's stop word stops the producer
         time.sleep(0.001)
     proc.join(20)
@@ -291,6 +295,9 @@ def test_disk_too_full_to_start_is_one_line_and_exit_2(tmpfs):
     assert "\n" not in msg and "disk full" in msg and not path.exists()
 
 
+FIRST = 3000  # samples flushed before the flood: ~260 kB of the 2 MiB disk
+
+
 def test_write_error_stops_the_loop_and_keeps_what_was_written(tmpfs, monkeypatch):
     # without the reservation (a filesystem without fallocate) a full disk is a hard write error
     from ieap_rt.datalog import runfile
@@ -304,8 +311,18 @@ def test_write_error_stops_the_loop_and_keeps_what_was_written(tmpfs, monkeypatc
         flushed.value = self.n_samples
 
     monkeypatch.setattr(runfile.RunFileWriter, "flush", flush)
-    path, k, msg = _fill_until_the_writer_stops(tmpfs("2m"), "No space left on device")
+
+    def first_part_flushed(prod):
+        # The race this test once lost ("readable 0, flushed 0, produced 30000"): the free-running
+        # producer fills the 2 MiB disk in ~50 ms, the same time as the writer's first time-based
+        # flush; on a loaded machine the writer got the CPU late and the disk was full before any
+        # flush succeeded, so the file rightly held nothing readable. Here a first part is flushed
+        # for certain before the flood, so "keeps what was written" has something to keep.
+        prod.push(FIRST)
+        wait_for(lambda: flushed.value >= FIRST, timeout_s=30, what="the first part to be flushed")
+
+    path, k, msg = _fill_until_the_writer_stops(tmpfs("2m"), "No space left on device", first=first_part_flushed)
     with open_run(path) as run:  # unfinished, contiguous, every value right, all that was flushed
         print(f"readable {run.n_samples}, flushed {flushed.value}, produced {k}")
-        assert run.end_reason is None and flushed.value <= run.n_samples <= k and run.n_samples > 0
+        assert run.end_reason is None and FIRST <= flushed.value <= run.n_samples <= k
         check_rows(run, 0, run.n_samples)
