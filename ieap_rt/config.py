@@ -21,7 +21,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 import re
+import stat
 import types
 import typing
 from collections.abc import Mapping
@@ -36,6 +38,8 @@ __all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump
 
 T = TypeVar("T")
 _MISSING = dataclasses.MISSING
+INT_MAX = 2**63 - 1  # integers are stored as int64 (run files, numpy)
+MAX_STR = 10_000  # a config string longer than this is not a name, a path or a description
 
 
 class FieldError(Exception):
@@ -121,23 +125,113 @@ def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bo
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
-def read_yaml(path: str | Path) -> dict:
-    """Read a YAML file that must hold a mapping; every failure is a one-line ConfigError."""
+#: The largest config file read (bytes): a config is a page of text, and /dev/zero is not one.
+MAX_CONFIG_BYTES = 1 << 20
+#: The most values a YAML document may expand to through its aliases (an alias bomb expands to billions).
+MAX_YAML_NODES = 100_000
+
+
+def _kind_of(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def read_text_bounded(path: str | Path, what: str = "YAML file", limit: int = MAX_CONFIG_BYTES) -> str:
+    """The UTF-8 text of a regular file of at most ``limit`` bytes; anything else is a one-line
+    ConfigError (a FIFO is not waited on, a device not read, a huge file not loaded)."""
     p = Path(path)
+    if "\0" in str(p):
+        raise ConfigError(f"{str(p)!r}: the path contains a NUL byte")
     try:
-        text = p.read_text(encoding="utf-8")
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such file") from None
     except IsADirectoryError:
-        raise ConfigError(f"{p}: is a directory, expected a YAML file") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{p}: not a text file (byte {exc.start} is not UTF-8), expected a YAML file"
-        ) from None
+        raise ConfigError(f"{p}: is a directory, expected a {what}") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
     try:
-        data = yaml.load(text, Loader=_Loader)  # _Loader derives from SafeLoader
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"{p}: is {_kind_of(st.st_mode)}, expected a {what}")
+        if st.st_size > limit:
+            raise ConfigError(f"{p}: {st.st_size} bytes is too large for a {what} (at most {limit})")
+        chunks, total = [], 0
+        while total <= limit:
+            chunk = os.read(fd, min(65536, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+        if total > limit:
+            raise ConfigError(f"{p}: more than {limit} bytes is too large for a {what}")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+    raw = b"".join(chunks)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not a text file (byte {exc.start} is not UTF-8), expected a {what}") from None
+
+
+def _expanded_size(root: yaml.Node) -> int:
+    """How many nodes the document has with every alias expanded (memoized; a cycle is an error)."""
+    sizes: dict[int, int] = {}
+    active: set[int] = set()
+
+    def size(node: yaml.Node) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        if key in active:
+            raise yaml.constructor.ConstructorError(None, None, "a recursive alias (a value that contains itself)",
+                                                    node.start_mark)
+        active.add(key)
+        if isinstance(node, yaml.SequenceNode):
+            n = 1 + sum(size(c) for c in node.value)
+        elif isinstance(node, yaml.MappingNode):
+            n = 1 + sum(size(k) + size(v) for k, v in node.value)
+        else:
+            n = 1
+        active.discard(key)
+        sizes[key] = n = min(n, MAX_YAML_NODES + 1)
+        return n
+
+    return size(root)
+
+
+def _load_yaml(text: str) -> Any:
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        n = _expanded_size(node)
+        if n > MAX_YAML_NODES:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"its aliases expand to more than {MAX_YAML_NODES} values (an alias bomb?)", node.start_mark
+            )
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Read a YAML file that must hold a mapping; every failure is a one-line ConfigError."""
+    p = Path(path)
+    text = read_text_bounded(p)
+    try:
+        data = _load_yaml(text)  # _Loader derives from SafeLoader
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid YAML: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise ConfigError(f"{p}: not valid YAML: {str(exc).splitlines()[0]}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
@@ -192,7 +286,12 @@ def _bounds_text(meta: Mapping) -> str:
 
 
 def _show(value: Any) -> str:
-    text = repr(value)
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**60:
+        return f"an integer of {len(str(abs(value)))} digits"
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an object too large or too deep to show
+        return f"a {type(value).__name__}"
     return text if len(text) <= 60 else text[:57] + "..."
 
 
@@ -231,7 +330,10 @@ def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypat
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {_show(value)}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range (1 followed by 400 zeros)
+            raise ConfigError(f"{where}: must be a finite number, got an integer of {len(str(value))} digits") from None
         _check_number(value, meta, where)
         return value
     if tp is int:
@@ -240,6 +342,8 @@ def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypat
         ):
             raise ConfigError(f"{where}: expected an integer, got {_show(value)}")
         value = int(value)
+        if abs(value) > INT_MAX:
+            raise ConfigError(f"{where}: must be an integer of at most 2**63-1 in size, got {_show(value)}")
         _check_number(float(value), meta, where)
         return value
     if tp is bool:
@@ -249,6 +353,10 @@ def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypat
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {_show(value)}")
+        if "\0" in value:
+            raise ConfigError(f"{where}: must not contain a NUL byte")
+        if len(value) > MAX_STR:
+            raise ConfigError(f"{where}: a string of {len(value)} characters is too long (at most {MAX_STR})")
         return value
     if origin is Literal:
         choices = get_args(tp)
@@ -322,8 +430,9 @@ def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") 
         if key not in fields:
             near = difflib.get_close_matches(str(key), list(fields), n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else f"; known keys: {', '.join(fields)}"
-            kp = f"{path}.{key}" if path else str(key)
-            raise ConfigError(f"{source}: {kp}: unknown key{hint}")
+            shown = str(key) if len(str(key)) <= 60 else str(key)[:57] + "..."
+            kp = f"{path}.{shown}" if path else shown
+            raise ConfigError(f"{source}: {kp!s}: unknown key{hint}".replace("\0", "\\0"))
     kwargs = {}
     for name, f in fields.items():
         kp = f"{path}.{name}" if path else name

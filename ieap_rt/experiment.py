@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,7 @@ from .design.config import ControllerConfig
 from .errors import ConfigError
 from .experiments.references import ReferenceConfig
 from .rig import LabConfig, load_lab
+from .shm.ring import CHANNELS
 
 __all__ = [
     "ExperimentConfig",
@@ -182,6 +184,15 @@ class ExperimentConfig:
     def validate(self) -> None:
         if self.duration_s * self.rate_hz < 1.0:
             raise FieldError("duration_s", f"must last at least one sample (1/rate_hz = {1 / self.rate_hz:g} s)")
+        if self.duration_s * self.rate_hz > MAX_SAMPLES:
+            raise FieldError("duration_s", f"{self.duration_s:g} s at {self.rate_hz:g} Hz is more than {MAX_SAMPLES:.3g} "
+                                           "samples (a run file of petabytes); split it into shorter runs")
+        ring_bytes = self.record.ring_s * self.rate_hz * RING_ROW_BYTES
+        if ring_bytes > max_ring_bytes():
+            raise FieldError("record.ring_s", f"{self.record.ring_s:g} s of samples is {ring_bytes / 2**30:.3g} GiB of "
+                                              f"shared memory, more than this machine can give "
+                                              f"({max_ring_bytes() / 2**30:.3g} GiB: a quarter of its memory)")
+        _check_sine(self.reference, self.rate_hz, self.duration_s)
         if self.watchdog.ramp_s * 2 > self.record.ring_s:
             raise FieldError("watchdog.ramp_s", "must be shorter than half of record.ring_s (the ramp is recorded)")
         if (self.watchdog.end_ramp_s or 0.0) * 2 > self.record.ring_s:
@@ -194,6 +205,55 @@ class ExperimentConfig:
     def with_changes(self, **changes: Any) -> "ExperimentConfig":
         """A copy with top-level fields replaced (CLI overrides such as --duration)."""
         return dataclasses.replace(self, **changes)
+
+
+#: At most this many samples in one run (2**40: 3.5 years at 10 kHz; int64 indices stay exact).
+MAX_SAMPLES = 2**40
+#: Bytes per sample in the ring (float64 per channel).
+RING_ROW_BYTES = 8 * len(CHANNELS)
+#: The most a sine's played frequency may differ from the asked one (whole samples per period).
+SINE_FREQ_TOL = 0.01
+
+
+def max_ring_bytes() -> int:
+    """The largest ring the run may allocate: a quarter of the machine's physical memory."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 4
+    except (ValueError, OSError):
+        return 4 << 30
+
+
+def _check_sine(ref: ReferenceConfig, rate_hz: float, duration_s: float) -> None:
+    """A sine the loop can play: below Nyquist with a period of whole samples close to the asked
+    frequency, and at least one period within the run."""
+    if ref.kind != "sine" or ref.frequency_hz is None:
+        return
+    f = ref.frequency_hz
+    key = "reference.frequency_hz"
+    if f >= rate_hz / 2:
+        raise FieldError(key, f"{f:g} Hz is at or above the Nyquist frequency of the {rate_hz:g} Hz loop "
+                              f"({rate_hz / 2:g} Hz): the loop would play a constant or an alias")
+    n = max(1, round(rate_hz / f))
+    played = rate_hz / n
+    if abs(played - f) > SINE_FREQ_TOL * f:
+        raise FieldError(key, f"{f:g} Hz cannot be played at {rate_hz:g} Hz: a period of {n} whole samples is "
+                              f"{played:g} Hz ({abs(played - f) / f:.0%} off); choose rate_hz / N")
+    if 1.0 / f > duration_s:
+        raise FieldError(key, f"{f:g} Hz is far below what a {duration_s:g} s run can show (one period takes "
+                              f"{1 / f:g} s); use at least {1 / duration_s:.3g} Hz or a longer duration_s")
+
+
+def check_name(name: str) -> str:
+    """'' if ``name`` is a usable run/controller name, else what is wrong with it (names are never paths)."""
+    if not name:
+        return "must not be empty"
+    if len(name) > 100:
+        return f"a name of {len(name)} characters is too long (at most 100)"
+    if any(c in name for c in "/\\") or name.startswith("."):
+        return f"{name!r} is a path, not a name (no '/', no leading '.')"
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        return f"{name!r} contains a control character"
+    return ""
 
 
 def merge_overrides(data: dict, overrides: Mapping[str, object]) -> dict:
@@ -248,14 +308,53 @@ def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = N
     if controller.path and not Path(controller.path).is_absolute():  # relative to the config, as material
         controller = dataclasses.replace(controller, path=str(p.parent / controller.path))
     cfg = dataclasses.replace(cfg, name=cfg.name or p.stem, material=material, controller=controller, source=str(p))
+    bad = check_name(cfg.name)
+    if bad:
+        raise ConfigError(f"{p}: name: {bad}" + ("" if data.get("name") else " (the file's name; set name: to a plain name)"))
     # the material must load too: check validates the whole experiment
     from .materials import load as load_material
 
     try:
-        load_material(cfg.material)
+        mat = load_material(cfg.material)
     except ConfigError as exc:
         text = str(exc)
         if text.startswith("material "):  # an unknown name: say where it was written
             raise ConfigError(f"{p}: material: {text.removeprefix('material ')}") from None
         raise
+    bad = unreachable_reference(cfg, mat)
+    if bad:
+        raise ConfigError(f"{p}: reference.amplitude_mm: {bad}")
     return cfg
+
+
+def unreachable_reference(cfg: ExperimentConfig, material: Any) -> str:
+    """'' if the reference is within what the rig can measure and the actuator reach, else why not.
+
+    Beyond the laser's range the range watchdog would trip at once; beyond ``|G| x`` the amplifier's
+    limit no voltage at all holds the tip there (within ``u_max_v`` but beyond it is the saturation
+    watchdog's business during the run: that is a result, not a config error)."""
+    import numpy as np
+
+    from .models import actuation_tf
+
+    ref = cfg.reference
+    if getattr(cfg.controller, "type", "") == "open_loop" or ref.kind not in ("step", "constant", "sine"):
+        return ""
+    peak_m = (abs(ref.offset_mm) + abs(ref.amplitude_mm)) * 1e-3
+    if peak_m >= cfg.lab.laser_range_m:
+        return (f"a reference of {peak_m * 1e3:g} mm is at or beyond the laser's range "
+                f"(+-{cfg.lab.laser_range_m * 1e3:g} mm): it cannot be measured")
+    f_hz = ref.frequency_hz if ref.kind == "sine" and ref.frequency_hz else 0.0
+    try:
+        with np.errstate(all="ignore"):
+            gain = float(abs(actuation_tf(material)(2j * np.pi * f_hz)))
+    except Exception:  # the material's model was checked at load; a frequency response that fails says nothing
+        return ""
+    reach = gain * cfg.lab.amplifier_limit_v
+    # a sine's amplitude at its frequency; a step's or constant's level held (offset + amplitude)
+    need_m = abs(ref.amplitude_mm) * 1e-3 if f_hz else abs(ref.amplitude_mm + ref.offset_mm) * 1e-3
+    if np.isfinite(reach) and need_m > reach:
+        where = f"at {f_hz:g} Hz" if f_hz else "held"
+        return (f"{need_m * 1e3:g} mm cannot be reached: {material.name} moves {gain * 1e3:.3g} mm/V {where}, "
+                f"{reach * 1e3:.3g} mm at the amplifier's {cfg.lab.amplifier_limit_v:g} V limit")
+    return ""

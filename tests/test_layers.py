@@ -3,8 +3,8 @@
     top        cli, the other commands, anything not named below
     runner     the run's orchestration (forks the loop and the writer, supervises)
     loop       rt/ and the driver plugins | recorder  datalog/   (siblings: neither imports the other)
-    shm        the shared ring and its statistics
     base       config, errors, materials, models, uncertainty, experiment schema, references, metrics, design
+    shm        the shared ring and its statistics (imports nothing of ieap_rt)
 
 The test reads the import statements (ast), so it also sees imports inside functions and under
 ``TYPE_CHECKING``, which an import-time check would miss.
@@ -21,8 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # group -> the groups it may import (besides itself)
 MAY_IMPORT = {
-    "base": set(),
-    "shm": {"base"},
+    "shm": set(),
+    "base": {"shm"},
     "loop": {"shm", "base"},
     "recorder": {"shm", "base"},
     "runner": {"loop", "recorder", "shm", "base"},

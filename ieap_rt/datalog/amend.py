@@ -15,10 +15,9 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
-import h5py
 
 from ..errors import RecorderError
-from .runfile import one_line
+from .runfile import one_line, reopen_swmr_write
 
 __all__ = ["amend_run_file", "clear_open_flags", "lookup3"]
 
@@ -75,6 +74,13 @@ def clear_open_flags(path: Path) -> bool:
         sb = bytearray(fh.read(n + 4))
         if len(sb) != n + 4 or lookup3(bytes(sb[:n])) != int.from_bytes(sb[n:], "little"):
             raise RecorderError(f"{path}: the superblock's checksum does not match: not amended")
+        # a writer killed between allocating and writing leaves a file shorter than the end-of-file
+        # address in the superblock, which HDF5 refuses as truncated: pad with zeros to it (the
+        # padding is space nothing refers to; the samples flushed before are untouched)
+        eof = int.from_bytes(sb[12 + 2 * size_o : 12 + 3 * size_o], "little")
+        size = os.fstat(fh.fileno()).st_size
+        if size < eof < size + (1 << 30):
+            os.ftruncate(fh.fileno(), eof)
         if sb[11] == 0:
             return False
         sb[11] = 0
@@ -95,10 +101,7 @@ def amend_run_file(path: str | os.PathLike, attrs: Mapping[str, str | float | in
     p = Path(path)
     try:
         clear_open_flags(p)
-        fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
-        fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
-        fid = h5py.h5f.open(os.fsencode(p), h5py.h5f.ACC_RDWR | h5py.h5f.ACC_SWMR_WRITE, fapl)
-        with h5py.File(fid) as f:
+        with reopen_swmr_write(p) as f:
             for k, v in attrs.items():
                 if only_missing and k in f.attrs:
                     continue

@@ -153,6 +153,30 @@ def run_file_path(out_dir: str | os.PathLike, config_name: str, start_utc: _dt.d
     return path
 
 
+#: How long a reopen for the end attributes waits for readers to let go of HDF5's shared lock.
+LOCK_WAIT_S = 10.0
+
+
+def reopen_swmr_write(path: Path) -> h5py.File:
+    """Open a closed run file for writing with the SWMR-write flag set from the first moment.
+
+    A reader in another process (``ieap-rt info``, a live view) holds HDF5's shared file lock while
+    it has the file open, and an open for writing then fails with EAGAIN: wait for it (at most
+    :data:`LOCK_WAIT_S`) rather than lose the end attributes.
+    """
+    fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+    fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
+    t_end = time.monotonic() + LOCK_WAIT_S
+    while True:
+        try:
+            fid = h5py.h5f.open(os.fsencode(path), h5py.h5f.ACC_RDWR | h5py.h5f.ACC_SWMR_WRITE, fapl)
+            return h5py.File(fid)
+        except OSError as exc:
+            if "lock" not in str(exc).lower() or time.monotonic() > t_end:
+                raise
+            time.sleep(0.02)
+
+
 def _attr_value(key: str, value: Any) -> Any:
     if isinstance(value, _dt.datetime):
         if value.tzinfo is not None:
@@ -432,10 +456,7 @@ class RunFileWriter:
         # leaves a file that still opens with swmr=True (a plain r+ reopen would not).
         f = None
         try:
-            fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
-            fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
-            fid = h5py.h5f.open(os.fsencode(self.path), h5py.h5f.ACC_RDWR | h5py.h5f.ACC_SWMR_WRITE, fapl)
-            f = h5py.File(fid)
+            f = reopen_swmr_write(self.path)
             f.attrs["end_t_s"] = float(end_t_s)
             f.attrs["late_samples"] = int(late_samples)
             if trip_t_s is not None:

@@ -16,7 +16,7 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..errors import ArtifactError, DesignError
+from ..errors import ArtifactError, ConfigError, DesignError
 from ..experiment import ExperimentConfig
 from ..materials import Material
 from ..materials import load as load_material
@@ -176,5 +176,12 @@ def obtain_controller(cfg: ExperimentConfig) -> tuple[ControllerArtifact, str]:
 
 
 def default_artifact_path(cfg: ExperimentConfig) -> Path:
-    """runs/controllers/<config name>.npz (relative to the working directory)."""
-    return Path("runs") / "controllers" / f"{cfg.name or 'controller'}.npz"
+    """runs/controllers/<config name>.npz (relative to the working directory); a name that is a path
+    is refused, so the cache never lands outside runs/controllers."""
+    from ..experiment import check_name
+
+    name = cfg.name or "controller"
+    bad = check_name(name)
+    if bad:
+        raise ConfigError(f"{cfg.source or '<config>'}: name: {bad}")
+    return Path("runs") / "controllers" / f"{name}.npz"

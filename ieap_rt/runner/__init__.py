@@ -11,8 +11,8 @@ Layers (each imports only downwards; ``tests/test_layers.py`` enforces it)::
 
     cli, runner          orchestration: fork the loop and the writer, supervise, live view
     rt      datalog      the loop and its backends | the recorder (neither imports the other)
-    shm                  the shared ring and the statistics read from it
-    config, errors, ...  the base
+    config, errors, ...  the base (config schema, models, design)
+    shm                  the shared ring and the statistics read from it (imports nothing of ieap_rt)
 """
 
 from .exitcodes import exit_code_for

@@ -35,7 +35,7 @@ def wait_for(pred, timeout_s: float = 30.0, what: str = "condition"):
         if v:
             return v
         if time.monotonic() > t_end:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what() if callable(what) else what}")
         time.sleep(0.01)
 
 
@@ -54,9 +54,12 @@ class Guarded:
         self.out, self.ao, self.ev = tmp / "runs", tmp / "ao", tmp / "evidence"
         self.mark = f"IEAP_TEST_MARK={uuid.uuid4().hex}".encode()
         env = dict(os.environ, IEAP_TEST_MARK=self.mark.split(b"=")[1].decode())
-        self.proc = subprocess.Popen([sys.executable, str(HELPER), str(self.out), str(self.ao), str(self.ev)],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     start_new_session=True, env=env)
+        self.err = tmp / "stderr"  # a file, not a pipe: the guardian may outlive the others and say why
+        tmp.mkdir(parents=True, exist_ok=True)
+        with open(self.err, "w") as err:
+            self.proc = subprocess.Popen([sys.executable, str(HELPER), str(self.out), str(self.ao), str(self.ev)],
+                                         stdout=subprocess.PIPE, stderr=err, text=True,
+                                         start_new_session=True, env=env)
         self.path: Path | None = None
 
     def ao_v(self) -> float:
@@ -96,7 +99,7 @@ class Guarded:
     def wait_driving(self) -> None:
         """Until the run records and the actuator is driven (|AO| > 50 mV)."""
         def ready() -> bool:
-            assert self.proc.poll() is None, self.proc.communicate()
+            assert self.proc.poll() is None, self.err.read_text()
             files = list(self.out.glob("*.h5"))
             if not files:
                 return False
@@ -153,8 +156,8 @@ def _after_the_guardian_acted(r: Guarded, guardian: int, what: str) -> dict:
     stops = wait_for(lambda: r.guardian_stops(gsid), timeout_s=30, what="the guardian's emergency_stop")
     assert stops[0][0] == guardian
     assert r.ao_v() == 0.0, "the AO holds 0 V"
-    attrs = wait_for(lambda: (a := _attrs_or_none(r)) and "guardian" in a and a, timeout_s=30,
-                     what="the guardian's record in the run file")
+    attrs = wait_for(lambda: (a := _attrs_or_none(r)) and "guardian" in a and a, timeout_s=60,
+                     what=lambda: f"the guardian's record in the run file (stderr: {r.err.read_text()[-500:]!r})")
     assert what in attrs["guardian"] and "emergency_stop" in attrs["guardian"], attrs["guardian"]
     assert attrs["end_reason"].startswith("error:"), attrs["end_reason"]
     wait_for(lambda: not r.processes(), timeout_s=30, what="every process of the run, the guardian too, to exit")
@@ -184,8 +187,8 @@ def test_kill_9_of_the_loop_alone(guarded):
     r.wait_driving()
     roles = r.roles()
     os.kill(roles["loop"], signal.SIGKILL)
-    out, err = r.proc.communicate(timeout=60)
-    assert r.proc.returncode == 1, err
+    r.proc.communicate(timeout=60)
+    assert r.proc.returncode == 1, r.err.read_text()
     _after_the_guardian_acted(r, roles["guardian"], "loop process died")
 
 
@@ -194,8 +197,8 @@ def test_a_stopped_loop(guarded):
     r.wait_driving()
     roles = r.roles()
     os.kill(roles["loop"], signal.SIGSTOP)  # not catchable: only the guardian can act
-    out, err = r.proc.communicate(timeout=60)
-    assert r.proc.returncode == 1, err
+    r.proc.communicate(timeout=60)
+    assert r.proc.returncode == 1, r.err.read_text()
     attrs = _after_the_guardian_acted(r, roles["guardian"], "loop stopped")
     assert attrs["end_reason"] == "error:guardian: loop stopped (SIGSTOP or a debugger)"
     assert _stat(roles["loop"]) is None, "the stopped loop was killed: it can never write again"
@@ -206,8 +209,8 @@ def test_a_clean_end_leaves_the_guardian_nothing_to_do(guarded):
     r.wait_driving()
     roles = r.roles()
     os.killpg(r.proc.pid, signal.SIGTERM)
-    out, err = r.proc.communicate(timeout=60)
-    assert r.proc.returncode == 143, err
+    r.proc.communicate(timeout=60)
+    assert r.proc.returncode == 143, r.err.read_text()
     wait_for(lambda: not r.processes(), timeout_s=30, what="the guardian to exit")
     assert _stat(roles["guardian"]) is None
     assert r.evidence() == [] and r.ao_v() == 0.0
