@@ -8,7 +8,7 @@ when a later one fails (as ros2_control's lifecycle and ophyd's ``stage()`` do):
     KepcoPart    SCPI over RS-232 (only if the rig file names kepco_port): remote, voltage mode,
                  external reference, current limit; output ON at arm, OFF on every stop path
 
-The DAQ (DOMAIN.md 5 and 8): both tasks hardware-timed single point at the loop rate, the AO task
+The DAQ (docs/domain.md §5 and 8): both tasks hardware-timed single point at the loop rate, the AO task
 clocked from ``/Dev/ai/SampleClock``, started AO first, then AI. Setup goes through nidaqmx-python.
 The per-sample path is three C calls through ctypes on the tasks' handles -- nidaqmx-python has no
 wait-for-next-sample-clock, and its one-sample calls cost tens of microseconds::
@@ -60,10 +60,10 @@ class NidaqOptions:
     late_errors_to_warnings: bool = param(
         True, doc="a missed sample clock is a warning and the loop's late watchdog decides (100 in a row); "
                   "false: NI's default, any missed clock ends the run (a non-real-time kernel misses a few "
-                  "per 10^4 samples, DOMAIN.md 6)",
+                  "per 10^4 samples, docs/domain.md §6)",
     )
     wait_mode: Literal["interrupt", "poll", "yield", "sleep"] = param(
-        "interrupt", doc="how DAQmx waits for the clock: poll spins, which SCHED_FIFO throttling punishes (DOMAIN.md 6)"
+        "interrupt", doc="how DAQmx waits for the clock: poll spins, which SCHED_FIFO throttling punishes (docs/domain.md §6)"
     )
     warmup_iters: int = param(100, ge=0, le=100_000, doc="samples before NI-DAQmx reports lateness (NI's default)")
     timeout_s: float = param(0.1, gt=0, le=10.0, unit="s", doc="timeout of one wait, read or write (1000 periods)")

@@ -1,6 +1,6 @@
 """The rig file: how the lab's instruments are wired to the DAQ and how their volts scale to SI.
 
-One file (``configs/rig/lab.yaml``, DOMAIN.md section 1) that every experiment config shares; an
+One file (``configs/rig/lab.yaml``, docs/domain.md §1) that every experiment config shares; an
 experiment names it with ``rig:`` (default ``lab``: the shipped file) and may override single values
 in its ``lab:`` section::
 
@@ -22,7 +22,7 @@ The wiring it describes::
 the one-line ``file: key: problem`` errors of :mod:`ieap_rt.config`.
 
 Instrument figures that come from data sheets (or from a sibling model's) are in
-:data:`LASER_PRESETS` and :data:`AMPLIFIERS`, each marked ``verified`` or not (DOMAIN.md: treat an
+:data:`LASER_PRESETS` and :data:`AMPLIFIERS`, each marked ``verified`` or not (docs/domain.md: treat an
 unverified figure as a default to be checked on the rig).
 """
 
@@ -52,7 +52,7 @@ __all__ = [
     "describe_lab",
 ]
 
-#: AI input ranges of the NI X Series (PCIe-6343), +- volts (DOMAIN.md section 1)
+#: AI input ranges of the NI X Series (PCIe-6343), +- volts (docs/domain.md §1)
 X_SERIES_AI_RANGES_V = (10.0, 5.0, 1.0, 0.2)
 
 
@@ -87,7 +87,7 @@ LASER_PRESETS: dict[str, LaserPreset] = {
     "omron_z4m_s40": LaserPreset(
         "Omron Z4M-S40", v_per_m=400.0, offset_v=0.0, range_m=10e-3, resolution_m=40e-6, verified=False,
         source="40 um resolution (paper); +-4 V over 40 +- 10 mm from the sibling Z4M-W40's data sheet, "
-               "unverified for the S40 (DOMAIN.md 1)",
+               "unverified for the S40 (docs/domain.md §1)",
     ),
     "sick_od2_p250w150u0": LaserPreset(
         "SICK OD2-P250W150U0", v_per_m=50.0, offset_v=5.0, range_m=100e-3, resolution_m=50e-6, verified=False,

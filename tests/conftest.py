@@ -1,4 +1,4 @@
-"""Shared test data: the paper's Table 1, typed in by hand from ../shared/DOMAIN.md section 2.
+"""Shared test data: the paper's Table 1, typed in by hand from docs/domain.md §2.
 
 Kept in the paper's units (um, MPa, mm, ...) so it can be read against the table; ``table1_si``
 converts it, by hand, to the SI keys of :class:`ieap_rt.materials.Material`. Tests compare the

@@ -1,7 +1,7 @@
 """Physics models against closed forms computed here, by hand, from Table 1 (tests/conftest.py).
 
 Nothing expected below comes from ieap_rt.models' own helpers: every constant is recomputed from the
-paper's formulas (DOMAIN.md section 3) and the hand-typed Table 1.
+paper's formulas (docs/domain.md §3) and the hand-typed Table 1.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def test_reduced_model_keeps_dc_gain_order_3_and_matches_to_1khz(case):
     assert np.max(np.abs(np.abs(gr) / np.abs(g) - 1)) < 1e-5
 
 
-SANITY = {  # DOMAIN.md section 3; tolerance: half a unit in the last quoted digit
+SANITY = {  # docs/domain.md §3; tolerance: half a unit in the last quoted digit
     "ipmc2": dict(K=(2.77e5, 0.005e5), gamma=(1.58e4, 0.005e4), p0=(3.65e-6, 0.005e-6), slow=(-17.5, 0.05),
                   G0_mm=(0.43, 0.005), G1hz_mm=(0.41, 0.005)),
     "cpc1": dict(G0_mm=(2.09, 0.005), slow=(-0.91, 0.005)),

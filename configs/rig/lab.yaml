@@ -1,4 +1,4 @@
-# The lab rig (DOMAIN.md 1; paper 2.1-2.4): every experiment config uses this file (`rig: lab`, the
+# The lab rig (docs/domain.md §1; paper 2.1-2.4): every experiment config uses this file (`rig: lab`, the
 # default) and may override single values in its `lab:` section. Check it: `ieap-rt check configs/rig/lab.yaml`;
 # on the lab PC, `ieap-rt rig check` compares it with what NI-DAQmx finds. Schema: ieap_rt/rig.py (LabConfig).
 #

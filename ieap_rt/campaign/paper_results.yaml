@@ -6,7 +6,7 @@
 # The paper's result tables in machine-readable form, transcribed from the text of
 # 000_71448ca4c6aa8377.txt (Tables 2-6). Materials: 1 = cpc1, 2 = ipmc2, 3 = ipmc3.
 # null = not reported ("-" in the paper). Times in seconds, overshoot in percent.
-# Table 1 (parameters) is in ../DOMAIN.md section 2 and belongs in configs/materials/.
+# Table 1 (parameters) is in docs/domain.md §2 and belongs in configs/materials/.
 
 table2_step_experimental:   # 1 mm step at t = 0.5 s, 15 s runs; measured by the laser
   columns: [td_s, tr_s, tp_s, po_pct, ts_s]

@@ -7,7 +7,9 @@ Works on finished files and on files left by a ``kill -9`` or a full disk (opene
 
 from __future__ import annotations
 
+import math
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -184,6 +186,64 @@ def _read_group(f: h5py.File, name: str) -> dict[str, Any] | None:
     return out
 
 
+_STR_ATTRS = ("config_yaml", "material", "controller", "feedback", "backend", "config_name", "end_reason",
+              "start_utc", "host", "ieap_rt_version", "guardian")
+_NUM_ATTRS = ("rate_hz", "end_t_s", "trip_t_s")
+_INT_ATTRS = ("late_samples", "seed")
+
+
+def _check_types(p: Path, f: h5py.File) -> None:
+    """The attributes and datasets a reader relies on have the types the writer gives them: a
+    crafted or damaged file is one line naming what is wrong, not an error deep in a reader."""
+    a = f.attrs
+    for k in _STR_ATTRS:
+        if k in a and not isinstance(_py(a[k]), str):
+            raise RecorderError(f"{p}: attribute {k}: expected a string, got {type(_py(a[k])).__name__}")
+    for k in _NUM_ATTRS + _INT_ATTRS:
+        if k not in a:
+            continue
+        v = _py(a[k])
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+        if ok and k in _INT_ATTRS:
+            ok = isinstance(v, int) or float(v).is_integer()
+        if not ok:
+            raise RecorderError(f"{p}: attribute {k}: expected a number, got {type(v).__name__}")
+    rate = _py(a["rate_hz"])
+    if not (math.isfinite(rate) and rate > 0):
+        raise RecorderError(f"{p}: attribute rate_hz: expected a number > 0, got {rate!r}")
+    grp = f["samples"]
+    for name in grp:
+        ds = grp[name]
+        if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or ds.dtype.kind not in "fiu":
+            raise RecorderError(f"{p}: samples/{name}: expected a 1-D numeric dataset")
+
+
+def _superblock_eof(path: Path) -> int | None:
+    """The end-of-file address a v2/v3 superblock records (None for another layout)."""
+    with open(path, "rb") as fh:
+        head = fh.read(48)
+    if len(head) < 12 or head[:8] != b"\x89HDF\r\n\x1a\n" or head[8] not in (2, 3):
+        return None
+    so = head[9]
+    if len(head) < 12 + 3 * so:
+        return None
+    return int.from_bytes(head[12 + 2 * so : 12 + 3 * so], "little")
+
+
+def _check_not_truncated(path: Path) -> None:
+    """A file shorter than its superblock says is truncated: HDF5's SWMR reader would retry reading
+    beyond the end for minutes. A live file is shorter only for an instant (measured: by at most
+    2 kB, in 0.1 % of looks), so look twice."""
+    for attempt in range(2):
+        eof = _superblock_eof(path)
+        size = path.stat().st_size
+        if eof is None or size >= eof:
+            return
+        if attempt == 0:
+            time.sleep(0.05)
+    raise RecorderError(f"{path}: truncated or damaged: {size} bytes of the {eof} its header records")
+
+
 def _open_h5(path: Path) -> h5py.File:
     if not path.exists():
         raise RecorderError(f"{path}: no such file")
@@ -191,8 +251,11 @@ def _open_h5(path: Path) -> h5py.File:
         raise RecorderError(f"{path}: is a directory, not a run file")
     if not os.access(path, os.R_OK):
         raise RecorderError(f"{path}: permission denied")
+    if not path.is_file():
+        raise RecorderError(f"{path}: not a regular file, not a run file")
     if not h5py.is_hdf5(path):
         raise RecorderError(f"{path}: not an HDF5 file")
+    _check_not_truncated(path)
     try:
         return h5py.File(path, "r", swmr=True)
     except (OSError, RuntimeError, ValueError):
@@ -218,6 +281,7 @@ def open_run(path: str | os.PathLike) -> Run:
         if "samples" not in f or not isinstance(f["samples"], h5py.Group) or missing:
             what = "no /samples group" if "samples" not in f else f"no {', '.join(missing)} attribute"
             raise RecorderError(f"{p}: not an ieap-rt run file ({what})")
+        _check_types(p, f)
         return Run(p, f)
     except RecorderError:
         f.close()

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import math
 import os
+import stat
+import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -128,9 +130,10 @@ def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
     """
     p = Path(path)
     art.validate(str(p))
+    check_target(p)
+    tmp = None
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(p.name + ".tmp")
         arrays: dict[str, Any] = dict(
             format=np.int64(FORMAT_VERSION),
             A=art.A, B=art.B, C=art.C, D=art.D, L=art.L,
@@ -142,12 +145,47 @@ def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
         )
         if art.prefilter is not None:
             arrays.update(zip(("F_A", "F_B", "F_C", "F_D"), art.prefilter))
-        with open(tmp, "wb") as fh:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{p.name[:40]}.", suffix=".tmp", dir=p.parent)
+        tmp = Path(tmp_name)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # as open() would have made it, not mkstemp's 0600
+        with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
         os.replace(tmp, p)
+        tmp = None
     except OSError as exc:
-        raise ArtifactError(f"{p}: cannot write the controller artifact: {exc.strerror or exc}") from exc
+        raise ArtifactError(f"{p}: cannot write the controller artifact: {exc.strerror or exc}") from None
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
     return p
+
+
+def check_target(path: str | Path) -> None:
+    """Refuse an output path that exists and is not a regular file (a device, a FIFO, a directory, a
+    link): writing the artifact replaces the path, and must never destroy such a node."""
+    p = Path(path)
+    if not str(p).strip() or "\0" in str(p):
+        raise ArtifactError(f"{str(p)!r}: not a usable path for the controller artifact")
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise ArtifactError(f"{p}: cannot write the controller artifact: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ArtifactError(f"{p}: is {_node_kind(st.st_mode)}, not a regular file: refusing to replace it "
+                            "(give a new path or an existing .npz)")
+
+
+def _node_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return name
+    return "not a regular file"
 
 
 def load_artifact(path: str | Path, *, dt_s: float | None = None) -> ControllerArtifact:

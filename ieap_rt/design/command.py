@@ -25,6 +25,10 @@ def design_command(config: str, *, out: str | None = None, as_json: bool = False
     from .build import build_controller, default_artifact_path, design, evaluate
     from .report import robust_lines, step_table, summary
 
+    from .artifact import check_target
+
+    if out is not None:
+        check_target(out)  # before the design's seconds, and never onto a device or a FIFO
     cfg = load_experiment(config)
     if cfg.controller.type == "file":
         art = build_controller(cfg)

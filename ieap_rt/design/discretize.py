@@ -1,7 +1,7 @@
 """Discretization of controllers and plants in state-space form, and its frequency-domain check.
 
 Always state space (``control.sample_system`` on a ``StateSpace``): going through transfer
-functions loses many digits at 10 kHz, where every pole maps close to z = 1 (DOMAIN.md section 4).
+functions loses many digits at 10 kHz, where every pole maps close to z = 1 (docs/domain.md §4).
 """
 
 from __future__ import annotations

@@ -191,7 +191,7 @@ def bessel_bandpass_sos(band_hz: tuple[float, float], rate_hz: float, order: int
     low-pass prototype of ``order`` (the paper's "fourth-order", as MATLAB's and scipy's ``n`` count
     it) moved to the band, so the band-pass has ``2 order`` poles; ``norm="mag"`` puts the -3 dB
     points exactly at the band's corners (bilinear transform, prewarped). Second-order sections
-    because the polynomial form of a 0.1-2 Hz band at 10 kHz is numerically unusable (DOMAIN.md 4):
+    because the polynomial form of a 0.1-2 Hz band at 10 kHz is numerically unusable (docs/domain.md §4):
     its poles sit within 1e-4 of z = 1.
     """
     from scipy.signal import bessel

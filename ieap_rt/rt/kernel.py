@@ -1,7 +1,7 @@
 """State-space updates as straight-line scalar Python, generated at setup.
 
 At 10 kHz a numpy ``A @ x`` costs ~2.7 us per 5-state update on this machine, straight-line scalar
-code ~0.8 us (DOMAIN.md section 6). This module turns a discrete state-space system into source
+code ~0.8 us (docs/domain.md §6). This module turns a discrete state-space system into source
 lines that keep the states in local variables and the coefficients as literal constants (exact:
 ``repr`` of a float round-trips), skipping exact zeros. A real modal (block-diagonal) similarity
 transform first makes most coefficients zero when it is well conditioned.

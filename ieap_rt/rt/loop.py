@@ -1,6 +1,6 @@
 """The sample-by-sample loop, generated at setup as one straight-line Python function.
 
-Per sample, in this order (STYLE.md's one-way data flow), one generator stage each (:data:`STAGES`)::
+Per sample, in this order (docs/style.md's one-way data flow), one generator stage each (:data:`STAGES`)::
 
     pacing -> read/scale to SI -> estimate -> reference -> control -> limit to +-u_max -> watchdogs
     -> write -> state updates (estimator, controller with anti-windup) -> ring record
@@ -524,7 +524,7 @@ def stage_record(g: LoopGen) -> None:
     g.a("u_hold = us", 3)
 
 
-#: The stages, in the order of a sample (STYLE.md's one-way data flow).
+#: The stages, in the order of a sample (docs/style.md's one-way data flow).
 STAGES: tuple[Stage, ...] = (
     stage_pacing,
     stage_read,

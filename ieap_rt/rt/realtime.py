@@ -1,7 +1,7 @@
 """OS real-time options for the loop process: GC off, timer slack, SCHED_FIFO, affinity, mlockall.
 
 Each option warns (one line on stderr) and goes on where the OS does not permit it. Note that a
-spinning SCHED_FIFO task is stalled ~50 ms every second by RT throttling (DOMAIN.md section 6): the
+spinning SCHED_FIFO task is stalled ~50 ms every second by RT throttling (docs/domain.md §6): the
 loop therefore sleeps to shortly before each deadline and spins only the last ``spin_us``.
 """
 
