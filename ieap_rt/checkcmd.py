@@ -37,6 +37,11 @@ def describe(path: str | Path) -> str:
 
         cfg = load_experiment(path)
         _check_backend_sections(cfg)
+        if cfg.controller.type == "hinf":  # the weights themselves (the synthesis runs at design/run)
+            from .design.hinf import hinf_weights
+            from .materials import load as load_material
+
+            hinf_weights(cfg, load_material(cfg.material).name)
         ctl = cfg.controller.type if cfg.controller.type != "file" else f"file {cfg.controller.path}"
         ref = cfg.reference
         if ref.kind == "random":

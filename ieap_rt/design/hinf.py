@@ -212,15 +212,36 @@ def reduce_controller(G: ct.StateSpace, K: ct.StateSpace, order: int) -> Reducti
     return Reduction(Kr, n, order, num / den, method)
 
 
+def hinf_weights(cfg: "ExperimentConfig", material_name: str) -> tuple:
+    """(W_e, W_u, we_cfg, wu_cfg) of an H-infinity config: the config's weights or the material's
+    defaults, checked (proper, stable, no pole on the axis); a problem names its key (design, check)."""
+    h = cfg.controller.hinf
+    we_d, wu_d = default_weights(material_name)
+    we_cfg = h.we or we_d
+    wu_cfg = h.wu or wu_d
+    src = cfg.source or "<config>"
+    out = []
+    for key, w, name in (("we", we_cfg, "W_e"), ("wu", wu_cfg, "W_u")):
+        try:
+            out.append(weight_tf(w, name))
+        except DesignError as exc:
+            raise DesignError(f"{src}: controller.hinf.{key}: {exc}") from None
+    return out[0], out[1], we_cfg, wu_cfg
+
+
 def design_hinf(cfg: "ExperimentConfig", m: "Material", G: ct.StateSpace) -> KindDesign:
     """The H-infinity kind: mixed-sensitivity synthesis, balanced reduction, discretization, Riccati anti-windup."""
     h = cfg.controller.hinf
-    we_d, wu_d = default_weights(m.name)
-    we_cfg = h.we or we_d
-    wu_cfg = h.wu or wu_d
-    We = weight_tf(we_cfg, "W_e")
-    Wu = weight_tf(wu_cfg, "W_u")
-    res = synthesize(G, We, Wu, h.gamma_backoff)
+    src = cfg.source or "<config>"
+    We, Wu, we_cfg, wu_cfg = hinf_weights(cfg, m.name)
+    which = " and ".join(k for k, v in (("we", h.we), ("wu", h.wu)) if v) or "the default weights"
+    try:  # a synthesis that fails names the weights that made it fail
+        res = synthesize(G, We, Wu, h.gamma_backoff)
+    except DesignError as exc:
+        raise DesignError(f"{src}: controller.hinf ({which}): {exc}") from None
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+        raise DesignError(f"{src}: controller.hinf ({which}): the synthesis failed numerically with these weights "
+                          f"({type(exc).__name__}: {exc})") from None
     red: Reduction = reduce_controller(G, res.K, h.order)
     Kd = discretize(red.Kr, cfg.dt_s, cfg.controller.discretization)
     check_loop(G, Kd, cfg.dt_s, f"the order-{red.order} H-infinity controller")
