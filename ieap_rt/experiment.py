@@ -71,7 +71,7 @@ class EstimatorConfig:
     model_noise_v_per_sqrt_hz: float = param(
         0.01, gt=0, unit="V/sqrt(Hz)",
         doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD). "
-            "0.01 puts the crossover from model to sensor at 0.1-0.3 Hz for the shipped materials (DOMAIN.md "
+            "0.01 puts the crossover from model to sensor at 0.1-0.3 Hz for the shipped materials (docs/domain.md "
             "section 9: typically 0.05-0.5 Hz); larger trusts the sensor more (lower crossover, more drift)",
     )
     bias_drift_a_per_sqrt_s: float = param(

@@ -12,7 +12,7 @@ and, separately, a constant bias of 1 pA. Printed per material and estimator:
   estimator's structure itself costs in the working band.
 
 Estimators: ``observer`` (this project's steady-state Kalman filter, defaults of EstimatorConfig);
-``cf1`` the first-order complementary filter of DOMAIN.md section 9, x_hat = 1/(s+wc) i/k_v +
+``cf1`` the first-order complementary filter of docs/domain.md §9, x_hat = 1/(s+wc) i/k_v +
 wc/(s+wc) G u, with wc at 0.1 Hz; ``cf2`` its second-order version (sensor path (s/(s+wc))^2 i/(k_v s),
 model path its complement); ``inverse`` the leaky inverse of the sensing model.
 

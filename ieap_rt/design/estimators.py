@@ -10,7 +10,7 @@ Two kinds (:data:`ESTIMATOR_KINDS`; the config picks one with ``estimator.kind``
 ``observer``
     A steady-state Kalman filter on the joint plant [G; H G] (:func:`ieap_rt.models.sensor_actuation_ss`,
     ZOH at the loop rate) driven by the applied voltage, with a random-walk bias state b of the sensor
-    current, measuring i = (H G) u + b + v (DOMAIN.md section 9). It never inverts H: the improper
+    current, measuring i = (H G) u + b + v (docs/domain.md §9). It never inverts H: the improper
     sensing model and its right-half-plane zero need no special treatment. Below the crossover the
     position comes from the actuation model driven by the known voltage, above it from the current;
     a constant bias is estimated by b and rejected entirely. The price: the model's own low-frequency
