@@ -185,10 +185,11 @@ def test_a_killed_loop_process_is_zeroed_by_the_supervisors_emergency_stop(stub_
             if proc.poll() is None:
                 proc.kill()
         assert proc.returncode == 1, err
-        assert "error:loop-died (killed by SIGKILL)" in err
+        # the supervisor or the guardian (its own session), whichever sees the death first
+        assert "error:loop-died (killed by SIGKILL)" in err or "error:guardian: loop process died" in err, err
         assert bop.state["output"] is False and bop.output_history[-1] is False
     assert stub_rig.state().ao_v(0) == 0.0
-    assert stub_rig.state().ao_last_pid == proc.pid, "the 0 V came from the supervisor's fresh task"
+    assert stub_rig.state().ao_last_pid not in (0, loop_pid), "the 0 V came from a fresh task, not the dead loop's"
 
 
 def test_the_laser_outside_its_range_trips_the_range_watchdog_on_the_rig(stub_rig, tmp_path, workdir):
