@@ -216,8 +216,8 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("IEAP_RT_DEBUG", "1")
     try:
         return _dispatch(args)
-    except IeapError as exc:
-        print(f"ieap-rt: error: {exc}", file=sys.stderr)
+    except IeapError as exc:  # one line whatever a message quotes (a key with a newline, a path)
+        print(f"ieap-rt: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("ieap-rt: interrupted", file=sys.stderr)
@@ -229,8 +229,12 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # a bug in ieap-rt: one line, the traceback on request
         if args.debug or os.environ.get("IEAP_RT_DEBUG"):
             traceback.print_exc()
-        print(f"ieap-rt: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", file=sys.stderr)
+        print(f"ieap-rt: internal error: {type(exc).__name__}: {_one_line(str(exc))} (rerun with --debug)", file=sys.stderr)
         return 3
+
+
+def _one_line(text: str) -> str:
+    return text.replace("\r", "\\r").replace("\n", "\\n").replace("\0", "\\0")
 
 
 def _drop_stdout() -> None:

@@ -430,9 +430,10 @@ def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") 
         if key not in fields:
             near = difflib.get_close_matches(str(key), list(fields), n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else f"; known keys: {', '.join(fields)}"
-            shown = str(key) if len(str(key)) <= 60 else str(key)[:57] + "..."
+            shown = str(key) if str(key).isprintable() else repr(str(key))
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
             kp = f"{path}.{shown}" if path else shown
-            raise ConfigError(f"{source}: {kp!s}: unknown key{hint}".replace("\0", "\\0"))
+            raise ConfigError(f"{source}: {kp}: unknown key{hint}")
     kwargs = {}
     for name, f in fields.items():
         kp = f"{path}.{name}" if path else name
