@@ -33,6 +33,10 @@ class DiscreteSS:
     def nstates(self) -> int:
         return int(self.A.shape[0])
 
+    def to_control(self) -> ct.StateSpace:
+        """The same system as a python-control StateSpace (the robustness tests use it)."""
+        return ct.ss(self.A, self.B, self.C, self.D, self.dt_s)
+
 
 def discretize(sys: ct.StateSpace, dt_s: float, method: str = "tustin") -> DiscreteSS:
     """Sample a continuous SISO state-space system.
