@@ -5,7 +5,7 @@
  * directory and found by nidaqmx-python's own loader (ctypes.util.find_library("nidaqmx")), so the
  * real nidaqmx 1.7.0 creates its tasks, channels and timing through it and the ieap-rt driver's
  * ctypes hot path calls it for real. It exports the functions nidaqmx's LibraryInterpreter calls for
- * that (same names and signatures as NIDAQmx.h, DOMAIN.md 8) and emulates, not mocks:
+ * that (same names and signatures as NIDAQmx.h, docs/domain.md 8) and emulates, not mocks:
  *
  *  - devices (NIDAQ_STUB_DEVICES, default "Dev1:PCIe-6343"): 32 AI, 4 AO, X Series ranges; bad
  *    device or channel names, ranges and differential negatives fail with NI's codes;

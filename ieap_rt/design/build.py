@@ -92,7 +92,7 @@ def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> De
     )
     art.validate("designed controller")
     ev = evaluate(art, m, cfg.u_max_v, ctl.uncertainty) if kind.closed_loop else None
-    res = DesignResult(art, ev, kd.deviation, kd.gamma, kd.gamma_implemented, kd.details, kd.aw_text)
+    res = DesignResult(art, ev, kd.deviation, kd.gamma, kd.details, kd.aw_text)
     text = report_text(cfg, res, artifact_path=artifact_path)
     return dataclasses.replace(res, artifact=dataclasses.replace(art, report=text))
 

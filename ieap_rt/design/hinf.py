@@ -270,8 +270,7 @@ def design_hinf(cfg: "ExperimentConfig", m: "Material", G: ct.StateSpace) -> Kin
         f"conditioned observer form, L from the dual Riccati equation (Q = BB', R = D^2): "
         f"eig(A - L C) at |s| = {shown} rad/s"
     )
-    return KindDesign(Kd=Kd, L=L, aw_text=aw_text, details=details, deviation=dev, gamma=res.gamma_opt,
-                      gamma_implemented=res.gamma)
+    return KindDesign(Kd=Kd, L=L, aw_text=aw_text, details=details, deviation=dev, gamma=res.gamma_opt)
 
 
 KIND = ControllerKind(name="hinf", title="H-infinity mixed sensitivity", design=design_hinf)

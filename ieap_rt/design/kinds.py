@@ -64,7 +64,6 @@ class KindDesign:
     details: list[str] = field(default_factory=list)  # the report's lines specific to the kind
     deviation: "FreqDeviation | None" = None  # the discretization's worst deviation, if continuous first
     gamma: float | None = None
-    gamma_implemented: float | None = None
     prefilter: "DiscreteSS | None" = None  # discrete r -> r_f at the loop rate; None: r_f = r
 
 

@@ -37,6 +37,5 @@ class DesignResult:
     evaluation: Evaluation | None  # None: an open-loop kind (nothing to evaluate in closed loop)
     deviation: FreqDeviation | None
     gamma: float | None
-    gamma_implemented: float | None
     details: list[str] = field(default_factory=list)
     aw_text: str = ""
