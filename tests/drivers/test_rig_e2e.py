@@ -164,6 +164,9 @@ def test_a_killed_loop_process_is_zeroed_by_the_supervisors_emergency_stop(stub_
         cfg = _experiment(tmp_path, kepco_port=bop.port)
         data = yaml.safe_load(cfg.read_text())
         data["duration_s"] = 60
+        # a loaded machine misses the stub's timer clock in runs of 100 and more: the late watchdog would
+        # end the run at 0 V before the kill this test is about (seen once in five full runs under load)
+        data["watchdog"] = {**(data.get("watchdog") or {}), "late_max": 10**9}
         cfg.write_text(yaml.safe_dump(data))
         proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", str(cfg), "--out", str(tmp_path / "runs")],
                                 env=stub_rig.env(), cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -175,6 +178,8 @@ def test_a_killed_loop_process_is_zeroed_by_the_supervisors_emergency_stop(stub_
                     if st.ao_writes > 2000 and abs(st.ao_v(0)) > 0.05:
                         break
                 time.sleep(0.05)
+                if proc.poll() is not None:
+                    pytest.fail(f"the run ended before the kill: {proc.communicate()[1].strip()[-300:]}")
             else:
                 pytest.fail("the loop never drove the output")
             loop_pid = stub_rig.state().ao_last_pid
