@@ -32,6 +32,9 @@ def workdir(tmp_path_factory):
 def _experiment(tmp_path: Path, *, kepco_port: str | None, options: dict | None = None) -> Path:
     rig = yaml.safe_load(SHIPPED_RIG.read_text())
     rig["kepco_port"] = kepco_port
+    # the emulated BOP is a thread on a pty: on a loaded machine it can leave a query unread for over the
+    # shipped 1 s (a "Write timeout" seen once in five full runs under a CPU hog); a silent BOP then takes 5 s, not 1 s
+    rig["kepco_timeout_s"] = 5.0
     (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
     cfg = {
         "name": "rig_e2e",
