@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from ..materials import Material
-from ..models import FARADAY_C_MOL, GAS_J_MOL_K
+from ..models import FARADAY_C_MOL, GAS_J_MOL_K, sensing_constants
 
 __all__ = ["actuation_response", "sensing_response", "responses"]
 
@@ -45,24 +45,12 @@ def actuation_response(m: Material, w_rad_s: np.ndarray) -> np.ndarray:
 def sensing_response(m: Material, w_rad_s: np.ndarray) -> np.ndarray:
     """H(jw) [A/m] of the sensing model."""
     s = 1j * np.asarray(w_rad_s, float)
-    ke = m.permittivity_sensor_f_m
-    h = m.half_thickness_m
-    d = m.diffusivity_m2_s
-    L = m.operational_length_m
-    r0 = m.surface_resistance_ohm
-    K = _K(m, ke)
-    C = L / (1.3765 * m.elongation_length_m + L)
-    l1 = -3.0 * m.youngs_modulus_pa * m.sensor_width_m * h * math.sqrt(K * d) / (
-        8.0 * m.coupling_sensor_j_c * L**3 * K**2
-    )
-    l2 = -4.0 * K * l1
-    l3 = 8.0 * K**2 * (math.sqrt(d / (h * h * K)) - 1.0) * l1
-    f = s * ((l1 * s + l2) * s + l3) / (s + K)
-    a = h / (ke * r0)
-    g = (L * L / 6.0 * s * s + 3.0 * a * s + 12.0 * a * a / (L * L)) / (
-        s * s + (12.0 * a / (L * L)) * s + 24.0 * a * a / L**4
-    )
-    return C * f * g
+    c = sensing_constants(m)  # the model's own constants: one definition of K, C, lambda and mu
+    l1, l2, l3 = c.lambdas
+    m1, m2, m3, m4, m5 = c.mus
+    f = s * ((l1 * s + l2) * s + l3) / (s + c.K_1_s)
+    g = ((m1 * s + m2) * s + m3) / ((s + m4) * s + m5)
+    return c.C * f * g
 
 
 def responses(m: Material, w_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
