@@ -44,10 +44,12 @@ CONFIGS = REPO / "configs"
 
 
 def make_config(tmp: Path, material: str, controller: str, feedback: str, estimator: str, reference: dict,
-                duration_s: float, sim_extra: dict) -> Path:
+                duration_s: float, sim_extra: dict, est_extra: dict | None = None) -> Path:
     base = yaml.safe_load((CONFIGS / f"{controller}_{material}.yaml").read_text())
     base["feedback"] = feedback
-    base["estimator"] = {"kind": estimator}
+    # the shipped config's own estimator keys stay (pi_cpc1 accepts a slower observer explicitly)
+    base["estimator"] = {**(base.get("estimator") or {}), "kind": estimator,
+                         **((est_extra or {}) if estimator == "observer" else {})}
     base["reference"] = reference
     base["duration_s"] = duration_s
     base.setdefault("sim", {}).update(sim_extra)
@@ -180,6 +182,12 @@ def markdown(paths: list[str]) -> str:
     return "\n".join(out)
 
 
+def _feedbacks(names: list[str]) -> list[tuple[str, str]]:
+    """(feedback, estimator) pairs of --feedbacks, in the table's order."""
+    pairs = {"laser": ("laser", "inverse"), "inverse": ("ieap", "inverse"), "observer": ("ieap", "observer")}
+    return [pairs[k] for k in ("laser", "inverse", "observer") if k in names]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("part", choices=["step", "sine", "long", "table"])
@@ -191,13 +199,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", default=None, choices=["ideal", "instruments", "rig"],
                     help="the simulated plant's profile (default: the sim plugin's, instruments)")
     ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to every run's sim section")
+    ap.add_argument("--observer", default="", help="YAML flow mapping added to every observer run's estimator section")
     ap.add_argument("--keep", action="store_true", help="keep the run files")
+    ap.add_argument("--feedbacks", nargs="+", choices=("laser", "inverse", "observer"),
+                    default=["laser", "inverse", "observer"], help="step, sine: which feedbacks to run")
     ap.add_argument("--table", nargs="+", metavar="JSONL", help="print the markdown tables of earlier output and exit")
     args = ap.parse_args(argv)
     if args.table:
         print(markdown(args.table))
         return 0
     sim_extra = yaml.safe_load("{" + args.sim_extra + "}") if args.sim_extra else {}
+    est_extra = yaml.safe_load("{" + args.observer + "}") if args.observer else {}
     if args.profile:
         sim_extra["profile"] = args.profile
     profile = sim_extra.get("profile", "instruments")
@@ -210,19 +222,19 @@ def main(argv: list[str] | None = None) -> int:
         ref = {"kind": "step", "amplitude_mm": 1.0, "start_s": 0.5}
         for mat in args.materials or ["cpc1", "ipmc2", "ipmc3"]:
             for ctl in args.controllers or ["hinf", "pi"]:
-                for fb, est in (("laser", "inverse"), ("ieap", "inverse"), ("ieap", "observer")):
+                for fb, est in _feedbacks(args.feedbacks):
                     cases.append((mat, ctl, fb, est, ref, args.duration or 15.0, step_figures))
     elif args.part == "sine":
         ref = {"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 1.0}
         for mat in args.materials or ["cpc1", "ipmc2"]:
-            for fb, est in (("laser", "inverse"), ("ieap", "inverse"), ("ieap", "observer")):
+            for fb, est in _feedbacks(args.feedbacks):
                 cases.append((mat, "hinf", fb, est, ref, args.duration or 60.0, sine_figures))
     else:
         ref = {"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 1.0}
         for mat in args.materials or ["cpc1", "ipmc2", "ipmc3"]:
             cases.append((mat, "hinf", "ieap", args.estimator, ref, args.duration or 7200.0, sine_figures))
     for mat, ctl, fb, est, ref, dur, fig in cases:
-        cfg = make_config(tmp, mat, ctl, fb, est, ref, dur, sim_extra)
+        cfg = make_config(tmp, mat, ctl, fb, est, ref, dur, sim_extra, est_extra)
         for seed in args.seeds:
             code, path, line = run(cfg, seed, out)
             rec = {"part": args.part, "material": mat, "controller": ctl, "feedback": fb,
