@@ -1,10 +1,14 @@
 # hinf controller, material ipmc2, IEAP feedback through the observer estimator (issue 12): a steady-state
 # Kalman filter on [G; H G] driven by the applied voltage with a random-walk bias state of the sensor
-# current (ieap_rt/design/estimators.py; noise intensities: the EstimatorConfig defaults).
+# current (ieap_rt/design/estimators.py; noise intensities: the EstimatorConfig defaults, the model noise
+# chosen at setup so that the estimation error is faster than the control loop).
 # 1 mm step at 0.5 s, 15 s; the laser is still recorded, so the summary gives RMS(estimate - laser).
 material: ipmc2
 feedback: ieap
-controller: {type: hinf}
+# the H-infinity slot's robust default, the same controller as configs/hinf_ipmc2.yaml (issue 11)
+controller:
+  type: structured
+  structured: {k_v_per_m: 1841.3, integral_zero_rad_s: 17.702, zero_w_rad_s: 52.604, zero_damping: 0.073086, pole_rad_s: 100.37, pole_w_rad_s: 211.87, pole_damping: 1.4334, prefilter_order: 0}
 estimator: {kind: observer}
 reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}
 duration_s: 15

@@ -60,7 +60,8 @@ class EstimatorConfig:
 
     ``inverse``: the inverse sensing model (leak_hz, discretization). ``observer``: a steady-state
     Kalman filter on [G; H G] driven by the applied voltage, with a random-walk bias state of the
-    sensor current (model_noise_v_per_sqrt_hz, bias_drift_a_per_sqrt_s, sensor_noise_a).
+    sensor current (model_noise_v_per_sqrt_hz, bias_drift_a_per_sqrt_s, sensor_noise_a), its error
+    dynamics faster than the control loop (max_error_time_constant_s).
     """
 
     kind: str = param("inverse", doc="inverse | observer (ieap_rt.design.estimators.ESTIMATOR_KINDS)")
@@ -68,11 +69,11 @@ class EstimatorConfig:
     discretization: Literal["tustin", "zoh", "foh", "matched"] = param(
         "zoh", doc="zoh: F's far poles map to z ~ 0 (Tustin would put them near z = -1)"
     )
-    model_noise_v_per_sqrt_hz: float = param(
-        0.01, gt=0, unit="V/sqrt(Hz)",
-        doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD). "
-            "0.01 puts the crossover from model to sensor at 0.1-0.3 Hz for the shipped materials (docs/domain.md "
-            "section 9: typically 0.05-0.5 Hz); larger trusts the sensor more (lower crossover, more drift)",
+    model_noise_v_per_sqrt_hz: float | None = param(
+        None, gt=0, unit="V/sqrt(Hz)",
+        doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD); larger "
+            "trusts the sensor more (lower crossover from model to sensor, slower estimation error). null: chosen "
+            "at setup, the largest of 1e-5, 3e-5, ..., 1 whose error dynamics are faster than the control loop",
     )
     bias_drift_a_per_sqrt_s: float = param(
         1e-13, gt=0, unit="A/sqrt(s)",
@@ -81,6 +82,12 @@ class EstimatorConfig:
     )
     sensor_noise_a: float = param(
         5e-14, gt=0, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
+    )
+    max_error_time_constant_s: float | None = param(
+        None, gt=0, unit="s",
+        doc="observer, IEAP feedback: the slowest estimation error mode must be faster than this; null: the "
+            "control loop's slowest mode (laser loop, same controller, full model). A larger value accepts an "
+            "observer slower than the loop: a sensor bias jump then shows in the estimate for about that long",
     )
 
     def validate(self) -> None:

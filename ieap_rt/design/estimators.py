@@ -59,6 +59,8 @@ __all__ = [
     "build_estimator",
     "inverse_estimator",
     "observer_estimator",
+    "time_constant_s",
+    "MODEL_NOISE_GRID",
     "ObserverModel",
     "observer_model",
 ]
@@ -88,8 +90,9 @@ class DiscreteEstimator:
         return self.A, self.B, self.C, self.D
 
 
-def inverse_estimator(material: Material, dt_s: float, cfg: Any) -> DiscreteEstimator:
-    """The inverse sensing model F(s), discretized (``cfg.discretization``, ZOH by default).
+def inverse_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: float | None = None) -> DiscreteEstimator:
+    """The inverse sensing model F(s), discretized (``cfg.discretization``, ZOH by default);
+    ``limit_s`` is not used (nothing to tune).
 
     ZOH: F's far poles (up to ~1e6 rad/s, e.g. ipmc3) would land near z = -1 with Tustin and ring at
     the Nyquist frequency; ZOH maps them to z ~ 0.
@@ -171,10 +174,24 @@ def kalman_gain(model: ObserverModel) -> tuple[np.ndarray, np.ndarray]:
     return Pp, Pp @ model.Ci.T @ np.linalg.inv(S)
 
 
-def observer_estimator(material: Material, dt_s: float, cfg: Any) -> DiscreteEstimator:
-    """The steady-state Kalman filter of the module doc, in the loop's form (inputs sensor, u_applied)."""
-    model = observer_model(material, dt_s, cfg.model_noise_v_per_sqrt_hz, cfg.bias_drift_a_per_sqrt_s,
-                           cfg.sensor_noise_a)
+#: model_noise_v_per_sqrt_hz tried when the config leaves it null (half-decade steps, 1e-5 to 1)
+MODEL_NOISE_GRID: tuple[float, ...] = tuple(float(f"{10.0 ** (k / 2.0):.3g}") for k in range(-10, 1))
+#: model_noise_v_per_sqrt_hz where the config leaves it null and there is no control loop to compare
+#: with (offline tools): the crossover from model to sensor at 0.1-0.3 Hz for the shipped materials
+MODEL_NOISE_OFFLINE = 0.01
+
+
+def time_constant_s(z: np.ndarray, dt_s: float) -> float:
+    """Slowest time constant [s] of discrete eigenvalues z (inf if any |z| >= 1)."""
+    r = float(np.max(np.abs(z)))
+    if r >= 1.0:
+        return math.inf
+    return 0.0 if r == 0.0 else -dt_s / math.log(r)
+
+
+def _observer(material: Material, dt_s: float, cfg: Any, q: float) -> DiscreteEstimator:
+    """The steady-state Kalman filter of the module doc with model noise q, in the loop's form."""
+    model = observer_model(material, dt_s, q, cfg.bias_drift_a_per_sqrt_s, cfg.sensor_noise_a)
     _Pp, M = kalman_gain(model)
     na = model.A.shape[0]
     I_MC = np.eye(na) - M @ model.Ci
@@ -185,18 +202,50 @@ def observer_estimator(material: Material, dt_s: float, cfg: Any) -> DiscreteEst
     poles = np.linalg.eigvals(A)
     if np.max(np.abs(poles)) >= 1.0:
         raise DesignError(f"observer: the estimation error dynamics are not stable (max |z| = {np.max(np.abs(poles)):.9f})")
-    info = {"model_noise_v_per_sqrt_hz": float(cfg.model_noise_v_per_sqrt_hz),
-            "bias_drift_a_per_sqrt_s": float(cfg.bias_drift_a_per_sqrt_s), "sensor_noise_a": float(cfg.sensor_noise_a)}
+    info = {"model_noise_v_per_sqrt_hz": float(q), "bias_drift_a_per_sqrt_s": float(cfg.bias_drift_a_per_sqrt_s),
+            "sensor_noise_a": float(cfg.sensor_noise_a), "error_time_constant_s": time_constant_s(poles, dt_s)}
     return DiscreteEstimator("observer", A, B, C, D, ("sensor", "u_applied"), poles, info)
 
 
-#: estimator kind -> builder(material, dt_s, estimator config) -> DiscreteEstimator
-ESTIMATOR_KINDS: dict[str, Callable[[Material, float, Any], DiscreteEstimator]] = {
+def observer_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: float | None = None) -> DiscreteEstimator:
+    """The observer (module doc). ``cfg.model_noise_v_per_sqrt_hz`` null: with ``limit_s`` (the
+    time constant the error dynamics must beat, from the control loop) the largest value of
+    :data:`MODEL_NOISE_GRID` whose slowest error mode is faster than ``limit_s`` (the most weight on
+    the sensor that keeps the estimate faster than the loop), or where none is, the one with the
+    fastest error (setup then refuses it); without ``limit_s``, :data:`MODEL_NOISE_OFFLINE`.
+    ``info["model_noise_chosen"]`` says whether the value was chosen here."""
+    if cfg.model_noise_v_per_sqrt_hz is not None:
+        return _observer(material, dt_s, cfg, cfg.model_noise_v_per_sqrt_hz)
+    if limit_s is None:
+        est = _observer(material, dt_s, cfg, MODEL_NOISE_OFFLINE)
+    else:
+        best = None
+        for q in sorted(MODEL_NOISE_GRID, reverse=True):
+            try:
+                cand = _observer(material, dt_s, cfg, q)
+            except DesignError:
+                continue
+            if best is None or cand.info["error_time_constant_s"] < best.info["error_time_constant_s"]:
+                best = cand
+            if cand.info["error_time_constant_s"] < limit_s:
+                best = cand
+                break
+        if best is None:
+            raise DesignError("observer: no model_noise_v_per_sqrt_hz from 1e-5 to 1 gives a stable filter")
+        est = best
+    est.info["model_noise_chosen"] = True
+    return est
+
+
+#: estimator kind -> builder(material, dt_s, estimator config, *, limit_s) -> DiscreteEstimator
+ESTIMATOR_KINDS: dict[str, Callable[..., DiscreteEstimator]] = {
     "inverse": inverse_estimator,
     "observer": observer_estimator,
 }
 
 
-def build_estimator(material: Material, dt_s: float, cfg: Any) -> DiscreteEstimator:
-    """The estimator of kind ``cfg.kind`` (the config has validated the kind against the registry)."""
-    return ESTIMATOR_KINDS[cfg.kind](material, dt_s, cfg)
+def build_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: float | None = None) -> DiscreteEstimator:
+    """The estimator of kind ``cfg.kind`` (the config has validated the kind against the registry);
+    ``limit_s``: the time constant its error dynamics must beat (the control loop's), for a builder
+    that tunes itself to it (the observer)."""
+    return ESTIMATOR_KINDS[cfg.kind](material, dt_s, cfg, limit_s=limit_s)

@@ -22,12 +22,12 @@ from ..experiment import ExperimentConfig
 from ..experiments.references import Reference, build_reference
 from ..materials import Material
 from ..materials import load as load_material
-from ..design.estimators import DiscreteEstimator, build_estimator
+from ..design.estimators import DiscreteEstimator, build_estimator, time_constant_s
 from ..models import actuation_tf, sensor_actuation_ss
 from .backend import Backend, BackendSetup, load_backend
 from .loop import LoopPlan
 
-__all__ = ["Prepared", "prepare", "discretize_estimator", "resolve_backend", "replace_plan", "closed_loop_radius"]
+__all__ = ["Prepared", "prepare", "resolve_backend", "replace_plan", "closed_loop_radius"]
 
 
 @dataclass
@@ -45,11 +45,6 @@ class Prepared:
     plan: LoopPlan
     controller_source: str = ""
     notes: list = dataclasses.field(default_factory=list)  # warnings for the user, one line each
-
-
-def discretize_estimator(material: Material, cfg: ExperimentConfig) -> tuple[np.ndarray, ...]:
-    """The configured estimator (``cfg.estimator.kind``) at the loop rate, as (A, B, C, D)."""
-    return build_estimator(material, cfg.dt_s, cfg.estimator).abcd
 
 
 def closed_loop_matrix(material: Material, ctrl: tuple, est: tuple, dt_s: float, feedback: str,
@@ -96,42 +91,59 @@ def closed_loop_radius(material: Material, ctrl: tuple, est: tuple, dt_s: float,
     return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
-def _time_constant_s(z: np.ndarray, dt_s: float) -> float:
-    """Slowest time constant [s] of discrete eigenvalues z (|z| < 1)."""
-    r = float(np.max(np.abs(z)))
-    if r >= 1.0:
-        return math.inf
-    return 0.0 if r == 0.0 else -dt_s / math.log(r)
+def laser_loop_time_constant_s(material: Material, ctrl: tuple, dt_s: float) -> float:
+    """Slowest time constant [s] of the loop closed with the laser (full model, ZOH; the controller)."""
+    dummy = (np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
+    A = closed_loop_matrix(material, ctrl, dummy, dt_s, "laser")
+    return time_constant_s(np.linalg.eigvals(A[:-1, :-1]), dt_s)
 
 
-def check_estimator(est: DiscreteEstimator, material: Material, ctrl: tuple, cfg: ExperimentConfig) -> list[str]:
-    """Setup checks of an observer's error dynamics; returns notes for the user.
+def observer_limit_s(material: Material, ctrl: tuple | None, cfg: ExperimentConfig) -> float | None:
+    """The time constant an observer's error dynamics must beat: ``estimator.max_error_time_constant_s``
+    or the control loop's slowest mode (None without a feedback loop: open loop)."""
+    if cfg.estimator.kind != "observer":
+        return None
+    if cfg.estimator.max_error_time_constant_s is not None:
+        return float(cfg.estimator.max_error_time_constant_s)
+    return None if ctrl is None else laser_loop_time_constant_s(material, ctrl, cfg.dt_s)
+
+
+def check_estimator(est: DiscreteEstimator, cfg: ExperimentConfig, limit_s: float | None) -> list[str]:
+    """Setup checks of an observer's error dynamics (raises DesignError); returns notes for the user.
 
     With an exact model the estimation error evolves on its own, e+ = A (I - M Ci) e, whatever the
     controller does: the loop's eigenvalues are those of the laser loop and those of the error. So
-    the error dynamics must be stable (else DesignError), and their slowest mode is compared with
-    the slowest mode of the loop closed with the laser (full model, same controller). The slowest
-    error mode is the separation of the bias from slow motion (the crossover from model to sensor);
-    where it is slower than the control loop a jump of the sensor's bias shows in the estimate for
-    about that long, and the note says so.
+    the error dynamics must be stable, and with IEAP feedback their slowest mode (the separation of
+    the sensor's bias from slow motion) faster than ``limit_s`` (:func:`observer_limit_s`: the
+    control loop's slowest mode unless the config sets another): else a jump of the sensor's bias
+    would show in the position the loop acts on for longer than the loop takes to settle.
     """
     if est.kind != "observer":
         return []
-    tau_e = _time_constant_s(est.error_poles, cfg.dt_s)
+    tau_e = time_constant_s(est.error_poles, cfg.dt_s)
     where = cfg.source or "config"
     if not math.isfinite(tau_e):
         raise DesignError(f"{where}: estimator: the observer's estimation error dynamics are not stable")
-    if cfg.feedback != "ieap":
+    if cfg.feedback != "ieap" or limit_s is None:
         return []
-    A_laser = closed_loop_matrix(material, ctrl, est.abcd, cfg.dt_s, "laser", est.inputs)
-    n_e = est.A.shape[0]
-    tau_c = _time_constant_s(np.linalg.eigvals(A_laser[:-n_e, :-n_e]), cfg.dt_s)
-    if tau_e < tau_c:
-        return []
-    note = (f"observer: the slowest estimation error mode (time constant {tau_e:.3g} s, the bias/motion separation) "
-            f"is slower than the control loop's slowest mode ({tau_c:.3g} s); a sensor bias jump shows in the estimate "
-            "for about that long (lower model_noise_v_per_sqrt_hz makes it faster and leans more on the model)")
-    return [note]
+    q = est.info["model_noise_v_per_sqrt_hz"]
+    own = cfg.estimator.max_error_time_constant_s is not None
+    against = (f"estimator.max_error_time_constant_s ({limit_s:.3g} s)" if own
+               else f"the control loop's slowest mode ({limit_s:.3g} s)")
+    if tau_e >= limit_s:
+        if est.info.get("model_noise_chosen"):
+            raise DesignError(
+                f"{where}: estimator: no model_noise_v_per_sqrt_hz from 1e-5 to 1 makes the observer's estimation error "
+                f"faster than {against}: the fastest is {tau_e:.3g} s (q = {q:g}); set estimator.max_error_time_constant_s "
+                "above it to accept a slower observer (a sensor bias jump then shows in the estimate for about that long)")
+        raise DesignError(
+            f"{where}: estimator.model_noise_v_per_sqrt_hz: with {q:g} the observer's slowest estimation error mode "
+            f"({tau_e:.3g} s) is not faster than {against}; a lower value leans more on the model and is faster "
+            "(null chooses one)")
+    if est.info.get("model_noise_chosen"):
+        return [(f"observer: model_noise_v_per_sqrt_hz {q:g} chosen: slowest estimation error mode {tau_e:.3g} s, "
+                 f"faster than {against}")]
+    return []
 
 
 def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: int | None):
@@ -225,13 +237,17 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         raise ConfigError(
             f"{cfg.source}: controller: artifact is for dt = {art.dt_s:g} s, the loop runs at {cfg.dt_s:g} s"
         )
-    estimator = build_estimator(material, cfg.dt_s, cfg.estimator)
-    est = estimator.abcd
     ctrl = (np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D))
     open_loop = cfg.controller.type == "open_loop"
+    limit_s = observer_limit_s(material, None if open_loop else ctrl, cfg)
+    estimator = build_estimator(material, cfg.dt_s, cfg.estimator, limit_s=limit_s)
+    est = estimator.abcd
     # open loop: no feedback, nothing to stabilize (the plant is stable); the signal is checked below
     rho = 0.0 if open_loop else closed_loop_radius(material, ctrl, est, cfg.dt_s, cfg.feedback, estimator.inputs)
-    notes = [] if open_loop else check_estimator(estimator, material, ctrl, cfg)
+    notes = [] if open_loop else check_estimator(estimator, cfg, limit_s)
+    if estimator.info.get("model_noise_chosen"):  # the run file's config is the resolved one: with the value chosen
+        cfg = cfg.with_changes(estimator=dataclasses.replace(
+            cfg.estimator, model_noise_v_per_sqrt_hz=estimator.info["model_noise_v_per_sqrt_hz"]))
     if 1.0 - 1e-9 <= rho <= 1.0 + 1e-9:
         # PI with IEAP feedback: the sensor sees no DC (H(0) = 0), so the integrator is not closed at
         # DC and stays at z = 1: a constant estimate error integrates; the saturation watchdog guards

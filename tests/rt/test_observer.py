@@ -3,6 +3,8 @@ interconnection, bias rejection, a held step with drift, the estimate-error watc
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import control as ct
 import numpy as np
 import pytest
@@ -205,3 +207,67 @@ def test_estimate_error_watchdog_key_is_checked(tmp_path):
     p = _cfg(tmp_path, "ipmc2", "pi", "observer", "watchdog: {estimate_error_mm: -1}\n")
     with pytest.raises(ConfigError, match=r"watchdog\.estimate_error_mm: must be > 0"):
         load_experiment(p)
+
+
+def _slowest_s(z):
+    return -DT / np.log(np.max(np.abs(z)))
+
+
+def _laser_loop_slowest_s(material, art):
+    """The laser loop's slowest mode, closed by python-control (not the setup's own matrix)."""
+    from ieap_rt.models import sensor_actuation_ss
+
+    Pd = ct.sample_system(sensor_actuation_ss(materials.load(material))[0, 0], DT, method="zoh")
+    K = ct.ss(np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D), DT)
+    return _slowest_s(ct.poles(ct.feedback(Pd * K, 1)))
+
+
+@pytest.mark.parametrize("material", ["cpc1", "ipmc2", "ipmc3"])
+def test_observer_error_is_tuned_faster_than_the_control_loop(material, tmp_path, monkeypatch):
+    """model_noise null: the largest grid value whose error dynamics beat the loop's slowest mode."""
+    from ieap_rt.design.estimators import MODEL_NOISE_GRID
+    from ieap_rt.rt.setup import prepare
+
+    monkeypatch.chdir(tmp_path)
+    cfg = load_experiment(Path(__file__).resolve().parents[2] / "configs" / f"hinf_{material}_observer.yaml")
+    prep = prepare(cfg, sim=True, pacing="free", seed=1)
+    tau_c = _laser_loop_slowest_s(material, prep.controller)
+    tau_e = _slowest_s(np.linalg.eigvals(prep.estimator[0]))
+    assert tau_e < tau_c
+    chosen = [n for n in prep.notes if "chosen" in n]
+    assert len(chosen) == 1
+    q = float(chosen[0].split("model_noise_v_per_sqrt_hz ")[1].split()[0])
+    larger = [g for g in MODEL_NOISE_GRID if g > q * 1.01]
+    if larger:  # the next value up (more weight on the sensor) would be too slow
+        est = observer_estimator(materials.load(material), DT, EstimatorConfig(kind="observer",
+                                                                                model_noise_v_per_sqrt_hz=min(larger)))
+        assert _slowest_s(est.error_poles) >= tau_c
+
+
+def test_observer_slower_than_the_loop_is_refused_naming_the_key(tmp_path, monkeypatch):
+    from ieap_rt.rt.setup import prepare
+
+    monkeypatch.chdir(tmp_path)
+    p = _cfg(tmp_path, "ipmc3", "pi", "observer").read_text().replace(
+        "kind: observer", "kind: observer, model_noise_v_per_sqrt_hz: 0.03")
+    (tmp_path / "c.yaml").write_text(p)
+    with pytest.raises(DesignError) as info:
+        prepare(load_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
+    msg = str(info.value)
+    assert "estimator.model_noise_v_per_sqrt_hz: with 0.03" in msg and "\n" not in msg
+    assert "not faster than the control loop's slowest mode" in msg
+
+
+def test_observer_that_cannot_beat_the_loop_is_refused_unless_accepted(tmp_path, monkeypatch):
+    """cpc1 with PI: the model's slow pole keeps the error >= 0.86 s, the PI loop's slowest mode is
+    ~0.54 s; refused, unless the config accepts a slower observer explicitly."""
+    from ieap_rt.rt.setup import prepare
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(DesignError, match=r"set estimator\.max_error_time_constant_s above it"):
+        prepare(load_experiment(_cfg(tmp_path, "cpc1", "pi", "observer")), sim=True, pacing="free", seed=1)
+    p = _cfg(tmp_path, "cpc1", "pi", "observer").read_text().replace(
+        "kind: observer", "kind: observer, max_error_time_constant_s: 1.0")
+    (tmp_path / "c.yaml").write_text(p)
+    prep = prepare(load_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
+    assert _slowest_s(np.linalg.eigvals(prep.estimator[0])) < 1.0
