@@ -32,6 +32,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -182,7 +183,6 @@ class NiDaq:
         self.running = False
         self.warnings = 0
         self.last_warning = 0
-        self._raw = [0.0, 0.0, 0.0]
         self.wait = self.read = self.write = self._not_armed
 
     def _not_armed(self, *args: Any) -> Any:
@@ -249,9 +249,17 @@ class NiDaq:
         self._bind(c_wait, c_read, c_write, hai, hao)
 
     def _bind(self, c_wait, c_read, c_write, hai, hao) -> None:
-        """Setup: the three realtime closures over preallocated arguments."""
+        """Setup: the three realtime closures over preallocated arguments.
+
+        Each is one ctypes call and a test of its status, nothing more: wait returns the isLate flag
+        itself (a ``c_uint32``, truthy when late) and read the first three channels of the read buffer,
+        a ctypes array of floats sharing its memory; both are overwritten by the next call, as the
+        contract says. Reading ``late.value`` and copying the array into a list cost ~0.1 and
+        ~0.2-0.3 us a sample more on the 2-core VM (tools/bench_daq_hotpath.py).
+        """
         nchan = len(self.lab.ai_channels())
         arr = (ctypes.c_double * nchan)()
+        raw = (ctypes.c_double * 3).from_buffer(arr)  # [laser, sensor, i_mon]: v_mon (4th), if read, left out
         late = ctypes.c_uint32(0)
         nread = ctypes.c_int32(0)
         late_p = ctypes.c_void_p(ctypes.addressof(late))
@@ -260,29 +268,25 @@ class NiDaq:
         # every constant argument as its ctypes object: the prototypes then convert nothing per call
         timeout = ctypes.c_double(float(self.options.timeout_s))
         one, fill, size, no = ctypes.c_int32(1), ctypes.c_uint32(GROUP_BY_CHANNEL), ctypes.c_uint32(nchan), ctypes.c_uint32(0)
-        raw = self._raw
         fail = self._fail
         warn = self._warn
 
-        def wait() -> int:
-            """Realtime: block until the next sample clock; True (1) if this sample is late."""
+        def wait() -> ctypes.c_uint32:
+            """Realtime: block until the next sample clock; the isLate flag, truthy if this sample is late."""
             code = c_wait(hai, timeout, late_p)
             if code:
                 if code < 0:
                     fail(code, "DAQmxWaitForNextSampleClock", True)
                 warn(code)
-            return late.value
+            return late
 
-        def read() -> list[float]:
-            """Realtime: all AI channels of this sample into the preallocated list [laser, sensor, i_mon]."""
+        def read() -> ctypes.Array[ctypes.c_double]:
+            """Realtime: all AI channels of this sample into the preallocated buffer; its [laser, sensor, i_mon]."""
             code = c_read(hai, one, timeout, fill, arr_p, size, nread_p, None)
             if code:
                 if code < 0:
                     fail(code, "DAQmxReadAnalogF64", True)
                 warn(code)
-            raw[0] = arr[0]
-            raw[1] = arr[1]
-            raw[2] = arr[2]
             return raw
 
         def write(ao_v: float) -> None:
@@ -294,7 +298,7 @@ class NiDaq:
                 warn(code)
 
         self._hot = (wait, read, write)
-        self._buffers = (arr, late, nread)  # the addresses above point into these: keep them alive
+        self._buffers = (arr, raw, late, nread)  # the addresses above point into these: keep them alive
 
     def _warn(self, code: int) -> None:
         self.warnings += 1
@@ -446,12 +450,12 @@ class RigBackend(Backend):
         parts.clear()
 
     # ------------------------------------------------------------------ realtime (bound to the DAQ's at arm)
-    def wait(self) -> bool:
-        """Realtime: the DAQ's DAQmxWaitForNextSampleClock (bound at arm)."""
+    def wait(self) -> object:
+        """Realtime: the DAQ's DAQmxWaitForNextSampleClock (bound at arm); the isLate flag (a c_uint32)."""
         return self.daq.wait()
 
-    def read(self) -> list[float]:
-        """Realtime: the DAQ's DAQmxReadAnalogF64 (bound at arm)."""
+    def read(self) -> Sequence[float]:
+        """Realtime: the DAQ's DAQmxReadAnalogF64 (bound at arm); a ctypes array of 3 doubles."""
         return self.daq.read()
 
     def write(self, ao_v: float) -> None:

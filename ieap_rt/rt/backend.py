@@ -35,6 +35,7 @@ name. The core never imports a particular driver.
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -108,19 +109,22 @@ class Backend(abc.ABC):
         """Setup: start acquisition with the output at 0 V; read/write are realtime from here."""
 
     # ------------------------------------------------------------------ realtime
-    def wait(self) -> bool:
-        """Realtime, allocation-free: block until the next sample clock; return True if late.
+    def wait(self) -> object:
+        """Realtime, allocation-free: block until the next sample clock; return a truthy value if late.
 
+        The value may be the backend's own flag object (the rig's is NI's isLate, a ``c_uint32``),
+        valid until the next :meth:`wait`: test it (``if wait():``, ``bool(wait())``), do not keep it.
         Only called when ``hardware_clock`` is True; raises only DriverError.
         """
         return False
 
     @abc.abstractmethod
-    def read(self) -> list[float]:
+    def read(self) -> Sequence[float]:
         """Realtime, allocation-free: sample the inputs (raises only DriverError, see the module doc).
 
-        Returns the backend's own preallocated list ``[laser_v, sensor_v, i_mon_v]`` (volts at the
-        DAQ's terminals), valid until the next :meth:`write`.
+        Returns the backend's own preallocated sequence ``[laser_v, sensor_v, i_mon_v]`` (volts at the
+        DAQ's terminals; indexing it gives Python floats), valid until the next :meth:`write`: a list
+        (sim) or a ctypes array sharing the DAQ's read buffer (nidaq). Copy it (``list(raw)``) to keep it.
         """
 
     @abc.abstractmethod

@@ -84,7 +84,8 @@ def test_reading_returns_laser_sensor_i_mon_volts_in_that_order(stub_nidaq):
     be.arm()
     be.wait()
     raw = be.read()
-    assert raw == [1.5, -2.25, 0.125], "the rig file's channels, in the interface's order (v_mon not among them)"
+    assert list(raw) == [1.5, -2.25, 0.125], "the rig file's channels, in the interface's order (v_mon not among them)"
+    assert len(raw) == 3 and all(isinstance(raw[i], float) for i in range(3))
     lib.StubSetAi(0, 7, 0.5)
     be.wait()
     assert be.read()[2] == 0.2, "a reading beyond the channel's range saturates at it"
@@ -139,9 +140,14 @@ def test_warnings_are_counted_not_raised(stub_nidaq, capsys):
     be = load_backend("nidaq")(_setup(), {"warmup_iters": 0})
     be.configure()
     be.arm()
-    late = [be.wait() for _ in range(30)]
+    flags = []
+    for _ in range(30):
+        flag = be.wait()  # NI's isLate itself, reused: tested at once
+        flags.append((bool(flag), flag.value))
+    late = [b for b, _ in flags]
     assert be.daq.warnings == 2 and be.daq.last_warning == 209802
     assert late[3] and late[7] and all(late[20:24])
+    assert all(b == (v != 0) for b, v in flags), "the flag tests true exactly when isLate is nonzero"
     be.safe_stop()
     be.close()
     assert "NI-DAQmx gave 2 warnings (last: 209802)" in capsys.readouterr().err

@@ -93,7 +93,8 @@ def test_backend_conformance(name, request):
     be.arm()
     wait = be.wait if cls.hardware_clock else (lambda: False)
     raw = be.read()
-    assert isinstance(raw, list) and len(raw) == 3 and all(isinstance(v, float) for v in raw)
+    # a preallocated sequence of three floats (a list, or the rig's ctypes array over its read buffer)
+    assert len(raw) == 3 and all(isinstance(raw[i], float) for i in range(3))
 
     def step():
         wait()
