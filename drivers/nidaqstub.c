@@ -28,6 +28,7 @@
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -214,7 +215,18 @@ static void init(void) {
     }
 }
 
-#define LOG(...) do { if (logf) { fprintf(logf, "%d ", (int)getpid()); fprintf(logf, __VA_ARGS__); fputc('\n', logf); } } while (0)
+/* This process's id, for the call log and ao_last_pid. getpid() is a system call (~0.6 us on a VM):
+ * made at every write it was most of the stub's own cost per sample, in both sides of the overhead
+ * benchmark. Cached, and forgotten in the child of a fork (the tests fork loop processes). */
+static pid_t self_pid;
+static void forget_pid(void) { self_pid = 0; }
+__attribute__((constructor)) static void register_forget_pid(void) { pthread_atfork(NULL, NULL, forget_pid); }
+static pid_t my_pid(void) {
+    if (!self_pid) self_pid = getpid();
+    return self_pid;
+}
+
+#define LOG(...) do { if (logf) { fprintf(logf, "%d ", (int)my_pid()); fprintf(logf, __VA_ARGS__); fputc('\n', logf); } } while (0)
 #define LOGF(...) do { LOG(__VA_ARGS__); if (logf) fflush(logf); } while (0)
 
 static const char *message(int32 code) {
@@ -737,7 +749,7 @@ static int32 ao_write(Task *t, const double *values, bool32 auto_start) {
     if (!t->running && t->timed) return fail(E_NOT_RUNNING, t, NULL);
     for (int i = 0; i < t->nchan; i++) shared->ao[t->dev[i]][t->chan[i]] = values[i];
     shared->ao_writes++;
-    shared->ao_last_pid = getpid();
+    shared->ao_last_pid = my_pid();
     if (!t->timed && auto_start) set_running(t, 0); /* an on-demand write with auto start ends the task */
     return 0;
 }

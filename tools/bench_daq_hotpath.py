@@ -22,7 +22,8 @@ ours-theirs, theirs-ours, ... so neither always runs first. On a shared machine 
 within seconds, timing one side whole and then the other biased the ratio either way by up to 2x.
 Each iteration is timed with ``time.perf_counter_ns`` (the clock's own cost, some 50 ns, is in
 both); p50 and p99 over N iterations per side (default 100 000), the garbage collector off. The C
-stub's own work is in both. Run it with ``nice`` on a shared machine; figures vary with the load.
+stub's own work, some 25 ns a sample (no system call on the free clock), is in both. Run it with
+``nice`` on a shared machine; figures vary with the load.
 """
 
 from __future__ import annotations

@@ -169,6 +169,7 @@ def test_emergency_stop_zeroes_an_output_left_by_a_dead_process(stub_nidaq):
             os._exit(0)
     os.waitpid(pid, 0)
     assert rig.state().ao_v(0) == 2.5, "an AO keeps its last value when its process dies"
+    assert rig.state().ao_last_pid == pid, "the stub's cached pid is the child's after a fork"
     cls.emergency_stop(_setup(), {})
     assert rig.state().ao_v(0) == 0.0
 
