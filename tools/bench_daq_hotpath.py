@@ -15,6 +15,8 @@ returns at once), so what is timed is the cost of the calls, not the waiting:
 - ``ratio``: nidaqmx_api p50 / overhead p50, both over all their samples;
 - ``block_ratio_median`` (extra): the median over the blocks of that ratio block by block (each of our
   blocks against the public API's block beside it), with ``blocks`` and ``block`` their count and size.
+  It is the steadier of the two when the machine changes speed within a run: the pooled p50 of each
+  side is then the median of a mixture and ``ratio`` jumps (5.5x to 7.3x between two runs a minute apart).
 
 The two sides are interleaved so that both see the same machine: after the same warm-up (5 000
 iterations each, in blocks), they alternate in blocks of B iterations (default 2 000), in the order
