@@ -31,8 +31,10 @@ stub's own work, some 25 ns a sample (no system call on the free clock), is in b
 from __future__ import annotations
 
 import argparse
+import atexit
 import gc
 import json
+import shutil
 import sys
 import tempfile
 import time
@@ -94,6 +96,7 @@ def measure(samples: int, block: int = 2000) -> dict:
     if reason:
         raise SystemExit(f"bench_daq_hotpath: {reason}")
     tmp = tempfile.mkdtemp(prefix="bench_daq_")
+    atexit.register(shutil.rmtree, tmp, True)  # the stub's build and state file (the loaded library stays mapped)
     StubRig(tmp, clock="free", log=False).activate()  # no call log: only the calls are timed
 
     setup = BackendSetup(rate_hz=10_000.0, lab=LabConfig(), material=None, source="bench")
