@@ -148,8 +148,8 @@ def markdown(paths: list[str]) -> str:
         if not keys:
             continue
         if part == "step":
-            out += ["| profile | material | controller | feedback | seeds | end (trip at s) | tip within ±10 % 1–15 s | t_s 5 % [s] | RMS(est − laser) [mm] |",
-                    "|---|---|---|---|---|---|---|---|---|"]
+            out += ["| profile | material | controller | feedback | seeds | end (trip at s) | tip within ±10 % 1–15 s | t_s 5 % [s] | tip, last sample [mm] | RMS(est − laser) [mm] |",
+                    "|---|---|---|---|---|---|---|---|---|---|"]
         else:
             out += ["| profile | material | feedback | duration | seeds | end (at s) | RMS(tip − ref) [% of ref RMS] | first / last 10 min [%] | trend [%/h] | RMS(est − laser) [mm] |",
                     "|---|---|---|---|---|---|---|---|---|---|"]
@@ -160,14 +160,15 @@ def markdown(paths: list[str]) -> str:
             if any("end" not in r for r in rs):
                 why = rs[0]["summary"].split(": ")[-1][:90]
                 ends = f"refused at setup ({why})"
-                figs = ["–"] * (3 if part == "step" else 4)
+                figs = ["–"] * 4
             else:
                 trip = part == "step"
                 ends = "/".join(r["end"].replace("watchdog:", "") + (f" {r['trip_t_s']:.1f}" if trip and r.get("trip_t_s") else "")
                                 for r in rs)
                 if part == "step":
                     figs = ["/".join("yes" if r["tip_within_10pct"] else "no" for r in rs),
-                            "/".join(_fmt(r["ts_s"]) for r in rs), "/".join(_fmt(r["rms_est_minus_laser_mm"]) for r in rs)]
+                            "/".join(_fmt(r["ts_s"]) for r in rs), "/".join(_fmt(r["tip_at_end_mm"]) for r in rs),
+                            "/".join(_fmt(r["rms_est_minus_laser_mm"]) for r in rs)]
                 else:
                     figs = ["/".join(_fmt(r["rms_pct_all"]) for r in rs),
                             "; ".join(f"{_fmt(r['rms_pct_first'])} / {_fmt(r['rms_pct_last'])}" for r in rs),
