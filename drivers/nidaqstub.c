@@ -17,6 +17,9 @@
  *    NIDAQ_STUB_CLOCK=free: ticks advance per call without waiting (the overhead benchmark);
  *  - the device's AO outputs in a state file shared by every process (NIDAQ_STUB_STATE, mmap):
  *    an output keeps its last value when the process that wrote it dies, as the hardware's does;
+ *    the state also says when (CLOCK_MONOTONIC ns) and by which process an output last went from
+ *    a nonzero value to 0 V, and when that nonzero value had been written (an emergency stop's
+ *    latency, seen from the device);
  *  - AI readings: 0 V, plus NIDAQ_STUB_AI="ai0=1.5,..." constants, plus NIDAQ_STUB_LOOPBACK=
  *    "ao0:ai5" wires (the input reads the output's present value);
  *  - faults at a given sample (index of the call since the task started, 0-based), from
@@ -98,6 +101,10 @@ typedef struct {
     uint64_t tasks_created, tasks_cleared, tasks_started, tasks_stopped;
     int64_t tasks_running;
     uint64_t late, missed, warnings;
+    uint64_t ao_last_ns;      /* CLOCK_MONOTONIC ns of the last AO write */
+    uint64_t ao_zeroed_ns;    /* ... of the last write that took an output from nonzero to 0 V */
+    uint64_t ao_zeroed_prev_ns; /* ... of the write before that one (the nonzero value's) */
+    int64_t ao_zeroed_pid;    /* the process that wrote that 0 V */
 } Shared;
 
 typedef struct { int kind; long long at, count; int32 code; } Fault;
@@ -747,7 +754,21 @@ static int32 ao_write(Task *t, const double *values, bool32 auto_start) {
         if (rc) return rc;
     }
     if (!t->running && t->timed) return fail(E_NOT_RUNNING, t, NULL);
-    for (int i = 0; i < t->nchan; i++) shared->ao[t->dev[i]][t->chan[i]] = values[i];
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    uint64_t now = (uint64_t)ts.tv_sec * 1000000000ULL + (uint64_t)ts.tv_nsec;
+    int zeroed = 0;
+    for (int i = 0; i < t->nchan; i++) {
+        double *out = &shared->ao[t->dev[i]][t->chan[i]];
+        if (*out != 0.0 && values[i] == 0.0) zeroed = 1;
+        *out = values[i];
+    }
+    if (zeroed) {
+        shared->ao_zeroed_ns = now;
+        shared->ao_zeroed_prev_ns = shared->ao_last_ns;
+        shared->ao_zeroed_pid = getpid();
+    }
+    shared->ao_last_ns = now;
     shared->ao_writes++;
     shared->ao_last_pid = my_pid();
     if (!t->timed && auto_start) set_running(t, 0); /* an on-demand write with auto start ends the task */

@@ -24,7 +24,7 @@ from pathlib import Path
 __all__ = ["build", "gcc_missing", "StubRig", "StubState", "SOURCE"]
 
 SOURCE = Path(__file__).with_name("nidaqstub.c")
-_STATE = struct.Struct("<Q16dQqQQQQqQQQ")
+_STATE = struct.Struct("<Q16dQqQQQQqQQQQQQq")
 
 
 def gcc_missing() -> str | None:
@@ -60,6 +60,10 @@ class StubState:
     late: int
     missed: int
     warnings: int
+    ao_last_ns: int  # CLOCK_MONOTONIC ns of the last AO write
+    ao_zeroed_ns: int  # ... of the last write that took an output from nonzero to 0 V (0: none yet)
+    ao_zeroed_prev_ns: int  # ... of the write before it (when the nonzero value was written)
+    ao_zeroed_pid: int  # the process that wrote that 0 V
 
     def ao_v(self, chan: int = 0, dev: int = 0) -> float:
         """The present value of an AO channel [V]."""

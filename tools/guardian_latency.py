@@ -1,61 +1,120 @@
 """How long the guardian takes to bring the output to 0 V after the loop stops beating.
 
-    python3 tools/guardian_latency.py [--repeat N]
+    python3 tools/guardian_latency.py [--repeat N] [--backend sim|nidaq|both]
 
 For each case (kill -9 of the whole run's group, kill -9 of the loop alone, SIGSTOP of the loop) it
-starts a simulated run through the runner (the backend of tests/runner/_guarded_run.py, whose
-emergency_stop writes a CLOCK_MONOTONIC timestamp), waits until the actuator is driven, does the
-deed, and reports the time from the kill to the guardian's emergency_stop: median and worst of N.
+starts a run through the runner in its own session, waits until the actuator is driven, does the
+deed, and reports median and worst of N:
+
+- ``sim``: the simulated plant with the evidence backend of tests/runner/_guarded_run.py (its
+  emergency_stop writes a CLOCK_MONOTONIC timestamp): kill -> emergency_stop;
+- ``nidaq``: ``ieap-rt run`` on the rig backend against the gcc-built stub NI-DAQmx library and the
+  emulated Kepco BOP on a pty (the set-up of tests/drivers/test_rig_e2e.py). Measured from outside
+  the guardian: the stub's state says when (CLOCK_MONOTONIC) the AO went from its last nonzero value
+  to 0 V and when that last nonzero value was written (the loop's last sample, i.e. its last
+  heartbeat); the emulated BOP says when OUTP OFF arrived. Reported: last heartbeat -> AO at 0 V,
+  kill -> AO at 0 V, kill -> Kepco OUTP OFF received.
+
+Needs gcc for the stub. Times are wall times on this machine: note its load (``uptime``) with them.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import signal
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("_gt", REPO / "tests" / "runner" / "test_guardian.py")
-assert _spec is not None and _spec.loader is not None
-_gt = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_gt)
+sys.path.insert(0, str(REPO / "tests"))  # the test helpers, imported as pytest imports them
+
+from drivers._bop import BopEmulator  # noqa: E402
+from drivers.test_rig_e2e import _experiment  # noqa: E402
+from runner.test_guardian import Guarded, wait_for  # noqa: E402
+
+from ieap_rt.drivers.nidaqstub import StubRig, build  # noqa: E402
+
+CASES = ("kill -9 group", "kill -9 loop", "SIGSTOP loop")
 
 
-def one(case: str, tmp: Path) -> float:
-    r = _gt.Guarded(tmp)
+def _deed(case: str, r: Guarded, roles: dict[str, int]) -> int:
+    """Do it; returns CLOCK_MONOTONIC ns just before."""
+    t0 = time.perf_counter_ns()
+    if case == "kill -9 group":
+        os.killpg(r.proc.pid, signal.SIGKILL)
+    elif case == "kill -9 loop":
+        os.kill(roles["loop"], signal.SIGKILL)
+    else:
+        os.kill(roles["loop"], signal.SIGSTOP)
+    return t0
+
+
+def one_sim(case: str, tmp: Path) -> dict[str, float]:
+    r = Guarded(tmp)
     r.out.parent.mkdir(parents=True, exist_ok=True)
     try:
         r.wait_driving()
         roles = r.roles()
-        t0 = time.perf_counter_ns()
-        if case == "kill -9 group":
-            os.killpg(r.proc.pid, signal.SIGKILL)
-        elif case == "kill -9 loop":
-            os.kill(roles["loop"], signal.SIGKILL)
-        else:
-            os.kill(roles["loop"], signal.SIGSTOP)
-        stops = _gt.wait_for(lambda: r.guardian_stops(roles["guardian"]), timeout_s=30, what="emergency_stop")
-        return (stops[0][2] - t0) / 1e6
+        t0 = _deed(case, r, roles)
+        stops = wait_for(lambda: r.guardian_stops(roles["guardian"]), timeout_s=30, what="emergency_stop")
+        return {"kill -> emergency_stop": (stops[0][2] - t0) / 1e6}
     finally:
         r.cleanup()
+
+
+def one_rig(case: str, tmp: Path, stub_dir: Path) -> dict[str, float]:
+    stub = StubRig(stub_dir, work=tmp, log=False)  # no call log: 10^4 lines a second would load the disk
+    stub.ai = "ai0=-0.1"  # the laser reads -0.25 mm: the controller drives the output
+    with BopEmulator() as bop:
+        # 60 s; a loaded machine must not trip the late watchdog before the deed
+        cfg = _experiment(tmp, kepco_port=bop.port, duration_s=60.0, late_max=10**9)
+        r = Guarded(tmp, argv=[sys.executable, "-m", "ieap_rt.cli", "run", str(cfg), "--out", str(tmp / "runs")],
+                    env=stub.env(), cwd=tmp, ao_v=lambda: stub.state().ao_v(0) if stub.state_path.exists() else 0.0)
+        try:
+            r.wait_driving()
+            roles = r.roles()
+            n_off = len(bop.output_history)
+            t0 = _deed(case, r, roles)
+            st = wait_for(lambda: (s := stub.state()).ao_zeroed_ns > t0 and s, timeout_s=30, what="the AO at 0 V")
+            off = wait_for(lambda: [t for on, t in zip(bop.output_history[n_off:], bop.output_ns[n_off:]) if not on],
+                           timeout_s=30, what="the Kepco's OUTP OFF")
+            who = "guardian" if st.ao_zeroed_pid == roles["guardian"] else f"pid {st.ao_zeroed_pid}"
+            if who != "guardian":
+                print(f"  ({case}: the 0 V came from {who}, not the guardian)")
+            return {"last heartbeat -> AO 0 V": (st.ao_zeroed_ns - st.ao_zeroed_prev_ns) / 1e6,
+                    "kill -> AO 0 V": (st.ao_zeroed_ns - t0) / 1e6,
+                    "kill -> Kepco OUTP OFF": (off[0] - t0) / 1e6}
+        finally:
+            r.cleanup()
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
-    n = ap.parse_args().repeat
-    for case in ("kill -9 group", "kill -9 loop", "SIGSTOP loop"):
-        ms = []
-        for _ in range(n):
-            with tempfile.TemporaryDirectory() as d:
-                ms.append(one(case, Path(d)))
-        print(f"{case:14s}: kill -> emergency_stop median {statistics.median(ms):6.1f} ms, worst {max(ms):6.1f} ms"
-              f" (n = {n}; guardian timeout 40 ms, poll 5 ms)")
+    ap.add_argument("--backend", choices=("sim", "nidaq", "both"), default="both")
+    args = ap.parse_args()
+    n = args.repeat
+    backends = ("sim", "nidaq") if args.backend == "both" else (args.backend,)
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, {os.cpu_count()} CPUs; "
+          f"guardian timeout 40 ms, poll 5 ms; n = {n}")
+    with tempfile.TemporaryDirectory() as stub_dir:
+        if "nidaq" in backends:
+            build(stub_dir)
+        for backend in backends:
+            for case in CASES:
+                got: dict[str, list[float]] = {}
+                for _ in range(n):
+                    with tempfile.TemporaryDirectory() as d:
+                        res = one_sim(case, Path(d)) if backend == "sim" else one_rig(case, Path(d), Path(stub_dir))
+                    for k, v in res.items():
+                        got.setdefault(k, []).append(v)
+                for k, ms in got.items():
+                    print(f"{backend:5s} {case:14s}: {k:26s} median {statistics.median(ms):6.1f} ms, "
+                          f"worst {max(ms):6.1f} ms")
 
 
 if __name__ == "__main__":

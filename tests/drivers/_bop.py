@@ -4,6 +4,8 @@
 (BOP-MG command set, replies ending in CR LF, XOFF when a line arrives and XON when done, the
 RS-232 flow control the manual describes); the driver opens the slave side with real pyserial.
 It can be told to stay silent (timeouts), to answer with garbage, or to be another instrument.
+Every output switch is time-stamped (CLOCK_MONOTONIC ns when its bytes were read), so an
+emergency stop's latency can be seen from the instrument's side.
 
 :class:`ExpectedProtocol` is PyMeasure's ``expected_protocol`` idea: a transport that checks every
 written command against a list of (sent, reply) pairs and fails on any pair left over.
@@ -14,6 +16,7 @@ from __future__ import annotations
 import os
 import select
 import threading
+import time
 import tty
 
 XON, XOFF = b"\x11", b"\x13"
@@ -35,6 +38,7 @@ class BopEmulator:
                       "output": False}
         self.errors: list[str] = []
         self.output_history: list[bool] = []
+        self.output_ns: list[int] = []  # when each entry of output_history was received
         self._stop = False
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -61,6 +65,7 @@ class BopEmulator:
                 chunk = os.read(self.master, 1024)
             except OSError:
                 continue
+            t_ns = time.perf_counter_ns()  # when the bytes arrived; CLOCK_MONOTONIC, as the guardian's and the stub's
             buf += chunk
             while b"\n" in buf or b"\r" in buf:
                 cut = min(i for i in (buf.find(b"\n"), buf.find(b"\r")) if i >= 0)
@@ -71,7 +76,7 @@ class BopEmulator:
                 self.received.append(text)
                 if self.flow_control:
                     self._send(XOFF)
-                reply = self._answer(text)
+                reply = self._answer(text, t_ns)
                 if reply is not None and self.mode != "silent":
                     if self.mode == "garbage":
                         self._send(b"\xff\xfe\x00K\x9aEP\r\n")
@@ -82,7 +87,7 @@ class BopEmulator:
                 if self.flow_control:
                     self._send(XON)
 
-    def _answer(self, text: str) -> str | None:
+    def _answer(self, text: str, t_ns: int = 0) -> str | None:
         cmd, _, arg = text.upper().partition(" ")
         st = self.state
         if cmd == "*IDN?":
@@ -108,6 +113,7 @@ class BopEmulator:
         elif cmd == "OUTP" and arg in ("ON", "OFF"):
             st["output"] = arg == "ON"
             self.output_history.append(st["output"])
+            self.output_ns.append(t_ns)
         else:
             self.errors.append('-100,"Command error"')
         return None

@@ -29,7 +29,10 @@ def workdir(tmp_path_factory):
     return tmp_path_factory.mktemp("rig_e2e")
 
 
-def _experiment(tmp_path: Path, *, kepco_port: str | None, options: dict | None = None) -> Path:
+def _experiment(tmp_path: Path, *, kepco_port: str | None, options: dict | None = None, duration_s: float = 0.3,
+                late_max: int = 1_000_000) -> Path:
+    """The shipped rig file with the emulated BOP's port, and a short H-infinity step experiment on it
+    (also used by tools/guardian_latency.py)."""
     rig = yaml.safe_load(SHIPPED_RIG.read_text())
     rig["kepco_port"] = kepco_port
     # the emulated BOP is a thread on a pty: on a loaded machine it can leave a query unread for over the
@@ -42,11 +45,11 @@ def _experiment(tmp_path: Path, *, kepco_port: str | None, options: dict | None 
         "feedback": "laser",
         "controller": {"type": "hinf"},
         "reference": {"kind": "step", "amplitude_mm": 1.0, "start_s": 0.02},
-        "duration_s": 0.3,
+        "duration_s": duration_s,
         "rig": "rig.yaml",
         "backend": {"driver": "nidaq", "options": options or {}},
         # the faults are the driver's: a loaded CI machine must not trip the late watchdog first
-        "watchdog": {"late_max": 1_000_000},
+        "watchdog": {"late_max": late_max},
     }
     path = tmp_path / "rig_e2e.yaml"
     path.write_text(yaml.safe_dump(cfg))

@@ -18,6 +18,7 @@ import sys
 import time
 import uuid
 from pathlib import Path
+from typing import Callable
 
 import pytest
 
@@ -48,17 +49,26 @@ def _stat(pid: int) -> list[str] | None:
 
 
 class Guarded:
-    """One run of the helper in its own session, its processes found by a mark in their environment."""
+    """One run in its own session, its processes found by a mark in their environment.
 
-    def __init__(self, tmp: Path) -> None:
+    By default the run is the helper's (the evidence backend); ``argv``/``env``/``cwd`` run another
+    command that records into ``tmp/runs`` (the rig on the stub, tests/drivers/test_rig_e2e.py), and
+    ``ao_v`` then says where its AO value is read.
+    """
+
+    def __init__(self, tmp: Path, argv: list[str] | None = None, env: dict | None = None, cwd: Path | None = None,
+                 ao_v: Callable[[], float] | None = None) -> None:
         self.out, self.ao, self.ev = tmp / "runs", tmp / "ao", tmp / "evidence"
         self.mark = f"IEAP_TEST_MARK={uuid.uuid4().hex}".encode()
-        env = dict(os.environ, IEAP_TEST_MARK=self.mark.split(b"=")[1].decode())
+        env = dict(os.environ if env is None else env, IEAP_TEST_MARK=self.mark.split(b"=")[1].decode())
         self.err = tmp / "stderr"  # a file, not a pipe: the guardian may outlive the others and say why
         tmp.mkdir(parents=True, exist_ok=True)
+        if argv is None:
+            argv = [sys.executable, str(HELPER), str(self.out), str(self.ao), str(self.ev)]
+        if ao_v is not None:
+            self.ao_v = ao_v  # type: ignore[method-assign]
         with open(self.err, "w") as err:
-            self.proc = subprocess.Popen([sys.executable, str(HELPER), str(self.out), str(self.ao), str(self.ev)],
-                                         stdout=subprocess.PIPE, stderr=err, text=True,
+            self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, text=True, cwd=cwd,
                                          start_new_session=True, env=env)
         self.path: Path | None = None
 
