@@ -15,6 +15,8 @@ Lifecycle (every method says whether it is *setup* or *realtime*)::
     backend.safe_stop()                          any time, any process state: output to 0 V, amplifier off
     backend.close()                              release everything (idempotent)
     cls.emergency_stop(setup, options)           supervisor, after the loop process died: 0 V anew
+    stop = cls.prepare_emergency_stop(setup, options)   guardian, at its start (before the loop is forked)
+    stop()                                       guardian, when the loop stopped beating: 0 V anew, fast
 
 A backend that fails in ``configure`` or ``arm`` undoes what it did (a composite undoes its parts
 in reverse order); the loop process then calls ``safe_stop`` and ``close`` anyway.
@@ -38,7 +40,7 @@ import abc
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, Callable, ClassVar
 
 from ..errors import DriverError, DriverNotFound
 
@@ -46,9 +48,13 @@ if TYPE_CHECKING:
     from ..experiment import LabConfig
     from ..materials import Material
 
-__all__ = ["Backend", "BackendSetup", "load_backend", "available_backends", "ENTRY_POINT_GROUP"]
+__all__ = ["Backend", "BackendSetup", "EmergencyStop", "unprepared_emergency_stop", "load_backend", "available_backends", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "ieap_rt.drivers"
+
+#: A prepared emergency stop (:meth:`Backend.prepare_emergency_stop`): never raises; returns what it did
+#: when, as (event, CLOCK_MONOTONIC ns) pairs, e.g. ``[("AO 0 V", t)]``, for the guardian's record.
+EmergencyStop = Callable[[], list[tuple[str, int]]]
 
 
 @dataclass(frozen=True)
@@ -165,6 +171,31 @@ class Backend(abc.ABC):
         A hardware driver opens its output anew here and writes 0 V (the dead process's tasks are
         gone but an AO keeps its last value). The simulated plant has nothing to do.
         """
+
+    @classmethod
+    def prepare_emergency_stop(cls, setup: BackendSetup, options: Any) -> EmergencyStop:
+        """Setup, in the guardian process when it starts (the supervisor forks the loop only after
+        this returned): make ready now whatever the emergency stop would otherwise do first and
+        slowly, and return the stop itself, which the guardian calls when the loop stops beating
+        (it has 100 ms from the last heartbeat to 0 V). What to prepare: imports, the vendor library,
+        parsed options; not what the loop will open (a device, a port), which is the loop's.
+
+        The stop never raises and returns ``[(event, CLOCK_MONOTONIC ns)]``, what it did when (the
+        guardian records it; ``[]`` says nothing). This may raise :class:`~ieap_rt.errors.DriverError`;
+        the guardian then warns and falls back to :meth:`emergency_stop`. The default prepares nothing
+        and calls :meth:`emergency_stop` (enough for a backend whose stop is quick, like the simulated
+        plant's).
+        """
+        return unprepared_emergency_stop(cls, setup, options)
+
+
+def unprepared_emergency_stop(cls: type[Backend], setup: BackendSetup, options: Any) -> EmergencyStop:
+    """The stop that prepares nothing: a call of ``cls.emergency_stop(setup, options)``, no events."""
+    def stop() -> list[tuple[str, int]]:
+        cls.emergency_stop(setup, options)
+        return []
+
+    return stop
 
 
 def available_backends() -> list[str]:

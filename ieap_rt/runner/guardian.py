@@ -8,14 +8,18 @@ the OOM killer, a loop hung in a driver call, a SIGSTOPped loop. The guardian co
 - it is forked by the supervisor before the loop is forked (so before the backend arms), and calls
   ``setsid()`` at once: its own session and process group, so a signal or a kill to the run's group
   does not reach it;
+- it prepares the backend's emergency stop (``Backend.prepare_emergency_stop``: the rig imports
+  nidaqmx and loads NI-DAQmx here, which cost ~200 ms when done at the emergency) and then says it is
+  ready (``H_GUARDIAN_READY``); the supervisor forks the loop only after that;
 - it watches the loop's heartbeat in the ring's header (``H_BEAT``: CLOCK_MONOTONIC ns of the
   loop's last sample, one store per sample) and the loop process's state in ``/proc``;
 - when the loop process is dead, stopped (``T``) or blocked (``S``/``D``) and has not beaten for
   ``watchdog.guardian_timeout_s``, or has burnt CPU without beating, before the loop reported a clean
   end (``H_SAFE``): it SIGKILLs the loop (so a stopped or hung loop can never write again), calls
-  the backend's ``emergency_stop`` (the rig: 0 V on the AO, amplifier output off), and records what
-  it did: the ``guardian`` attribute of the run file (through the writer if it is alive, else into
-  the file itself, :func:`ieap_rt.datalog.amend.amend_run_file`) and the end reason if none was set;
+  the prepared emergency stop (the rig: 0 V on the AO, amplifier output off), and records what
+  it did, with the times the stop reported: the ``guardian`` attribute of the run file (through the
+  writer if it is alive, else into the file itself, :func:`ieap_rt.datalog.amend.amend_run_file`)
+  and the end reason if none was set;
 - it exits when the loop ended cleanly (and the writer is done), or after it acted and recorded.
 
 A loop that is runnable but gets no CPU (a loaded machine) is not hung: the guardian waits up to
@@ -29,18 +33,22 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from ..datalog.amend import amend_run_file
+from ..rt.backend import EmergencyStop, unprepared_emergency_stop
 from ..rt.process import fork_child
 from ..rt.setup import Prepared
 from ..shm import ring as R
 from ..shm.signals import stop_on_signals
 
-__all__ = ["start_guardian", "guardian_main", "POLL_S", "STARVED_S", "proc_state"]
+__all__ = ["start_guardian", "wait_ready", "guardian_main", "prepare_stop", "report_text", "POLL_S", "STARVED_S",
+           "READY_S", "proc_state"]
 
 POLL_S = 0.005  # how often the heartbeat is looked at
 STARVED_S = 1.0  # a runnable loop that got no CPU for this long is treated as hung
 WRITER_WAIT_S = 10.0  # how long to wait for a live writer to finish the file after acting
+READY_S = 60.0  # how long the supervisor waits for the guardian to prepare (loading a vendor library)
 
 
 def proc_state(pid: int) -> tuple[str, int]:
@@ -58,8 +66,41 @@ def _gone(pid: int) -> bool:
 
 
 def start_guardian(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pid: int | None) -> int:
-    """Fork the guardian (setup, before the loop is forked); returns its pid."""
+    """Fork the guardian (setup, before the loop is forked); returns its pid. Fork the loop only once
+    :func:`wait_ready` said yes."""
     return fork_child(_guardian_process, prep, ring, run_path, writer_pid, os.getpid())
+
+
+def wait_ready(ring: R.Ring, guardian_pid: int, timeout_s: float = READY_S) -> bool:
+    """Setup, in the supervisor: wait until the guardian has prepared its stop and watches; False if it
+    exited or took longer than ``timeout_s`` (it is then killed: a run never starts unguarded)."""
+    t_end = time.monotonic() + timeout_s
+    while not ring.header[R.H_GUARDIAN_READY]:
+        try:
+            done, _ = os.waitpid(guardian_pid, os.WNOHANG)
+        except ChildProcessError:
+            done = guardian_pid
+        if done or time.monotonic() > t_end:
+            try:
+                os.kill(guardian_pid, 9)
+                os.waitpid(guardian_pid, 0)
+            except (ProcessLookupError, ChildProcessError):
+                pass
+            return False
+        time.sleep(0.002)
+    return True
+
+
+def prepare_stop(prep: Prepared) -> EmergencyStop:
+    """Setup, in the guardian: the backend's prepared emergency stop; if preparing fails, a warning and
+    the unprepared :meth:`~ieap_rt.rt.backend.Backend.emergency_stop` (slower, but a stop)."""
+    cls, setup, options = prep.backend_cls, prep.backend_setup, prep.backend_options
+    try:
+        return cls.prepare_emergency_stop(setup, options)
+    except Exception as exc:
+        print(f"ieap-rt: warning: guardian: preparing the emergency stop of backend {cls.name!r} failed ({exc}); "
+              "it will call emergency_stop unprepared", file=sys.stderr)
+        return unprepared_emergency_stop(cls, setup, options)
 
 
 def _guardian_process(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pid: int | None,
@@ -73,12 +114,17 @@ def _guardian_process(prep: Prepared, ring: R.Ring, run_path: Path | None, write
     except OSError:
         pass
     stop_on_signals(ring)
-    return guardian_main(prep, ring, run_path, writer_pid, supervisor_pid)
+    stop = prepare_stop(prep)
+    ring.header[R.H_GUARDIAN_READY] = 1
+    return guardian_main(prep, ring, run_path, writer_pid, supervisor_pid, stop=stop)
 
 
 def guardian_main(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pid: int | None,
-                  supervisor_pid: int, *, timeout_s: float | None = None) -> int:
-    """The guardian's watch; returns 0 after a clean end, 1 after it acted."""
+                  supervisor_pid: int, *, timeout_s: float | None = None, stop: EmergencyStop | None = None) -> int:
+    """The guardian's watch; returns 0 after a clean end, 1 after it acted. ``stop``: the prepared
+    emergency stop (default: prepared here)."""
+    if stop is None:
+        stop = prepare_stop(prep)
     h = ring.header
     timeout_ns = int((prep.cfg.watchdog.guardian_timeout_s if timeout_s is None else timeout_s) * 1e9)
     stale_cpu: tuple[int, int] | None = None  # (beat, CPU ticks) when the beat first went stale
@@ -120,12 +166,29 @@ def guardian_main(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pi
                     what = f"loop starved of CPU for {age / 1e9:.1f} s"
                 else:
                     continue
-        _act(prep, ring, pid, beat, what, run_path, writer_pid)
+        _act(prep, ring, pid, beat, what, run_path, writer_pid, stop)
         return 1
 
 
+def report_text(what: str, backend: str, beat: int, t0: int, t1: int, events: Any, err: str = "") -> str:
+    """The guardian's record (at most 250 characters): what it saw and did, and when (CLOCK_MONOTONIC ns:
+    ``beat`` the last heartbeat, <= 0 if the loop had stopped sampling; ``t0``/``t1`` the stop's start
+    and end; ``events`` the stop's own (event, ns) pairs, timed from the last heartbeat if there was
+    one, else from ``t0``)."""
+    origin = beat if beat > 0 else t0
+    since = f"{(t1 - beat) / 1e6:.1f} ms after the last heartbeat" if beat > 0 else "after the loop's end"
+    try:
+        steps = ", ".join(f"{name} at {(t - origin) / 1e6:.1f} ms" for name, t in events)
+    except (TypeError, ValueError):  # a stop that returned something else: its times are not known
+        steps = ""
+    if steps and beat <= 0:
+        steps += " into the stop"
+    return (f"{what}: killed the loop and called emergency_stop of backend {backend!r} {since} "
+            f"({(t1 - t0) / 1e6:.1f} ms for the stop{'; ' + steps if steps else ''}){err}")[:250]
+
+
 def _act(prep: Prepared, ring: R.Ring, pid: int, beat: int, what: str, run_path: Path | None,
-         writer_pid: int | None) -> None:
+         writer_pid: int | None, stop: EmergencyStop) -> None:
     h = ring.header
     t0 = time.perf_counter_ns()
     try:
@@ -133,14 +196,13 @@ def _act(prep: Prepared, ring: R.Ring, pid: int, beat: int, what: str, run_path:
     except (ProcessLookupError, PermissionError):
         pass
     err = ""
+    events: Any = []
     try:
-        prep.backend_cls.emergency_stop(prep.backend_setup, prep.backend_options)
+        events = stop()
     except BaseException as exc:  # the contract says never raises; say so if it did
         err = f"; emergency_stop raised {type(exc).__name__}: {exc}"
     t1 = time.perf_counter_ns()
-    since = f"{(t1 - beat) / 1e6:.1f} ms after the last heartbeat" if beat > 0 else "after the loop's end"
-    report = (f"{what}: killed the loop and called emergency_stop of backend {prep.backend_cls.name!r} "
-              f"{since} ({(t1 - t0) / 1e6:.1f} ms for the stop){err}")[:250]
+    report = report_text(what, prep.backend_cls.name, beat, t0, t1, events, err)
     ring.set_guardian_report(report)
     if h[R.H_LOOP_STATE] != R.STATE_DONE:
         ring.set_reason(f"error:guardian: {what}")

@@ -46,7 +46,7 @@ from ..shm.ring import STOP_WRITER
 from ..shm.signals import restore, stop_on_signals
 from ..shm.stats import RunStats
 from .exitcodes import exit_code_for
-from .guardian import start_guardian
+from .guardian import start_guardian, wait_ready
 
 __all__ = ["run_experiment", "run_config", "RunResult"]
 
@@ -208,9 +208,11 @@ def run_experiment(
                 raise RecorderError(msg if str(path) in msg else f"{path}: {msg}")
         else:
             stats = RunStats()
-        # the guardian before the loop: it is watching before the backend arms
+        # the guardian before the loop: it has prepared its emergency stop and is watching before the backend arms
         try:
             guardian_pid = start_guardian(prep, ring, path, writer_pid)
+            if not wait_ready(ring, guardian_pid):
+                raise OSError(0, "the guardian process did not get ready (it prepares the emergency stop)")
             loop_pid = fork_child(loop_main, prep, ring, me)
         except OSError as exc:  # the writer waits for the loop's end: give it one, then fail in one line
             ring.set_reason(f"error:cannot start the run's processes: {exc.strerror or exc}")

@@ -98,6 +98,7 @@ H_BEAT = 9  # the loop's heartbeat: CLOCK_MONOTONIC ns of its last sample; -1 on
 H_LOOP_PID = 10  # the loop process's pid (set by the loop before it arms the backend)
 H_SAFE = 11  # 1: the loop brought the output to 0 V itself (safe_stop done): a clean end
 H_GUARDIAN = 12  # 1: the guardian acted (its report is in the guardian text)
+H_GUARDIAN_READY = 13  # 1: the guardian has prepared its emergency stop and watches (the loop may start)
 HEADER_SLOTS = 16
 REASON_BYTES = 256
 STAT_SLOTS = 8  # float64: set by the writer for the display

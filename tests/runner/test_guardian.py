@@ -226,3 +226,79 @@ def test_a_clean_end_leaves_the_guardian_nothing_to_do(guarded):
     assert r.evidence() == [] and r.ao_v() == 0.0
     attrs = r.file_attrs()
     assert attrs["end_reason"] == "interrupted:SIGTERM" and "guardian" not in attrs
+
+
+# ---- the pieces, in this process (times are made-up CLOCK_MONOTONIC values, not measured) ----------
+
+def test_the_record_times_the_stops_events_from_the_last_heartbeat():
+    from ieap_rt.runner.guardian import report_text
+
+    ms = 1_000_000
+    beat = 10_000 * ms
+    text = report_text("loop process died", "nidaq", beat, beat + 5 * ms, beat + 7 * ms,
+                       [("AO 0 V", beat + 6 * ms), ("OUTP OFF written", beat + 6 * ms + ms // 2)])
+    assert text == ("loop process died: killed the loop and called emergency_stop of backend 'nidaq' 7.0 ms after "
+                    "the last heartbeat (2.0 ms for the stop; AO 0 V at 6.0 ms, OUTP OFF written at 6.5 ms)")
+    # the loop had stopped sampling: no heartbeat to time from, so the events are timed into the stop
+    text = report_text("loop hung (blocked in a call)", "nidaq", -1, beat, beat + 3 * ms, [("AO 0 V", beat + ms)],
+                       "; emergency_stop raised OSError: x")
+    assert text.endswith("after the loop's end (3.0 ms for the stop; AO 0 V at 1.0 ms into the stop); "
+                         "emergency_stop raised OSError: x")
+    assert report_text("x", "sim", beat, beat, beat, None).endswith("(0.0 ms for the stop)")
+    assert len(report_text("x", "sim", beat, beat, beat, [("e" * 40, beat)] * 20)) == 250
+
+
+def test_a_stop_that_cannot_be_prepared_falls_back_to_the_unprepared_one(capsys):
+    from types import SimpleNamespace
+
+    from ieap_rt.errors import DriverError
+    from ieap_rt.rt.backend import Backend
+    from ieap_rt.runner.guardian import prepare_stop
+
+    calls = []
+
+    class Broken(Backend):
+        name = "broken"
+
+        @classmethod
+        def prepare_emergency_stop(cls, setup, options):
+            raise DriverError("no vendor library")
+
+        @classmethod
+        def emergency_stop(cls, setup, options):
+            calls.append((setup, options))
+
+    stop = prepare_stop(SimpleNamespace(backend_cls=Broken, backend_setup="S", backend_options="O"))
+    assert "preparing the emergency stop of backend 'broken' failed (no vendor library)" in capsys.readouterr().err
+    assert calls == [] and stop() == [] and calls == [("S", "O")]
+
+
+def test_the_default_prepared_stop_is_emergency_stop():
+    from ieap_rt.rt.backend import Backend
+
+    calls = []
+
+    class Plain(Backend):
+        @classmethod
+        def emergency_stop(cls, setup, options):
+            calls.append(options)
+
+    stop = Plain.prepare_emergency_stop(None, {"a": 1})
+    assert calls == [] and stop() == [] and calls == [{"a": 1}]
+
+
+def test_no_loop_starts_when_the_guardian_exits_before_it_is_ready():
+    from ieap_rt.rt.process import fork_child
+    from ieap_rt.runner.guardian import wait_ready
+    from ieap_rt.shm import ring as R
+
+    ring = R.Ring(1024)
+    assert not wait_ready(ring, fork_child(lambda: 0), timeout_s=30)
+
+    def ready() -> int:
+        ring.header[R.H_GUARDIAN_READY] = 1
+        return 0
+
+    pid = fork_child(ready)
+    assert wait_ready(ring, pid, timeout_s=30)
+    os.waitpid(pid, 0)
