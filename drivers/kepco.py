@@ -28,6 +28,7 @@ bytes) or a (sent, reply) protocol list.
 from __future__ import annotations
 
 import sys
+import time
 from typing import Any, Callable
 
 from ieap_rt.errors import DriverError
@@ -128,6 +129,10 @@ class KepcoBOP:
     def output(self, on: bool) -> None:
         """Setup/teardown: switch the output and read the state back."""
         self.write("OUTP ON" if on else "OUTP OFF")
+        self.confirm_output(on)
+
+    def confirm_output(self, on: bool) -> None:
+        """Setup/teardown: read the output's state back (``OUTP?``); raise unless it is ``on``."""
         state = self.query("OUTP?")
         if state not in ("0", "1") or (state == "1") != on:
             raise DriverError(f"{self.where}: output {'ON' if on else 'OFF'} not confirmed: OUTP? answered {state!r}")
@@ -195,11 +200,22 @@ class KepcoPart:
         idn = f", {self.idn}" if self.idn else ""
         return f"{amp.model} on {self.lab.kepco_port} (SCPI{idn}; output on only while armed)"
 
+    @staticmethod
+    def warm() -> None:
+        """Setup, in the guardian: import pyserial now, not at the emergency."""
+        import serial  # noqa: F401
+
     @classmethod
-    def emergency(cls, lab, opener: Callable[[str, int, float], Any] = open_port) -> None:
-        """Teardown from another process: output OFF through a fresh connection (raises DriverError)."""
+    def emergency(cls, lab, opener: Callable[[str, int, float], Any] = open_port) -> list[tuple[str, int]]:
+        """Teardown from another process: output OFF through a fresh connection, then read back (raises
+        DriverError); returns when OUTP OFF was written and when OUTP? confirmed it (CLOCK_MONOTONIC ns).
+        "Written" is handed to the serial driver: at 9600 baud its 9 bytes take ~9 ms more on the wire."""
         port = opener(lab.kepco_port, lab.kepco_baud, lab.kepco_timeout_s)
         try:
-            KepcoBOP(port, where=f"Kepco BOP on {lab.kepco_port}", timeout_s=lab.kepco_timeout_s).output(False)
+            bop = KepcoBOP(port, where=f"Kepco BOP on {lab.kepco_port}", timeout_s=lab.kepco_timeout_s)
+            bop.write("OUTP OFF")
+            sent = time.perf_counter_ns()
+            bop.confirm_output(False)
+            return [("OUTP OFF written", sent), ("OUTP? 0", time.perf_counter_ns())]
         finally:
             port.close()

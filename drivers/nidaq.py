@@ -32,13 +32,14 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 from ieap_rt.config import param, parse
 from ieap_rt.errors import DriverError
-from ieap_rt.rt.backend import Backend, BackendSetup
+from ieap_rt.rt.backend import Backend, BackendSetup, EmergencyStop
 from ieap_rt.rt.process import fork_child
 
 from .kepco import KepcoPart
@@ -153,8 +154,9 @@ def _in_child(fn, *args) -> list[str]:
     return [line for line in text.splitlines() if line]
 
 
-def _zero_output(lab, timeout_s: float = 1.0) -> None:
-    """Setup/teardown: 0 V on the AO channel through a fresh on-demand task (raises DriverError)."""
+def _zero_output(lab, timeout_s: float = 1.0) -> int:
+    """Setup/teardown: 0 V on the AO channel through a fresh on-demand task (raises DriverError);
+    returns when the write was done (CLOCK_MONOTONIC ns, before the task is cleared)."""
     _lib()
     import nidaqmx
     from nidaqmx.stream_writers import AnalogSingleChannelWriter
@@ -164,10 +166,26 @@ def _zero_output(lab, timeout_s: float = 1.0) -> None:
             r = lab.ao_range_v
             task.ao_channels.add_ao_voltage_chan(f"{lab.device}/{lab.ao.channel}", min_val=-r, max_val=r)
             AnalogSingleChannelWriter(task.out_stream, auto_start=True).write_one_sample(0.0, timeout=timeout_s)
+            return time.perf_counter_ns()
     except DriverError:
         raise
     except Exception as exc:
         raise _daq_error(exc, "cannot write 0 V through a fresh AO task") from exc
+
+
+def _warm_zero_output() -> None:
+    """Setup, in the guardian: load NI-DAQmx and everything :func:`_zero_output` imports, and create and
+    clear one empty task (nidaqmx imports its library interpreter at the first Task: ~15 ms). Without
+    this the first emergency stop spent ~200 ms loading before it wrote 0 V. An empty task reserves
+    nothing on the device (raises DriverError)."""
+    _lib()
+    import nidaqmx
+    from nidaqmx.stream_writers import AnalogSingleChannelWriter  # noqa: F401
+
+    try:
+        nidaqmx.Task().close()
+    except Exception as exc:
+        raise _daq_error(exc, "cannot create a task") from exc
 
 
 class NiDaq:
@@ -380,9 +398,10 @@ class NiDaq:
         return f"NI-DAQmx {lab.device} (AI {ai}, AO {lab.ao.channel}, HWTSP {self.setup.rate_hz:g} Hz)"
 
     @staticmethod
-    def emergency(lab, options: NidaqOptions) -> None:
-        """Teardown from another process: 0 V through a fresh AO task (raises DriverError)."""
-        _zero_output(lab, options.timeout_s * 10)
+    def emergency(lab, options: NidaqOptions) -> int:
+        """Teardown from another process: 0 V through a fresh AO task (raises DriverError); returns when
+        the 0 V was written (CLOCK_MONOTONIC ns)."""
+        return _zero_output(lab, options.timeout_s * 10)
 
 
 class RigBackend(Backend):
@@ -497,21 +516,57 @@ class RigBackend(Backend):
             options = parse(NidaqOptions, options or {}, source=setup.source, path="backend.options")
         return run_check(setup, options, loopback=loopback, seconds=seconds)
 
+    @staticmethod
+    def _emergency_options(setup: BackendSetup, options: Any) -> NidaqOptions:
+        if isinstance(options, NidaqOptions):
+            return options
+        try:
+            return parse(NidaqOptions, options or {}, source=setup.source, path="backend.options")
+        except Exception:
+            return NidaqOptions()
+
     @classmethod
     def emergency_stop(cls, setup: BackendSetup, options: Any) -> None:
         """Teardown, from the supervisor after the loop process died, never raises: 0 V through a fresh
         AO task (an AO keeps its last value when its process dies), then the amplifier's output off."""
-        if not isinstance(options, NidaqOptions):
-            try:
-                options = parse(NidaqOptions, options or {}, source=setup.source, path="backend.options")
-            except Exception:
-                options = NidaqOptions()
+        _emergency(setup.lab, cls._emergency_options(setup, options))
+
+    @classmethod
+    def prepare_emergency_stop(cls, setup: BackendSetup, options: Any) -> EmergencyStop:
+        """Setup, in the guardian before the loop is forked: parse the options, load NI-DAQmx and import
+        what the stop needs (nidaqmx, its task interpreter, pyserial). The stop is then a fresh AO task
+        and one write of 0 V, then OUTP OFF through a fresh connection to the Kepco (measured on the
+        stub: ~1 ms, against ~200 ms unprepared; tools/guardian_latency.py).
+
+        The Kepco's port is not held open by the guardian: the loop's process talks to the Kepco while
+        it configures and arms, and pyserial's open flushes the port's input (a reply the loop waits for
+        could be lost); opening it at the emergency costs under 1 ms.
+        """
+        opts = cls._emergency_options(setup, options)
+        _warm_zero_output()
+        if opts.kepco and setup.lab.kepco_port:
+            KepcoPart.warm()
+        lab = setup.lab
+
+        def stop() -> list[tuple[str, int]]:
+            return _emergency(lab, opts)
+
+        return stop
+
+
+def _emergency(lab, options: NidaqOptions) -> list[tuple[str, int]]:
+    """Teardown from another process, never raises: 0 V at the AO first, then the Kepco's output off;
+    returns what was done when (CLOCK_MONOTONIC ns)."""
+    events: list[tuple[str, int]] = []
+    try:
+        events.append(("AO 0 V", NiDaq.emergency(lab, options)))
+    except Exception as exc:
+        print(f"ieap-rt: error: emergency stop: {exc}", file=sys.stderr)
+        events.append(("AO 0 V failed", time.perf_counter_ns()))
+    if options.kepco and lab.kepco_port:
         try:
-            NiDaq.emergency(setup.lab, options)
+            events += KepcoPart.emergency(lab)
         except Exception as exc:
             print(f"ieap-rt: error: emergency stop: {exc}", file=sys.stderr)
-        if options.kepco and setup.lab.kepco_port:
-            try:
-                KepcoPart.emergency(setup.lab)
-            except Exception as exc:
-                print(f"ieap-rt: error: emergency stop: {exc}", file=sys.stderr)
+            events.append(("Kepco off failed", time.perf_counter_ns()))
+    return events

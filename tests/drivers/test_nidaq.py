@@ -12,7 +12,7 @@ from ieap_rt.materials import load as load_material
 from ieap_rt.rig import LabConfig
 from ieap_rt.rt.backend import BackendSetup, load_backend
 
-from ._bop import ExpectedProtocol
+from ._bop import BopEmulator, ExpectedProtocol
 
 
 def _setup(**lab) -> BackendSetup:
@@ -153,25 +153,52 @@ def test_warnings_are_counted_not_raised(stub_nidaq, capsys):
     assert "NI-DAQmx gave 2 warnings (last: 209802)" in capsys.readouterr().err
 
 
-def test_emergency_stop_zeroes_an_output_left_by_a_dead_process(stub_nidaq):
-    rig, lib = stub_nidaq
-    cls = load_backend("nidaq")
+def _die_at(cls, volts: float) -> None:
+    """A loop process that dies with its output at ``volts``."""
     pid = os.fork()
-    if pid == 0:  # a loop process that dies with its output at 2.5 V
+    if pid == 0:
         try:
             be = cls(_setup(), {})
             be.configure()
             be.arm()
             be.wait()
-            be.write(2.5)
+            be.write(volts)
             be.wait()
         finally:
             os._exit(0)
     os.waitpid(pid, 0)
+
+
+def test_emergency_stop_zeroes_an_output_left_by_a_dead_process(stub_nidaq):
+    rig, lib = stub_nidaq
+    cls = load_backend("nidaq")
+    _die_at(cls, 2.5)
     assert rig.state().ao_v(0) == 2.5, "an AO keeps its last value when its process dies"
     assert rig.state().ao_last_pid == pid, "the stub's cached pid is the child's after a fork"
     cls.emergency_stop(_setup(), {})
     assert rig.state().ao_v(0) == 0.0
+
+
+def test_the_prepared_emergency_stop_zeroes_the_ao_first_then_switches_the_kepco_off(stub_nidaq):
+    """The guardian's stop: prepared before the loop exists, called after it died; it says what it did when."""
+    rig, lib = stub_nidaq
+    cls = load_backend("nidaq")
+    with BopEmulator() as bop:
+        before = rig.state()
+        stop = cls.prepare_emergency_stop(_setup(kepco_port=bop.port), {"timeout_s": 0.5})
+        after = rig.state()
+        assert after.ao_writes == before.ao_writes and bop.received == [], "preparing touches no output"
+        assert after.tasks_created - before.tasks_created == after.tasks_cleared - before.tasks_cleared
+        _die_at(cls, -1.5)
+        bop.state["output"] = True
+        events = stop()
+        assert bop.state["output"] is False and bop.received == ["OUTP OFF", "OUTP?"]
+    st = rig.state()
+    assert st.ao_v(0) == 0.0 and st.ao_zeroed_pid == os.getpid()
+    assert [name for name, _ in events] == ["AO 0 V", "OUTP OFF written", "OUTP? 0"]
+    times = [t for _, t in events]
+    assert times == sorted(times) and times[0] >= st.ao_zeroed_ns, "0 V at the AO before the Kepco is told"
+    assert bop.output_ns[-1] >= times[0]
 
 
 def test_a_failing_amplifier_start_rolls_the_daq_back(stub_nidaq, monkeypatch):

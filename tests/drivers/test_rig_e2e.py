@@ -158,24 +158,24 @@ def test_a_silent_kepco_stops_the_start_with_the_daq_undone(stub_rig, tmp_path, 
     assert state.tasks_running == 0 and state.tasks_created == state.tasks_cleared, "no task left behind"
 
 
-def test_a_killed_loop_process_is_zeroed_by_the_supervisors_emergency_stop(stub_rig, tmp_path, workdir):
-    """SIGKILL the loop process mid-run: its tasks die with it but the AO keeps its last value; the
-    supervisor opens a fresh AO task, writes 0 V, and switches the Kepco off."""
+@pytest.mark.parametrize("kill", ["loop", "group"])
+def test_a_killed_loop_process_is_zeroed_by_an_emergency_stop(stub_rig, tmp_path, workdir, kill):
+    """SIGKILL mid-run of the loop process, or of the whole run's group (supervisor, writer, loop: no
+    handler runs): the loop's tasks die with it but the AO keeps its last value; an emergency stop
+    (the supervisor's or the guardian's for the loop alone; only the guardian, in its own session, for
+    the group) opens a fresh AO task, writes 0 V, and switches the Kepco off, and the run file says so."""
     import os
     import signal
     import time
 
     stub_rig.ai = "ai0=-0.1"
     with BopEmulator() as bop:
-        cfg = _experiment(tmp_path, kepco_port=bop.port)
-        data = yaml.safe_load(cfg.read_text())
-        data["duration_s"] = 60
         # a loaded machine misses the stub's timer clock in runs of 100 and more: the late watchdog would
         # end the run at 0 V before the kill this test is about (seen once in five full runs under load)
-        data["watchdog"] = {**(data.get("watchdog") or {}), "late_max": 10**9}
-        cfg.write_text(yaml.safe_dump(data))
+        cfg = _experiment(tmp_path, kepco_port=bop.port, duration_s=60, late_max=10**9)
         proc = subprocess.Popen([sys.executable, "-m", "ieap_rt.cli", "run", str(cfg), "--out", str(tmp_path / "runs")],
-                                env=stub_rig.env(), cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                env=stub_rig.env(), cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
         try:
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline:
@@ -190,17 +190,32 @@ def test_a_killed_loop_process_is_zeroed_by_the_supervisors_emergency_stop(stub_
                 pytest.fail("the loop never drove the output")
             loop_pid = stub_rig.state().ao_last_pid
             assert loop_pid != proc.pid
-            os.kill(loop_pid, signal.SIGKILL)
+            if kill == "group":
+                os.killpg(proc.pid, signal.SIGKILL)
+            else:
+                os.kill(loop_pid, signal.SIGKILL)
+            # the guardian keeps the stderr pipe open until it has acted and recorded: this waits for it too
             out, err = proc.communicate(timeout=60)
         finally:
             if proc.poll() is None:
-                proc.kill()
-        assert proc.returncode == 1, err
-        # the supervisor or the guardian (its own session), whichever sees the death first
-        assert "error:loop-died (killed by SIGKILL)" in err or "error:guardian: loop process died" in err, err
+                os.killpg(proc.pid, signal.SIGKILL)
+        if kill == "group":
+            assert proc.returncode == -signal.SIGKILL
+        else:
+            assert proc.returncode == 1, err
+            # the supervisor or the guardian (its own session), whichever sees the death first
+            assert "error:loop-died (killed by SIGKILL)" in err or "error:guardian: loop process died" in err, err
         assert bop.state["output"] is False and bop.output_history[-1] is False
-    assert stub_rig.state().ao_v(0) == 0.0
-    assert stub_rig.state().ao_last_pid not in (0, loop_pid), "the 0 V came from a fresh task, not the dead loop's"
+    st = stub_rig.state()
+    assert st.ao_v(0) == 0.0
+    assert st.ao_zeroed_pid not in (0, loop_pid, proc.pid if kill == "group" else 0), \
+        "the 0 V came from a fresh task, not the dead loop's (for the group: the guardian's)"
+    with _run_file(tmp_path / "runs") as run:
+        if kill == "group":
+            assert run.end_reason == "error:guardian: loop process died", run.end_reason
+            assert "AO 0 V at" in run.meta["guardian"] and "OUTP? 0 at" in run.meta["guardian"], run.meta["guardian"]
+        else:
+            assert run.end_reason in ("error:loop-died (killed by SIGKILL)", "error:guardian: loop process died")
 
 
 def test_the_laser_outside_its_range_trips_the_range_watchdog_on_the_rig(stub_rig, tmp_path, workdir):
