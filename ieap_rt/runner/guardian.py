@@ -13,7 +13,7 @@ the OOM killer, a loop hung in a driver call, a SIGSTOPped loop. The guardian co
   ready (``H_GUARDIAN_READY``); the supervisor forks the loop only after that;
 - it watches the loop's heartbeat in the ring's header (``H_BEAT``: CLOCK_MONOTONIC ns of the
   loop's last sample, one store per sample) and the loop process's state in ``/proc``;
-- when the loop process is dead, stopped (``T``) or blocked (``S``/``D``) and has not beaten for
+- when the loop process is dead or dying (in the kernel's exit), stopped (``T``) or blocked (``S``/``D``) and has not beaten for
   ``watchdog.guardian_timeout_s``, or has burnt CPU without beating, before the loop reported a clean
   end (``H_SAFE``): it SIGKILLs the loop (so a stopped or hung loop can never write again), calls
   the prepared emergency stop (the rig: 0 V on the AO, amplifier output off), and records what
@@ -51,18 +51,28 @@ WRITER_WAIT_S = 10.0  # how long to wait for a live writer to finish the file af
 READY_S = 60.0  # how long the supervisor waits for the guardian to prepare (loading a vendor library)
 
 
-def proc_state(pid: int) -> tuple[str, int]:
-    """(state letter, utime + stime in clock ticks) of a process; ('', 0) if it is gone."""
+PF_EXITING = 0x4  # the kernel's task flag (include/linux/sched.h): the process is in exit(), it runs no more code
+
+
+def proc_state(pid: int) -> tuple[str, int, bool]:
+    """(state letter, utime + stime in clock ticks, exiting) of a process; ('', 0, True) if it is gone.
+
+    Exiting: killed or returning, it is in the kernel's exit and will never run user code again.
+    After ``kill -9`` of a whole run this is seen within a millisecond, while the state letter stays
+    ``R`` for tens of ms more as the kernel tears the process down (58 ms measured for the rig's loop
+    on the stub), before it becomes ``Z``.
+    """
     try:
         with open(f"/proc/{pid}/stat", "rb") as fh:
             rest = fh.read().rsplit(b")", 1)[1].split()
     except (FileNotFoundError, ProcessLookupError, IndexError):
-        return "", 0
-    return rest[0].decode(), int(rest[11]) + int(rest[12])
+        return "", 0, True
+    state = rest[0].decode()
+    return state, int(rest[11]) + int(rest[12]), state in ("Z", "X") or bool(int(rest[6]) & PF_EXITING)
 
 
 def _gone(pid: int) -> bool:
-    return proc_state(pid)[0] in ("", "Z", "X")
+    return proc_state(pid)[2]
 
 
 def start_guardian(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pid: int | None) -> int:
@@ -139,11 +149,11 @@ def guardian_main(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pi
             if _gone(supervisor_pid):
                 return 0
             continue
-        state, cpu = proc_state(pid)
+        state, cpu, exiting = proc_state(pid)
         beat = int(h[R.H_BEAT])
-        if h[R.H_SAFE]:  # the loop ended cleanly between the two reads
+        if h[R.H_SAFE]:  # the loop ended cleanly between the two reads (it says so before it exits)
             continue
-        if state in ("", "Z", "X"):
+        if exiting:
             what = "loop process died"
         elif beat <= 0:  # 0: configuring/arming (the output is at 0 V); -1: done sampling, at 0 V
             continue

@@ -302,3 +302,16 @@ def test_no_loop_starts_when_the_guardian_exits_before_it_is_ready():
     pid = fork_child(ready)
     assert wait_ready(ring, pid, timeout_s=30)
     os.waitpid(pid, 0)
+
+
+def test_proc_state_says_a_process_is_exiting_once_it_can_run_no_more_code():
+    from ieap_rt.runner.guardian import proc_state
+
+    assert proc_state(os.getpid())[0] in ("R", "S") and proc_state(os.getpid())[2] is False
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0)
+    wait_for(lambda: proc_state(pid)[0] == "Z", timeout_s=30, what="the child to be a zombie")
+    assert proc_state(pid)[2] is True  # unreaped: still in /proc, but exited
+    os.waitpid(pid, 0)
+    assert proc_state(pid) == ("", 0, True)
