@@ -13,7 +13,7 @@ deed, and reports median and worst of N:
   the guardian: the stub's state says when (CLOCK_MONOTONIC) the AO went from its last nonzero value
   to 0 V and when that last nonzero value was written (the loop's last sample, i.e. its last
   heartbeat); the emulated BOP says when OUTP OFF arrived. Reported: last heartbeat -> AO at 0 V,
-  kill -> AO at 0 V, kill -> Kepco OUTP OFF received.
+  kill -> AO at 0 V, kill -> Kepco OUTP OFF received; and the guardian's own record of the last run.
 
 Needs gcc for the stub. Times are wall times on this machine: note its load (``uptime``) with them.
 """
@@ -34,11 +34,12 @@ sys.path.insert(0, str(REPO / "tests"))  # the test helpers, imported as pytest 
 
 from drivers._bop import BopEmulator  # noqa: E402
 from drivers.test_rig_e2e import _experiment  # noqa: E402
-from runner.test_guardian import Guarded, wait_for  # noqa: E402
+from runner.test_guardian import Guarded, _attrs_or_none, wait_for  # noqa: E402
 
 from ieap_rt.drivers.nidaqstub import StubRig, build  # noqa: E402
 
 CASES = ("kill -9 group", "kill -9 loop", "SIGSTOP loop")
+RECORDS: dict[str, str] = {}  # the guardian's own record (run file attribute) of the last rig run of each case
 
 
 def _deed(case: str, r: Guarded, roles: dict[str, int]) -> int:
@@ -85,6 +86,9 @@ def one_rig(case: str, tmp: Path, stub_dir: Path) -> dict[str, float]:
             who = "guardian" if st.ao_zeroed_pid == roles["guardian"] else f"pid {st.ao_zeroed_pid}"
             if who != "guardian":
                 print(f"  ({case}: the 0 V came from {who}, not the guardian)")
+            attrs = wait_for(lambda: (a := _attrs_or_none(r)) and "guardian" in a and a, timeout_s=60,
+                             what="the guardian's record in the run file")
+            RECORDS[case] = attrs["guardian"]
             return {"last heartbeat -> AO 0 V": (st.ao_zeroed_ns - st.ao_zeroed_prev_ns) / 1e6,
                     "kill -> AO 0 V": (st.ao_zeroed_ns - t0) / 1e6,
                     "kill -> Kepco OUTP OFF": (off[0] - t0) / 1e6}
@@ -115,6 +119,8 @@ def main() -> None:
                 for k, ms in got.items():
                     print(f"{backend:5s} {case:14s}: {k:26s} median {statistics.median(ms):6.1f} ms, "
                           f"worst {max(ms):6.1f} ms")
+                if backend == "nidaq":
+                    print(f"      the guardian's record of the last: {RECORDS.get(case, '(none)')}")
 
 
 if __name__ == "__main__":
