@@ -183,13 +183,14 @@ def test_the_prepared_emergency_stop_zeroes_the_ao_first_then_switches_the_kepco
     """The guardian's stop: prepared before the loop exists, called after it died; it says what it did when."""
     rig, lib = stub_nidaq
     cls = load_backend("nidaq")
+    _die_at(cls, -1.5)  # forked before the emulator's thread exists
     with BopEmulator() as bop:
         before = rig.state()
         stop = cls.prepare_emergency_stop(_setup(kepco_port=bop.port), {"timeout_s": 0.5})
         after = rig.state()
         assert after.ao_writes == before.ao_writes and bop.received == [], "preparing touches no output"
         assert after.tasks_created - before.tasks_created == after.tasks_cleared - before.tasks_cleared
-        _die_at(cls, -1.5)
+        assert after.ao_v(0) == -1.5
         bop.state["output"] = True
         events = stop()
         assert bop.state["output"] is False and bop.received == ["OUTP OFF", "OUTP?"]
