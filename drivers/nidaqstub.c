@@ -24,7 +24,8 @@
  *    "ao0:ai5" wires (the input reads the output's present value);
  *  - faults at a given sample (index of the call since the task started, 0-based), from
  *    NIDAQ_STUB_FAULTS or StubSetFaults(): "late@N[:count]", "missed_clock@N", "read_timeout@N",
- *    "ao_error@N[=code]" (the AO task then stays broken, as after a hardware fault), "create_fail=code";
+ *    "ao_error@N[=code]" (the AO task then stays broken, as after a hardware fault), "create_fail=code",
+ *    "hang@N" / "spin@N" (the wait never returns: blocked, or busy; the guardian's cases);
  *  - every call is recorded with its arguments in NIDAQ_STUB_LOG (one line each, pid first;
  *    flushed at every non-realtime call and at DAQmxClearTask), and counted in the state file.
  */
@@ -108,7 +109,7 @@ typedef struct {
 } Shared;
 
 typedef struct { int kind; long long at, count; int32 code; } Fault;
-enum { F_LATE = 1, F_MISSED, F_READ_TIMEOUT, F_AO_ERROR };
+enum { F_LATE = 1, F_MISSED, F_READ_TIMEOUT, F_AO_ERROR, F_HANG, F_SPIN };
 
 static Task tasks[MAX_TASKS];
 static int next_id = 1;
@@ -143,6 +144,8 @@ static void parse_faults(const char *spec) {
         else if (!strcmp(tok, "missed_clock")) { f.kind = F_MISSED; f.code = E_MISSED_CLOCK; }
         else if (!strcmp(tok, "read_timeout")) { f.kind = F_READ_TIMEOUT; f.code = E_TIMEOUT; }
         else if (!strcmp(tok, "ao_error")) { f.kind = F_AO_ERROR; f.code = E_AO_UNDERFLOW; }
+        else if (!strcmp(tok, "hang")) f.kind = F_HANG;
+        else if (!strcmp(tok, "spin")) f.kind = F_SPIN;
         else continue;
         char *rest = at + 1, *end;
         f.at = strtoll(rest, &end, 10);
@@ -645,6 +648,8 @@ EXPORT int32 DAQmxWaitForNextSampleClock(TaskHandle h, float64 timeout, bool32 *
     LOG("DAQmxWaitForNextSampleClock task=%d timeout=%g k=%lld", (int)(uintptr_t)h, timeout, k);
     if (!t->running) return fail(E_NOT_RUNNING, t, NULL);
     if (!t->timed || t->sample_mode != HWTSP) return fail(E_INVALID_VALUE, t, "not a hardware-timed single-point task");
+    if (fault_at(F_HANG, k)) for (;;) pause();              /* a driver call that never returns, asleep */
+    if (fault_at(F_SPIN, k)) for (volatile unsigned long n = 0;; n++) {} /* ... busy */
     int late = 0;
     if (free_clock) {
         t->next_tick++;

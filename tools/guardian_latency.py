@@ -2,8 +2,8 @@
 
     python3 tools/guardian_latency.py [--repeat N] [--backend sim|nidaq|both]
 
-For each case (kill -9 of the whole run's group, kill -9 of the loop alone, SIGSTOP of the loop) it
-starts a run through the runner in its own session, waits until the actuator is driven, does the
+For each case (kill -9 of the whole run's group, kill -9 of the loop alone, SIGSTOP of the loop; on
+the rig also a loop hung in the stub's wait, asleep or busy: faults ``hang@N``/``spin@N``) it starts a run through the runner in its own session, waits until the actuator is driven, does the
 deed, and reports median and worst of N:
 
 - ``sim``: the simulated plant with the evidence backend of tests/runner/_guarded_run.py (its
@@ -39,6 +39,9 @@ from runner.test_guardian import Guarded, _attrs_or_none, wait_for  # noqa: E402
 from ieap_rt.drivers.nidaqstub import StubRig, build  # noqa: E402
 
 CASES = ("kill -9 group", "kill -9 loop", "SIGSTOP loop")
+HUNG = {"loop hung, asleep": "hang", "loop hung, busy": "spin"}  # the rig only: the stub's wait never returns
+HANG_AT = 5_000  # the stub's sample (0.5 s at 10 kHz) at which its wait hangs: the output is driven (saturated),
+#                 the saturation watchdog (~1 s) has not yet ended the run
 RECORDS: dict[str, str] = {}  # the guardian's own record (run file attribute) of the last rig run of each case
 
 
@@ -70,12 +73,25 @@ def one_sim(case: str, tmp: Path) -> dict[str, float]:
 def one_rig(case: str, tmp: Path, stub_dir: Path) -> dict[str, float]:
     stub = StubRig(stub_dir, work=tmp, log=False)  # no call log: 10^4 lines a second would load the disk
     stub.ai = "ai0=-0.1"  # the laser reads -0.25 mm: the controller drives the output
+    if case in HUNG:
+        stub.faults = f"{HUNG[case]}@{HANG_AT}"
     with BopEmulator() as bop:
         # 60 s; a loaded machine must not trip the late watchdog before the deed
         cfg = _experiment(tmp, kepco_port=bop.port, duration_s=60.0, late_max=10**9)
         r = Guarded(tmp, argv=[sys.executable, "-m", "ieap_rt.cli", "run", str(cfg), "--out", str(tmp / "runs")],
                     env=stub.env(), cwd=tmp, ao_v=lambda: stub.state().ao_v(0) if stub.state_path.exists() else 0.0)
         try:
+            if case in HUNG:  # no deed to time from: from the last heartbeat (the loop's last AO write) only
+                st = wait_for(lambda: stub.state_path.exists() and (s := stub.state()).ao_zeroed_ns > 0 and s,
+                              timeout_s=120, what="the AO at 0 V")
+                off = wait_for(lambda: [t for on, t in zip(bop.output_history[2:], bop.output_ns[2:]) if not on],
+                               timeout_s=30, what="the Kepco's OUTP OFF")  # [2:]: after OFF at setup, ON at arm
+                r.path = wait_for(lambda: next(iter(r.out.glob("*.h5")), None), timeout_s=30, what="the run file")
+                attrs = wait_for(lambda: (a := _attrs_or_none(r)) and "guardian" in a and a, timeout_s=60,
+                                 what=lambda: f"the guardian's record in the run file ({_attrs_or_none(r)})")
+                RECORDS[case] = attrs["guardian"]
+                return {"last heartbeat -> AO 0 V": (st.ao_zeroed_ns - st.ao_zeroed_prev_ns) / 1e6,
+                        "last heartbeat -> OUTP OFF": (off[0] - st.ao_zeroed_prev_ns) / 1e6}
             r.wait_driving()
             roles = r.roles()
             n_off = len(bop.output_history)
@@ -109,7 +125,7 @@ def main() -> None:
         if "nidaq" in backends:
             build(stub_dir)
         for backend in backends:
-            for case in CASES:
+            for case in CASES + (tuple(HUNG) if backend == "nidaq" else ()):
                 got: dict[str, list[float]] = {}
                 for _ in range(n):
                     with tempfile.TemporaryDirectory() as d:
