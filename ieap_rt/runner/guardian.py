@@ -42,7 +42,7 @@ from ..rt.setup import Prepared
 from ..shm import ring as R
 from ..shm.signals import stop_on_signals
 
-__all__ = ["start_guardian", "wait_ready", "guardian_main", "prepare_stop", "report_text", "POLL_S", "STARVED_S",
+__all__ = ["start_guardian", "wait_ready", "guardian_main", "Watch", "prepare_stop", "report_text", "POLL_S", "STARVED_S",
            "READY_S", "proc_state"]
 
 POLL_S = 0.005  # how often the heartbeat is looked at
@@ -137,8 +137,7 @@ def guardian_main(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pi
         stop = prepare_stop(prep)
     h = ring.header
     timeout_ns = int((prep.cfg.watchdog.guardian_timeout_s if timeout_s is None else timeout_s) * 1e9)
-    stale_cpu: tuple[int, int] | None = None  # (beat, CPU ticks) when the beat first went stale
-    tick_ns = 1e9 / os.sysconf("SC_CLK_TCK")
+    watch = Watch(timeout_ns, 1e9 / os.sysconf("SC_CLK_TCK"))
     while True:
         time.sleep(POLL_S)
         if h[R.H_SAFE]:
@@ -153,31 +152,51 @@ def guardian_main(prep: Prepared, ring: R.Ring, run_path: Path | None, writer_pi
         beat = int(h[R.H_BEAT])
         if h[R.H_SAFE]:  # the loop ended cleanly between the two reads (it says so before it exits)
             continue
-        if exiting:
-            what = "loop process died"
-        elif beat <= 0:  # 0: configuring/arming (the output is at 0 V); -1: done sampling, at 0 V
+        what = watch.look(state, cpu, exiting, beat, time.perf_counter_ns())
+        if what is None:
             continue
-        else:
-            age = time.perf_counter_ns() - beat
-            if age <= timeout_ns:
-                stale_cpu = None
-                continue
-            if state in ("T", "t"):
-                what = "loop stopped (SIGSTOP or a debugger)"
-            elif state in ("S", "D"):
-                what = "loop hung (blocked in a call)"
-            else:  # runnable: hung in a busy loop if it burns CPU without beating, else starved of CPU
-                if stale_cpu is None or stale_cpu[0] != beat:
-                    stale_cpu = (beat, cpu)
-                    continue
-                if (cpu - stale_cpu[1]) * tick_ns >= timeout_ns:
-                    what = "loop hung (running without beating)"
-                elif age >= STARVED_S * 1e9:
-                    what = f"loop starved of CPU for {age / 1e9:.1f} s"
-                else:
-                    continue
         _act(prep, ring, pid, beat, what, run_path, writer_pid, stop)
         return 1
+
+
+class Watch:
+    """The guardian's verdict on the loop, one look at a time (the times are passed in: tests give their own).
+
+    A look gives the loop process's /proc state, CPU ticks and exiting flag (:func:`proc_state`), the
+    heartbeat and the time now (CLOCK_MONOTONIC ns). The CPU of a runnable loop is counted from the
+    first look that saw its last heartbeat: a loop that has used ``timeout/2`` of CPU since then
+    without beating (a sample takes ~50 us) is hung in a busy loop; one that got less is starved of CPU
+    and waited for up to ``starved_ns``. (Counting from the first stale look instead took the busy case
+    to 95-119 ms after the last heartbeat on the rig stub.)
+    """
+
+    def __init__(self, timeout_ns: float, tick_ns: float, starved_ns: float = STARVED_S * 1e9) -> None:
+        self.timeout_ns = timeout_ns
+        self.tick_ns = tick_ns
+        self.starved_ns = starved_ns
+        self.seen: tuple[int, int] | None = None  # (beat, CPU ticks) at the first look that saw that beat
+
+    def look(self, state: str, cpu: int, exiting: bool, beat: int, now_ns: int) -> str | None:
+        """What is wrong with the loop, or None: nothing (yet)."""
+        if exiting:
+            return "loop process died"
+        if beat <= 0:  # 0: configuring/arming (the output is at 0 V); -1: done sampling, at 0 V
+            return None
+        if self.seen is None or self.seen[0] != beat:
+            self.seen = (beat, cpu)
+        age = now_ns - beat
+        if age <= self.timeout_ns:
+            return None
+        if state in ("T", "t"):
+            return "loop stopped (SIGSTOP or a debugger)"
+        if state in ("S", "D"):
+            return "loop hung (blocked in a call)"
+        # runnable: hung in a busy loop if it burns CPU without beating, else starved of CPU
+        if (cpu - self.seen[1]) * self.tick_ns >= self.timeout_ns / 2:
+            return "loop hung (running without beating)"
+        if age >= self.starved_ns:
+            return f"loop starved of CPU for {age / 1e9:.1f} s"
+        return None
 
 
 def report_text(what: str, backend: str, beat: int, t0: int, t1: int, events: Any, err: str = "") -> str:

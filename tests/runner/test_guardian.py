@@ -315,3 +315,37 @@ def test_proc_state_says_a_process_is_exiting_once_it_can_run_no_more_code():
     assert proc_state(pid)[2] is True  # unreaped: still in /proc, but exited
     os.waitpid(pid, 0)
     assert proc_state(pid) == ("", 0, True)
+
+
+def test_the_watch_tells_dead_stopped_blocked_busy_and_starved_loops_apart():
+    """Looks every 5 ms at made-up times; a 40 ms timeout and 10 ms CPU ticks, as in a run."""
+    from ieap_rt.runner.guardian import Watch
+
+    ms = 1_000_000
+    beat = 1_000 * ms
+
+    def run(state, cpu_per_look, exiting=False, looks=400):
+        w = Watch(40 * ms, 10 * ms, starved_ns=1_000 * ms)
+        cpu = 0
+        for i in range(looks):
+            now = beat + i * 5 * ms
+            cpu += cpu_per_look(i)
+            what = w.look(state, cpu, exiting, beat, now)
+            if what is not None:
+                return what, (now - beat) // ms
+        return None, None
+
+    assert run("R", lambda i: 0, exiting=True) == ("loop process died", 0)
+    assert run("T", lambda i: 0) == ("loop stopped (SIGSTOP or a debugger)", 45)
+    assert run("S", lambda i: 0) == ("loop hung (blocked in a call)", 45)
+    # busy: a tick of CPU every other look (the loop has a whole CPU): 2 ticks by 20 ms, hung once past 40 ms
+    assert run("R", lambda i: i % 2) == ("loop hung (running without beating)", 45)
+    # runnable without CPU (a loaded machine): not hung, waited for up to starved_ns
+    assert run("R", lambda i: 0) == ("loop starved of CPU for 1.0 s", 1000)
+    # one tick (10 ms of CPU, the rest of the time none) is not a busy loop; two are (20 ms without a sample)
+    assert run("R", lambda i: int(i == 3))[0] == "loop starved of CPU for 1.0 s"
+    assert run("R", lambda i: int(i in (3, 30))) == ("loop hung (running without beating)", 150)
+    # a beating loop, the sampling not started (0) or done (-1): nothing, whatever the state
+    w = Watch(40 * ms, 10 * ms)
+    assert all(w.look("R", i, False, beat + i * 5 * ms, beat + i * 5 * ms + ms) is None for i in range(100))
+    assert w.look("S", 0, False, 0, beat * 9) is None and w.look("T", 0, False, -1, beat * 9) is None
