@@ -153,8 +153,8 @@ def test_warnings_are_counted_not_raised(stub_nidaq, capsys):
     assert "NI-DAQmx gave 2 warnings (last: 209802)" in capsys.readouterr().err
 
 
-def _die_at(cls, volts: float) -> None:
-    """A loop process that dies with its output at ``volts``."""
+def _die_at(cls, volts: float) -> int:
+    """A loop process that dies with its output at ``volts``; its pid."""
     pid = os.fork()
     if pid == 0:
         try:
@@ -167,12 +167,13 @@ def _die_at(cls, volts: float) -> None:
         finally:
             os._exit(0)
     os.waitpid(pid, 0)
+    return pid
 
 
 def test_emergency_stop_zeroes_an_output_left_by_a_dead_process(stub_nidaq):
     rig, lib = stub_nidaq
     cls = load_backend("nidaq")
-    _die_at(cls, 2.5)
+    pid = _die_at(cls, 2.5)
     assert rig.state().ao_v(0) == 2.5, "an AO keeps its last value when its process dies"
     assert rig.state().ao_last_pid == pid, "the stub's cached pid is the child's after a fork"
     cls.emergency_stop(_setup(), {})
