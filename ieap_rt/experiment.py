@@ -70,18 +70,18 @@ class EstimatorConfig:
         "zoh", doc="zoh: F's far poles map to z ~ 0 (Tustin would put them near z = -1)"
     )
     model_noise_v_per_sqrt_hz: float | None = param(
-        None, gt=0, unit="V/sqrt(Hz)",
+        None, gt=0, le=100.0, unit="V/sqrt(Hz)",
         doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD); larger "
             "trusts the sensor more (lower crossover from model to sensor, slower estimation error). null: chosen "
             "at setup, the largest of 1e-5, 3e-5, ..., 1 whose error dynamics are faster than the control loop",
     )
     bias_drift_a_per_sqrt_s: float = param(
-        1e-13, gt=0, unit="A/sqrt(s)",
+        1e-13, gt=0, le=1e-3, unit="A/sqrt(s)",
         doc="observer: random walk of the sensor current's bias; 1e-13 lies within the simulated plant's "
             "per-material guesses (2e-14 to 2e-13, unverified; the paper's abort times bound it to fA-pA)",
     )
     sensor_noise_a: float = param(
-        5e-14, gt=0, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
+        5e-14, gt=0, le=1e-3, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
     )
     max_error_time_constant_s: float | None = param(
         None, gt=0, unit="s",

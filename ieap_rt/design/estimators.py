@@ -164,9 +164,12 @@ def observer_model(material: Material, dt_s: float, model_noise_v_per_sqrt_hz: f
 
 def kalman_gain(model: ObserverModel) -> tuple[np.ndarray, np.ndarray]:
     """Steady-state a-priori covariance P and innovation gain M = P Ci' (Ci P Ci' + R)^-1."""
+    if not (np.all(np.isfinite(model.Q)) and np.all(np.isfinite(model.R)) and float(model.R.min()) > 0.0):
+        raise DesignError("observer: the noise intensities (estimator.model_noise_v_per_sqrt_hz, bias_drift_a_per_sqrt_s, "
+                          "sensor_noise_a) give covariances that are not finite and positive")
     try:
         Pp = solve_discrete_are(model.A.T, model.Ci.T, model.Q, model.R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
         raise DesignError(f"observer: the Riccati equation has no stabilizing solution ({exc})") from None
     if not np.all(np.isfinite(Pp)):
         raise DesignError("observer: the Riccati equation has no finite solution")

@@ -240,7 +240,11 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
     ctrl = (np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D))
     open_loop = cfg.controller.type == "open_loop"
     limit_s = observer_limit_s(material, None if open_loop else ctrl, cfg)
-    estimator = build_estimator(material, cfg.dt_s, cfg.estimator, limit_s=limit_s)
+    try:
+        estimator = build_estimator(material, cfg.dt_s, cfg.estimator, limit_s=limit_s)
+    except DesignError as exc:  # one line naming the file and the section
+        msg = str(exc).removeprefix("estimator: ")
+        raise DesignError(f"{cfg.source or 'config'}: estimator: {msg}") from None
     est = estimator.abcd
     # open loop: no feedback, nothing to stabilize (the plant is stable); the signal is checked below
     rho = 0.0 if open_loop else closed_loop_radius(material, ctrl, est, cfg.dt_s, cfg.feedback, estimator.inputs)

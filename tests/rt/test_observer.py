@@ -271,3 +271,27 @@ def test_observer_that_cannot_beat_the_loop_is_refused_unless_accepted(tmp_path,
     (tmp_path / "c.yaml").write_text(p)
     prep = prepare(load_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
     assert _slowest_s(np.linalg.eigvals(prep.estimator[0])) < 1.0
+
+
+@pytest.mark.parametrize("extra", ["sensor_noise_a: 1.0e-300", "model_noise_v_per_sqrt_hz: 1.0e-300",
+                                   "bias_drift_a_per_sqrt_s: 1.0e-300"])
+def test_noise_intensities_that_break_the_filter_are_one_line_naming_the_file(extra, tmp_path, monkeypatch):
+    from ieap_rt.rt.setup import prepare
+
+    monkeypatch.chdir(tmp_path)
+    p = tmp_path / "c.yaml"
+    p.write_text(_cfg(tmp_path, "ipmc3", "pi", "observer").read_text().replace(
+        "kind: observer", f"kind: observer, {extra}"))
+    with pytest.raises(DesignError) as info:
+        prepare(load_experiment(p), sim=True, pacing="free", seed=1)
+    msg = str(info.value)
+    assert msg.startswith(f"{p}: estimator") and "\n" not in msg
+
+
+@pytest.mark.parametrize("key", ["model_noise_v_per_sqrt_hz", "bias_drift_a_per_sqrt_s", "sensor_noise_a"])
+def test_noise_intensities_beyond_any_physical_value_are_refused_at_load(key, tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text(_cfg(tmp_path, "ipmc2", "pi", "observer").read_text().replace(
+        "kind: observer", f"kind: observer, {key}: 1.0e+300"))
+    with pytest.raises(ConfigError, match=rf"estimator\.{key}: must be <="):
+        load_experiment(p)
