@@ -72,8 +72,8 @@ class EstimatorConfig:
     model_noise_v_per_sqrt_hz: float | None = param(
         None, gt=0, le=100.0, unit="V/sqrt(Hz)",
         doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD); larger "
-            "trusts the sensor more (lower crossover from model to sensor, slower estimation error). null: chosen "
-            "at setup, the largest of 1e-5, 3e-5, ..., 1 whose error dynamics are faster than the control loop",
+            "trusts the sensor more (lower crossover from model to sensor). null: chosen at setup, the largest of "
+            "1e-5, 3e-5, ..., 1 whose error dynamics are faster than the control loop (else the fastest)",
     )
     bias_drift_a_per_sqrt_s: float = param(
         1e-13, gt=0, le=1e-3, unit="A/sqrt(s)",
@@ -84,10 +84,11 @@ class EstimatorConfig:
         5e-14, gt=0, le=1e-3, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
     )
     max_error_time_constant_s: float | None = param(
-        None, gt=0, unit="s",
+        None, gt=0, le=60.0, unit="s",
         doc="observer, IEAP feedback: the slowest estimation error mode must be faster than this; null: the "
-            "control loop's slowest mode (laser loop, same controller, full model). A larger value accepts an "
-            "observer slower than the loop: a sensor bias jump then shows in the estimate for about that long",
+            "control loop's slowest mode (laser loop, same controller, the actuation model). A larger value accepts "
+            "an observer slower than the loop (a sensor bias jump then shows in the estimate for about that long); "
+            "a chosen model noise still aims at the loop",
     )
 
     def validate(self) -> None:

@@ -48,8 +48,8 @@ def make_config(tmp: Path, material: str, controller: str, feedback: str, estima
     base = yaml.safe_load((CONFIGS / f"{controller}_{material}.yaml").read_text())
     base["feedback"] = feedback
     # the shipped config's own estimator keys stay (pi_cpc1 accepts a slower observer explicitly)
-    base["estimator"] = {**(base.get("estimator") or {}), "kind": estimator,
-                         **((est_extra or {}) if estimator == "observer" else {})}
+    base["estimator"] = {**(base.get("estimator") or {}),
+                         **((est_extra or {}) if estimator == "observer" else {}), "kind": estimator}
     base["reference"] = reference
     base["duration_s"] = duration_s
     base.setdefault("sim", {}).update(sim_extra)

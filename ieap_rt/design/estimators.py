@@ -40,6 +40,7 @@ stability and the closed loop with it on the full model.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -215,7 +216,10 @@ def observer_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: fl
     time constant the error dynamics must beat, from the control loop) the largest value of
     :data:`MODEL_NOISE_GRID` whose slowest error mode is faster than ``limit_s`` (the most weight on
     the sensor that keeps the estimate faster than the loop), or where none is, the one with the
-    fastest error (setup then refuses it); without ``limit_s``, :data:`MODEL_NOISE_OFFLINE`.
+    fastest error (setup then refuses it, unless the config accepts a slower one); without
+    ``limit_s``, :data:`MODEL_NOISE_OFFLINE`. The error's time constant is not monotonic in the
+    model noise: large values separate the bias from motion slowly, and as the value goes to 0 the
+    error falls back to the plant's own poles (cpc1: its 1.1 s slow pole); the fastest lies between.
     ``info["model_noise_chosen"]`` says whether the value was chosen here."""
     if cfg.model_noise_v_per_sqrt_hz is not None:
         return _observer(material, dt_s, cfg, cfg.model_noise_v_per_sqrt_hz)
@@ -236,8 +240,7 @@ def observer_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: fl
         if best is None:
             raise DesignError("observer: no model_noise_v_per_sqrt_hz from 1e-5 to 1 gives a stable filter")
         est = best
-    est.info["model_noise_chosen"] = True
-    return est
+    return dataclasses.replace(est, info={**est.info, "model_noise_chosen": True})
 
 
 #: estimator kind -> builder(material, dt_s, estimator config, *, limit_s) -> DiscreteEstimator

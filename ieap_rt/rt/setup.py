@@ -91,32 +91,66 @@ def closed_loop_radius(material: Material, ctrl: tuple, est: tuple, dt_s: float,
     return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
+def _motion_states(A: np.ndarray, c_position: np.ndarray) -> int:
+    """How many leading states of ``sensor_actuation_ss`` make the motion: the smallest n whose block
+    neither depends on the rest nor leaves the position to it (the sensing model's states are
+    driven by the motion and never act on it)."""
+    N = A.shape[0]
+    for n in range(1, N + 1):
+        if not np.any(A[:n, n:]) and not np.any(c_position[n:]):
+            return n
+    return N
+
+
 def laser_loop_time_constant_s(material: Material, ctrl: tuple, dt_s: float) -> float:
-    """Slowest time constant [s] of the loop closed with the laser (full model, ZOH; the controller)."""
-    dummy = (np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
-    A = closed_loop_matrix(material, ctrl, dummy, dt_s, "laser")
-    return time_constant_s(np.linalg.eigvals(A[:-1, :-1]), dt_s)
+    """Slowest time constant [s] of the loop closed with the laser: the actuation model's motion
+    states (ZOH) and the controller. The sensing model's own states are left out: with the laser they
+    are driven by the loop and never act on it, so their modes are not the control loop's."""
+    P = sensor_actuation_ss(material)
+    A, B, C = (np.asarray(x, float) for x in (P.A, P.B, P.C))
+    n = _motion_states(A, C[0])
+    Pd = ct.sample_system(ct.ss(A[:n, :n], B[:n], C[0:1, :n], np.zeros((1, 1))), dt_s, method="zoh")
+    Ap, Bp, cx = (np.asarray(x, float) for x in (Pd.A, Pd.B, Pd.C))
+    Ac, Bc, Cc, Dc = (np.asarray(x, float) for x in ctrl)
+    Acl = np.block([[Ap - Bp @ Dc @ cx, Bp @ Cc], [-Bc @ cx, Ac]])
+    return time_constant_s(np.linalg.eigvals(Acl), dt_s)
 
 
-def observer_limit_s(material: Material, ctrl: tuple | None, cfg: ExperimentConfig) -> float | None:
-    """The time constant an observer's error dynamics must beat: ``estimator.max_error_time_constant_s``
-    or the control loop's slowest mode (None without a feedback loop: open loop)."""
-    if cfg.estimator.kind != "observer":
+@dataclasses.dataclass(frozen=True)
+class ObserverBound:
+    """What an observer's slowest estimation error mode is held to (IEAP feedback).
+
+    ``loop_s``: the control loop's slowest mode; ``accept_s``: what setup accepts (the config's
+    ``estimator.max_error_time_constant_s``, else ``loop_s``); ``target_s``: what a chosen model
+    noise aims at, the smaller of the two (a looser acceptance does not make the tuning slower)."""
+
+    loop_s: float
+    accept_s: float
+    own: bool
+
+    @property
+    def target_s(self) -> float:
+        return min(self.loop_s, self.accept_s)
+
+
+def observer_bound(material: Material, ctrl: tuple | None, cfg: ExperimentConfig) -> ObserverBound | None:
+    """The bound of an observer with a feedback loop (None: not an observer, or open loop)."""
+    if cfg.estimator.kind != "observer" or ctrl is None:
         return None
-    if cfg.estimator.max_error_time_constant_s is not None:
-        return float(cfg.estimator.max_error_time_constant_s)
-    return None if ctrl is None else laser_loop_time_constant_s(material, ctrl, cfg.dt_s)
+    loop = laser_loop_time_constant_s(material, ctrl, cfg.dt_s)
+    key = cfg.estimator.max_error_time_constant_s
+    return ObserverBound(loop, loop if key is None else float(key), key is not None)
 
 
-def check_estimator(est: DiscreteEstimator, cfg: ExperimentConfig, limit_s: float | None) -> list[str]:
+def check_estimator(est: DiscreteEstimator, cfg: ExperimentConfig, bound: ObserverBound | None) -> list[str]:
     """Setup checks of an observer's error dynamics (raises DesignError); returns notes for the user.
 
     With an exact model the estimation error evolves on its own, e+ = A (I - M Ci) e, whatever the
     controller does: the loop's eigenvalues are those of the laser loop and those of the error. So
     the error dynamics must be stable, and with IEAP feedback their slowest mode (the separation of
-    the sensor's bias from slow motion) faster than ``limit_s`` (:func:`observer_limit_s`: the
-    control loop's slowest mode unless the config sets another): else a jump of the sensor's bias
-    would show in the position the loop acts on for longer than the loop takes to settle.
+    the sensor's bias from slow motion) faster than the control loop's slowest mode, or than
+    ``estimator.max_error_time_constant_s`` where the config accepts a slower observer: else a jump
+    of the sensor's bias shows in the position the loop acts on for longer than that.
     """
     if est.kind != "observer":
         return []
@@ -124,13 +158,12 @@ def check_estimator(est: DiscreteEstimator, cfg: ExperimentConfig, limit_s: floa
     where = cfg.source or "config"
     if not math.isfinite(tau_e):
         raise DesignError(f"{where}: estimator: the observer's estimation error dynamics are not stable")
-    if cfg.feedback != "ieap" or limit_s is None:
+    if cfg.feedback != "ieap" or bound is None:
         return []
     q = est.info["model_noise_v_per_sqrt_hz"]
-    own = cfg.estimator.max_error_time_constant_s is not None
-    against = (f"estimator.max_error_time_constant_s ({limit_s:.3g} s)" if own
-               else f"the control loop's slowest mode ({limit_s:.3g} s)")
-    if tau_e >= limit_s:
+    loop = f"the control loop's slowest mode ({bound.loop_s:.3g} s)"
+    against = f"estimator.max_error_time_constant_s ({bound.accept_s:.3g} s)" if bound.own else loop
+    if tau_e >= bound.accept_s:
         if est.info.get("model_noise_chosen"):
             raise DesignError(
                 f"{where}: estimator: no model_noise_v_per_sqrt_hz from 1e-5 to 1 makes the observer's estimation error "
@@ -138,11 +171,12 @@ def check_estimator(est: DiscreteEstimator, cfg: ExperimentConfig, limit_s: floa
                 "above it to accept a slower observer (a sensor bias jump then shows in the estimate for about that long)")
         raise DesignError(
             f"{where}: estimator.model_noise_v_per_sqrt_hz: with {q:g} the observer's slowest estimation error mode "
-            f"({tau_e:.3g} s) is not faster than {against}; a lower value leans more on the model and is faster "
-            "(null chooses one)")
-    if est.info.get("model_noise_chosen"):
-        return [(f"observer: model_noise_v_per_sqrt_hz {q:g} chosen: slowest estimation error mode {tau_e:.3g} s, "
-                 f"faster than {against}")]
+            f"({tau_e:.3g} s) is not faster than {against} (null chooses the value with the fastest error)")
+    if est.info.get("model_noise_chosen") or bound.own:
+        how = "chosen" if est.info.get("model_noise_chosen") else "given"
+        rel = "faster than" if tau_e < bound.loop_s else f"slower than {loop}, accepted by"
+        return [(f"observer: model_noise_v_per_sqrt_hz {q:g} {how}: slowest estimation error mode {tau_e:.3g} s, "
+                 f"{rel} {against if bound.own else loop}")]
     return []
 
 
@@ -239,19 +273,16 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         )
     ctrl = (np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D))
     open_loop = cfg.controller.type == "open_loop"
-    limit_s = observer_limit_s(material, None if open_loop else ctrl, cfg)
+    bound = observer_bound(material, None if open_loop else ctrl, cfg)
     try:
-        estimator = build_estimator(material, cfg.dt_s, cfg.estimator, limit_s=limit_s)
+        estimator = build_estimator(material, cfg.dt_s, cfg.estimator, limit_s=None if bound is None else bound.target_s)
     except DesignError as exc:  # one line naming the file and the section
         msg = str(exc).removeprefix("estimator: ")
         raise DesignError(f"{cfg.source or 'config'}: estimator: {msg}") from None
     est = estimator.abcd
     # open loop: no feedback, nothing to stabilize (the plant is stable); the signal is checked below
     rho = 0.0 if open_loop else closed_loop_radius(material, ctrl, est, cfg.dt_s, cfg.feedback, estimator.inputs)
-    notes = [] if open_loop else check_estimator(estimator, cfg, limit_s)
-    if estimator.info.get("model_noise_chosen"):  # the run file's config is the resolved one: with the value chosen
-        cfg = cfg.with_changes(estimator=dataclasses.replace(
-            cfg.estimator, model_noise_v_per_sqrt_hz=estimator.info["model_noise_v_per_sqrt_hz"]))
+    notes: list[str] = []
     if 1.0 - 1e-9 <= rho <= 1.0 + 1e-9:
         # PI with IEAP feedback: the sensor sees no DC (H(0) = 0), so the integrator is not closed at
         # DC and stays at z = 1: a constant estimate error integrates; the saturation watchdog guards
@@ -266,6 +297,11 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
             f"{cfg.source or 'config'}: the {art.kind} controller does not stabilize the loop {via}: "
             f"max |z| = {rho:.6f}"
         )
+    if not open_loop:  # after the stability check: an unstable loop is refused for that first
+        notes = check_estimator(estimator, cfg, bound) + notes
+    if estimator.info.get("model_noise_chosen"):  # the run file's config is the resolved one: with the value chosen
+        cfg = cfg.with_changes(estimator=dataclasses.replace(
+            cfg.estimator, model_noise_v_per_sqrt_hz=estimator.info["model_noise_v_per_sqrt_hz"]))
     hold = None if open_loop else _hold_note(material, cfg)
     if hold:
         notes.append(hold)

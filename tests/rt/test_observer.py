@@ -214,10 +214,11 @@ def _slowest_s(z):
 
 
 def _laser_loop_slowest_s(material, art):
-    """The laser loop's slowest mode, closed by python-control (not the setup's own matrix)."""
-    from ieap_rt.models import sensor_actuation_ss
+    """The laser loop's slowest mode, closed by python-control on the actuation model's transfer
+    function G (its own realization, not the setup's state space)."""
+    from ieap_rt.models import actuation_tf
 
-    Pd = ct.sample_system(sensor_actuation_ss(materials.load(material))[0, 0], DT, method="zoh")
+    Pd = ct.sample_system(ct.ss(actuation_tf(materials.load(material))), DT, method="zoh")
     K = ct.ss(np.asarray(art.A), np.asarray(art.B), np.asarray(art.C), np.asarray(art.D), DT)
     return _slowest_s(ct.poles(ct.feedback(Pd * K, 1)))
 
@@ -237,11 +238,14 @@ def test_observer_error_is_tuned_faster_than_the_control_loop(material, tmp_path
     chosen = [n for n in prep.notes if "chosen" in n]
     assert len(chosen) == 1
     q = float(chosen[0].split("model_noise_v_per_sqrt_hz ")[1].split()[0])
-    larger = [g for g in MODEL_NOISE_GRID if g > q * 1.01]
-    if larger:  # the next value up (more weight on the sensor) would be too slow
-        est = observer_estimator(materials.load(material), DT, EstimatorConfig(kind="observer",
-                                                                                model_noise_v_per_sqrt_hz=min(larger)))
-        assert _slowest_s(est.error_poles) >= tau_c
+    for g in (g for g in MODEL_NOISE_GRID if g > q * 1.01):  # every value up (more weight on the sensor) is too slow
+        est = observer_estimator(materials.load(material), DT, EstimatorConfig(kind="observer", model_noise_v_per_sqrt_hz=g))
+        assert _slowest_s(est.error_poles) >= tau_c, g
+    # the run file's config is the resolved one: the chosen value, and the same filter from it
+    assert prep.cfg.estimator.model_noise_v_per_sqrt_hz == pytest.approx(q, rel=1e-2)
+    again = prepare(prep.cfg, sim=True, pacing="free", seed=1)
+    assert np.array_equal(again.estimator[0], prep.estimator[0])
+    assert not any("chosen" in n for n in again.notes)
 
 
 def test_observer_slower_than_the_loop_is_refused_naming_the_key(tmp_path, monkeypatch):
@@ -270,7 +274,25 @@ def test_observer_that_cannot_beat_the_loop_is_refused_unless_accepted(tmp_path,
         "kind: observer", "kind: observer, max_error_time_constant_s: 1.0")
     (tmp_path / "c.yaml").write_text(p)
     prep = prepare(load_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
-    assert _slowest_s(np.linalg.eigvals(prep.estimator[0])) < 1.0
+    tau_e = _slowest_s(np.linalg.eigvals(prep.estimator[0]))
+    assert _laser_loop_slowest_s("cpc1", prep.controller) < tau_e < 1.0
+    assert prep.cfg.estimator.model_noise_v_per_sqrt_hz == 0.01  # the fastest the grid has for cpc1
+    note, = [n for n in prep.notes if n.startswith("observer:")]
+    assert "accepted by estimator.max_error_time_constant_s (1 s)" in note
+
+
+def test_a_looser_acceptance_does_not_make_the_chosen_observer_slower(tmp_path, monkeypatch):
+    """max_error_time_constant_s above the loop only accepts; the model noise still aims at the loop."""
+    from ieap_rt.rt.setup import prepare
+
+    monkeypatch.chdir(tmp_path)
+    plain = prepare(load_experiment(_cfg(tmp_path, "ipmc3", "pi", "observer")), sim=True, pacing="free", seed=1)
+    p = tmp_path / "c.yaml"
+    p.write_text(_cfg(tmp_path, "ipmc3", "pi", "observer").read_text().replace(
+        "kind: observer", "kind: observer, max_error_time_constant_s: 1.0"))
+    loose = prepare(load_experiment(p), sim=True, pacing="free", seed=1)
+    assert np.array_equal(loose.estimator[0], plain.estimator[0])
+    assert loose.cfg.estimator.model_noise_v_per_sqrt_hz == plain.cfg.estimator.model_noise_v_per_sqrt_hz
 
 
 @pytest.mark.parametrize("extra", ["sensor_noise_a: 1.0e-300", "model_noise_v_per_sqrt_hz: 1.0e-300",
@@ -295,3 +317,16 @@ def test_noise_intensities_beyond_any_physical_value_are_refused_at_load(key, tm
         "kind: observer", f"kind: observer, {key}: 1.0e+300"))
     with pytest.raises(ConfigError, match=rf"estimator\.{key}: must be <="):
         load_experiment(p)
+
+
+def test_with_laser_feedback_the_observer_is_only_recorded_and_not_held_to_the_loop(tmp_path, monkeypatch):
+    """The bound is about IEAP feedback: with the laser in the loop a slow observer only logs an estimate."""
+    from ieap_rt.rt.setup import prepare
+
+    monkeypatch.chdir(tmp_path)
+    p = tmp_path / "c.yaml"
+    p.write_text(_cfg(tmp_path, "ipmc3", "pi", "observer").read_text().replace(
+        "kind: observer", "kind: observer, model_noise_v_per_sqrt_hz: 0.03").replace("feedback: ieap", "feedback: laser"))
+    prep = prepare(load_experiment(p), sim=True, pacing="free", seed=1)
+    assert _slowest_s(np.linalg.eigvals(prep.estimator[0])) > 1.0  # slower than any loop here, and accepted
+    assert not any(n.startswith("observer:") for n in prep.notes)
