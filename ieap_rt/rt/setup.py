@@ -171,7 +171,7 @@ def check_estimator(est: DiscreteEstimator, cfg: ExperimentConfig, bound: Observ
                 "above it to accept a slower observer (a sensor bias jump then shows in the estimate for about that long)")
         raise DesignError(
             f"{where}: estimator.model_noise_v_per_sqrt_hz: with {q:g} the observer's slowest estimation error mode "
-            f"({tau_e:.3g} s) is not faster than {against} (null chooses the value with the fastest error)")
+            f"({tau_e:.3g} s) is not faster than {against} (null chooses one that is, where one exists)")
     if est.info.get("model_noise_chosen") or bound.own:
         how = "chosen" if est.info.get("model_noise_chosen") else "given"
         rel = "faster than" if tau_e < bound.loop_s else f"slower than {loop}, accepted by"
