@@ -64,6 +64,7 @@ generator whose local variables hold the plant's states (no attribute look-ups, 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, fields
 from typing import Any, Literal
@@ -73,7 +74,7 @@ import numpy as np
 from scipy.signal import cont2discrete
 
 from ieap_rt.config import FieldError, param, parse
-from ieap_rt.errors import DriverError
+from ieap_rt.errors import ConfigError, DriverError
 from ieap_rt.models import NOMINAL, Perturbation, sensor_actuation_ss
 from ieap_rt.rt.backend import Backend, BackendSetup
 from ieap_rt.rt.kernel import compile_source, linear_expr, sparse_realization
@@ -146,6 +147,10 @@ class SimOptions:
     actuator_resistance_ohm: float = param(20.0, gt=0, doc="series resistance of the actuators (unverified)")
     actuator_capacitance_f: float = param(5e-3, gt=0, doc="double-layer capacitance (unverified)")
     initial_position_m: float = param(0.0, doc="tip offset at rest (the laser's zero)")
+    plant_material: str | None = param(
+        None, doc="the simulated strip's material (a shipped name, or a file relative to the config); null: the run's. "
+                  "For planning a run whose `material` is one identified on the rig: the plant stays the strip",
+    )
 
 
 @dataclass(frozen=True)
@@ -271,6 +276,18 @@ def _plant_ct(material, fx: Effects, opts: SimOptions) -> ct.StateSpace:
     return ct.ss(A2, B2, C2, D2)
 
 
+def _plant_material(name: str, source: str | None):
+    """Setup: the material of ``sim.plant_material`` (a path relative to the config file)."""
+    from ieap_rt.materials import load as load_material
+
+    if ("/" in name or name.endswith((".yaml", ".yml"))) and not Path(name).is_absolute() and source:
+        name = str(Path(source).parent / name)
+    try:
+        return load_material(name)
+    except ConfigError as exc:
+        raise ConfigError(f"{source + ': ' if source else ''}sim.plant_material: {exc}") from None
+
+
 class SimBackend(Backend):
     """Simulated IEAP rig: DAQ, amplifier, actuator, laser meter and sensor (see the module doc)."""
 
@@ -283,17 +300,25 @@ class SimBackend(Backend):
         if not isinstance(options, SimOptions):
             options = parse(SimOptions, options or {}, source=setup.source, path="sim")
         super().__init__(setup, options)
-        self.effects = resolve(options, getattr(setup.material, "name", ""), setup.seed)
+        self.material = setup.material if options.plant_material is None else _plant_material(options.plant_material,
+                                                                                               setup.source)
+        self.effects = resolve(options, getattr(self.material, "name", ""), setup.seed)
         self.drift_a_per_sqrt_s = self.effects.sensor_drift_a_per_sqrt_s
         self._raw = [0.0, 0.0, 0.0]
         self._gen: Generator[Any, float, Any] | None = None
         self._factory: Callable[..., Generator[Any, float, Any]] | None = None
         self.write = self._not_armed  # type: ignore[method-assign]
 
+    @classmethod
+    def check_options(cls, options: Any, source: str | None) -> None:
+        """``ieap-rt check``: the file ``plant_material`` names loads."""
+        if isinstance(options, SimOptions) and options.plant_material is not None:
+            _plant_material(options.plant_material, source)
+
     # ------------------------------------------------------------------ setup
     def discrete_plant_2(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The ZOH-discretized LTI part, inputs [N(V), V] -> [tip_m, i_sensor_a, i_act_a] (setup)."""
-        sys = _plant_ct(self.setup.material, self.effects, self.options)
+        sys = _plant_ct(self.material, self.effects, self.options)
         Ad, Bd, Cd, Dd, _ = cont2discrete(
             (np.asarray(sys.A), np.asarray(sys.B), np.asarray(sys.C), np.asarray(sys.D)),
             1.0 / self.setup.rate_hz,
@@ -480,5 +505,5 @@ class SimBackend(Backend):
 
     def describe(self) -> str:
         """One line: the simulated plant, its profile and what is on."""
-        name = getattr(self.setup.material, "name", "?")
+        name = getattr(self.material, "name", "?")
         return f"sim ({name}; profile {self.effects.profile}: {', '.join(self.plant_effects()) or 'ideal'})"

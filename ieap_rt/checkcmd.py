@@ -87,7 +87,7 @@ def _check_backend_sections(cfg) -> None:
         except DriverNotFound:
             continue  # a rig driver not installed on this machine: its options are checked on the rig
         if cls.options_schema is not None:
-            parse(cls.options_schema, raw, source=cfg.source, path=where)
+            cls.check_options(parse(cls.options_schema, raw, source=cfg.source, path=where), cfg.source)
 
 
 def check(path: str) -> int:

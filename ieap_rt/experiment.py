@@ -61,7 +61,8 @@ class EstimatorConfig:
     ``inverse``: the inverse sensing model (leak_hz, discretization). ``observer``: a steady-state
     Kalman filter on [G; H G] driven by the applied voltage, with a random-walk bias state of the
     sensor current (model_noise_v_per_sqrt_hz, bias_drift_a_per_sqrt_s, sensor_noise_a), its error
-    dynamics faster than the control loop (max_error_time_constant_s).
+    dynamics faster than the control loop (max_error_time_constant_s), optionally with the
+    actuator's back-relaxation in its model (back_relaxation_fraction, back_relaxation_tau_s).
     """
 
     kind: str = param("inverse", doc="inverse | observer (ieap_rt.design.estimators.ESTIMATOR_KINDS)")
@@ -83,6 +84,17 @@ class EstimatorConfig:
     sensor_noise_a: float = param(
         5e-14, gt=0, le=1e-3, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
     )
+    back_relaxation_fraction: float = param(
+        0.0, ge=0, le=0.9,
+        doc="observer: the actuator's back-relaxation in the observer's model, 1 - b/(tau s + 1) before G (a "
+            "fraction b of a held deflection relaxes back over tau), as `ieap-rt identify relax` measures it on "
+            "the rig; 0: none (the paper's model has none). A known input filter driven by the applied voltage: "
+            "it assumes the strip relaxed at the start (after an earlier hold wait 5 tau, else the estimate is off "
+            "for about tau)",
+    )
+    back_relaxation_tau_s: float = param(
+        10.0, gt=0, le=600.0, unit="s", doc="observer: time constant tau of that back-relaxation",
+    )
     max_error_time_constant_s: float | None = param(
         None, gt=0, le=60.0, unit="s",
         doc="observer, IEAP feedback: the slowest estimation error mode must be faster than this; null: the "
@@ -96,6 +108,9 @@ class EstimatorConfig:
 
         if self.kind not in ESTIMATOR_KINDS:
             raise FieldError("kind", f"must be one of {', '.join(ESTIMATOR_KINDS)}, got {self.kind!r}")
+        if self.back_relaxation_fraction > 0 and self.kind != "observer":
+            raise FieldError("back_relaxation_fraction", f"only the observer's model has a back-relaxation (kind is "
+                             f"{self.kind!r}): set kind: observer, or remove it")
 
 
 @dataclass(frozen=True, kw_only=True)

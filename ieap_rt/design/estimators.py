@@ -208,7 +208,33 @@ def _observer(material: Material, dt_s: float, cfg: Any, q: float) -> DiscreteEs
         raise DesignError(f"observer: the estimation error dynamics are not stable (max |z| = {np.max(np.abs(poles)):.9f})")
     info = {"model_noise_v_per_sqrt_hz": float(q), "bias_drift_a_per_sqrt_s": float(cfg.bias_drift_a_per_sqrt_s),
             "sensor_noise_a": float(cfg.sensor_noise_a), "error_time_constant_s": time_constant_s(poles, dt_s)}
+    b = float(getattr(cfg, "back_relaxation_fraction", 0.0))
+    if b > 0.0:
+        A, B, C, D = with_back_relaxation(A, B, C, D, b, float(cfg.back_relaxation_tau_s), dt_s)
+        info.update(back_relaxation_fraction=b, back_relaxation_tau_s=float(cfg.back_relaxation_tau_s))
     return DiscreteEstimator("observer", A, B, C, D, ("sensor", "u_applied"), poles, info)
+
+
+def with_back_relaxation(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, fraction: float, tau_s: float,
+                         dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The observer (inputs [i, u]) driven by u - b w instead of u, w = u / (tau s + 1) (ZOH): the
+    back-relaxation 1 - b/(tau s + 1) in series before the model, as a known input filter.
+
+    w is a function of the applied voltage alone, started at rest as the plant is, so it has no
+    estimation error: the error dynamics (``error_poles``) are the filter's, and w adds one
+    eigenvalue e^(-dt/tau) to the estimator, not to its error. Extra state last.
+    """
+    n = A.shape[0]
+    a = math.exp(-dt_s / tau_s)
+    A2 = np.zeros((n + 1, n + 1))
+    A2[:n, :n] = A
+    A2[:n, n] = -fraction * B[:, 1]
+    A2[n, n] = a
+    B2 = np.zeros((n + 1, 2))
+    B2[:n] = B
+    B2[n, 1] = 1.0 - a
+    C2 = np.hstack([C, np.zeros((C.shape[0], 1))])
+    return A2, B2, C2, D.copy()
 
 
 def observer_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: float | None = None) -> DiscreteEstimator:

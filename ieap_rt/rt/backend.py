@@ -173,6 +173,11 @@ class Backend(abc.ABC):
         """
 
     @classmethod
+    def check_options(cls, options: Any, source: str | None) -> None:
+        """``ieap-rt check``: what the schema alone cannot check in parsed ``options`` (files they name,
+        relative to the config ``source``); raises ConfigError (one line). Default: nothing."""
+
+    @classmethod
     def prepare_emergency_stop(cls, setup: BackendSetup, options: Any) -> EmergencyStop:
         """Setup, in the guardian process when it starts (the supervisor forks the loop only after
         this returned): make ready now whatever the emergency stop would otherwise do first and

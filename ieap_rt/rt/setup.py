@@ -48,13 +48,20 @@ class Prepared:
 
 
 def closed_loop_matrix(material: Material, ctrl: tuple, est: tuple, dt_s: float, feedback: str,
-                       est_inputs: tuple[str, ...] = ("sensor",)) -> np.ndarray:
+                       est_inputs: tuple[str, ...] = ("sensor",),
+                       relaxation: tuple[float, float] | None = None) -> np.ndarray:
     """The discrete loop's state matrix (r = 0, no limit): full model (ZOH), controller, estimator.
 
     States [plant; controller; estimator]. The estimator's inputs are the modelled sensor current and,
     if ``est_inputs`` says so (the observer), the applied voltage u (no feedthrough of u).
+    ``relaxation`` (b, tau): the plant relaxes back, 1 - b/(tau s + 1) before the model (the strip as
+    an observer with that back-relaxation models it).
     """
-    P = ct.sample_system(sensor_actuation_ss(material), dt_s, method="zoh")
+    Pc = sensor_actuation_ss(material)
+    if relaxation is not None:
+        b, tau = relaxation
+        Pc = ct.series(ct.ss([[-1.0 / tau]], [[1.0 / tau]], [[-b]], [[1.0]]), Pc)
+    P = ct.sample_system(Pc, dt_s, method="zoh")
     Ap, Bp, Cp = (np.asarray(x, float) for x in (P.A, P.B, P.C))
     Ac, Bc, Cc, Dc = (np.asarray(x, float) for x in ctrl)
     Ae, Be, Ce, De = (np.asarray(x, float) for x in est)
@@ -78,7 +85,8 @@ def closed_loop_matrix(material: Material, ctrl: tuple, est: tuple, dt_s: float,
 
 
 def closed_loop_radius(material: Material, ctrl: tuple, est: tuple, dt_s: float, feedback: str,
-                       est_inputs: tuple[str, ...] = ("sensor",)) -> float:
+                       est_inputs: tuple[str, ...] = ("sensor",),
+                       relaxation: tuple[float, float] | None = None) -> float:
     """Spectral radius of the discrete loop: full model (ZOH), controller, and for IEAP feedback the
     estimator on the modelled sensor current (and the applied voltage, for the observer). < 1: stable.
 
@@ -87,7 +95,7 @@ def closed_loop_radius(material: Material, ctrl: tuple, est: tuple, dt_s: float,
     mirrored right-half-plane zero) can destabilize a fast controller — cpc1's zero is at only
     ~20 rad/s. The observer does not invert H and has no such lag.
     """
-    A = closed_loop_matrix(material, ctrl, est, dt_s, feedback, est_inputs)
+    A = closed_loop_matrix(material, ctrl, est, dt_s, feedback, est_inputs, relaxation)
     return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
@@ -186,6 +194,7 @@ def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: 
     cls = load_backend(name)
     raw_opts, where = (cfg.sim, "sim") if name == "sim" else (cfg.backend.options, "backend.options")
     opts = parse(cls.options_schema, raw_opts, source=cfg.source or "<config>", path=where) if cls.options_schema else raw_opts
+    cls.check_options(opts, cfg.source)  # before the controller's design: a bad file name is one line at once
     setup = BackendSetup(rate_hz=cfg.rate_hz, lab=cfg.lab, material=material, seed=seed, source=cfg.source)
     return cls, setup, opts
 
@@ -281,7 +290,10 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         raise DesignError(f"{cfg.source or 'config'}: estimator: {msg}") from None
     est = estimator.abcd
     # open loop: no feedback, nothing to stabilize (the plant is stable); the signal is checked below
-    rho = 0.0 if open_loop else closed_loop_radius(material, ctrl, est, cfg.dt_s, cfg.feedback, estimator.inputs)
+    relax = estimator.info.get("back_relaxation_fraction")
+    relaxation = (float(relax), float(estimator.info["back_relaxation_tau_s"])) if relax else None
+    rho = 0.0 if open_loop else closed_loop_radius(material, ctrl, est, cfg.dt_s, cfg.feedback, estimator.inputs,
+                                                   relaxation)
     notes: list[str] = []
     if 1.0 - 1e-9 <= rho <= 1.0 + 1e-9:
         # PI with IEAP feedback: the sensor sees no DC (H(0) = 0), so the integrator is not closed at

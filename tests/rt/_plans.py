@@ -55,3 +55,20 @@ def make_sim(m, lab, seed=1, **opts):
 @pytest.fixture
 def ideal():
     return dict(IDEAL)
+
+
+def observer_loop_dlsim(plan, be, n):
+    """scipy's dlsim of the discrete interconnection plant (the sim's own ZOH plant) -> observer(i, u)
+    -> controller on r - est, assembled by python-control: columns x, est, u for n samples."""
+    from scipy.signal import dlsim
+
+    Ap, Bp, Cp, Dp = be.discrete_plant()
+    plant = ct.ss(Ap, Bp, Cp[:2], Dp[:2], DT, inputs=["u"], outputs=["x", "i"])
+    obs = ct.ss(*plan.est, DT, inputs=["i", "u"], outputs=["est"])
+    ctrl = ct.ss(*plan.ctrl, DT, inputs=["e"], outputs=["u"])
+    err = ct.summing_junction(["r", "-est"], "e", dt=DT)
+    sys = ct.interconnect([plant, obs, ctrl, err], inputs=["r"], outputs=["x", "est", "u"])
+    r = np.array([plan.ref_head[i] if i < len(plan.ref_head) else
+                  plan.ref_cycle[(i - len(plan.ref_head)) % len(plan.ref_cycle)] for i in range(n)])
+    _, y, _ = dlsim((np.asarray(sys.A), np.asarray(sys.B), np.asarray(sys.C), np.asarray(sys.D), DT), r.reshape(-1, 1))
+    return np.asarray(y)

@@ -8,7 +8,6 @@ from pathlib import Path
 import control as ct
 import numpy as np
 import pytest
-from scipy.signal import dlsim
 
 from ieap_rt import materials
 from ieap_rt.design.estimators import kalman_gain, observer_estimator, observer_model
@@ -18,7 +17,7 @@ from ieap_rt.experiments.references import ReferenceConfig
 from ieap_rt.rt.loop import END_ESTIMATE, END_FINISH, END_SATURATION, build_loop, run_plan
 from ieap_rt.shm.ring import CH, FLAG_WATCHDOG, Ring
 
-from ._plans import DT, IDEAL, make_plan, make_sim
+from ._plans import DT, IDEAL, make_plan, make_sim, observer_loop_dlsim
 
 OBS = EstimatorConfig(kind="observer")
 
@@ -70,15 +69,7 @@ def test_observer_loop_matches_dlsim_of_the_interconnection(material):
 
     n -= plan.ramp_n  # a completed run's last ramp_n samples ramp to 0 V; compare the closed loop before
     rec = rec[:n]
-    Ap, Bp, Cp, Dp = be.discrete_plant()
-    plant = ct.ss(Ap, Bp, Cp[:2], Dp[:2], DT, inputs=["u"], outputs=["x", "i"])
-    obs = ct.ss(*plan.est, DT, inputs=["i", "u"], outputs=["est"])
-    ctrl = ct.ss(*plan.ctrl, DT, inputs=["e"], outputs=["u"])
-    err = ct.summing_junction(["r", "-est"], "e", dt=DT)
-    sys = ct.interconnect([plant, obs, ctrl, err], inputs=["r"], outputs=["x", "est", "u"])
-    r = np.array([plan.ref_head[i] if i < len(plan.ref_head) else
-                  plan.ref_cycle[(i - len(plan.ref_head)) % len(plan.ref_cycle)] for i in range(n)])
-    _, y, _ = dlsim((np.asarray(sys.A), np.asarray(sys.B), np.asarray(sys.C), np.asarray(sys.D), DT), r.reshape(-1, 1))
+    y = observer_loop_dlsim(plan, be, n)
     for j, ch in enumerate(("laser_m", "est_m", "u_v")):
         got, want = rec[:, CH[ch]], y[:, j]
         scale = np.max(np.abs(want))
