@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _identify_parser(sub) -> None:
-    """``ieap-rt identify youngs|freeosc|sweep|fit`` (ieap_rt.identify)."""
+    """``ieap-rt identify youngs|freeosc|relax|sweep|fit`` (ieap_rt.identify)."""
     ident = sub.add_parser("identify", help="from bench measurements to a material file (paper section 2.5)")
     isub = ident.add_subparsers(dest="identify_command", required=True, metavar="STEP")
     p = isub.add_parser("youngs", help="Young's modulus from a force-deflection CSV (force_n, deflection_m)")
@@ -119,6 +119,11 @@ def _identify_parser(sub) -> None:
     p.add_argument("record", help="run file (.h5) or CSV")
     p.add_argument("--start", type=float, default=None, metavar="S", help="the free response starts here [s]")
     p.add_argument("--baseline", choices=("auto", "constant", "exponential"), default="auto")
+    p = isub.add_parser("relax", help="back-relaxation of a held open-loop voltage step (run file): the observer's "
+                                      "back_relaxation_fraction and _tau_s")
+    p.add_argument("record", help="run file (.h5) of an open-loop step held for many tau")
+    p.add_argument("--material", metavar="MATERIAL", default=None,
+                   help="the model G the fit uses (name or file); default: the run's material")
     p = isub.add_parser("sweep", help="frequency responses by open-loop sines (or a multisine)")
     p.add_argument("config", help="experiment YAML with controller {type: open_loop} and a sweep section")
     p.add_argument("--sim", action="store_true", help="the simulated plant instead of the rig")
@@ -147,6 +152,8 @@ def _identify(args: argparse.Namespace) -> int:
                                 width_std_mm=args.width_std_mm, thickness_std_um=args.thickness_std_um)
     if step == "freeosc":
         return C.freeosc_command(args.record, start_s=args.start, baseline=args.baseline)
+    if step == "relax":
+        return C.relax_command(args.record, material=args.material)
     if step == "sweep":
         from .identify.sweep import sweep_command
 

@@ -2,6 +2,7 @@
 
 - ``youngs CSV --length-mm L --width-mm W --thickness-um T``: Young's modulus (eq. 11)
 - ``freeosc RUN.h5|CSV [--start S]``: natural frequency and damping ratio
+- ``relax RUN.h5 [--material M]``: back-relaxation of a held open-loop step (:mod:`.relax`)
 - ``sweep CONFIG [--sim] [--out DIR]``: frequency responses (:mod:`.sweep`)
 - ``fit SWEEP [--material START.yaml] --out FITTED.yaml``: the model's parameters (:mod:`.fit`)
 
@@ -21,10 +22,11 @@ from ..materials import load as load_material
 from .fit import LITERATURE, SYMBOLS, FitResult, fit_sweep, misfit_figures
 from .freeosc import FreeOscillation, free_oscillation_from_file
 from .materialfile import material_yaml, write_new
+from .relax import Relaxation, relaxation_from_file
 from .sweepfile import SweepFile, load_sweep
 from .youngs import youngs_from_csv
 
-__all__ = ["youngs_command", "freeosc_command", "fit_command", "format_fit", "format_freeosc", "fitted_material_text",
+__all__ = ["youngs_command", "freeosc_command", "relax_command", "format_relax", "fit_command", "format_fit", "format_freeosc", "fitted_material_text",
            "start_material"]
 
 
@@ -72,6 +74,87 @@ def freeosc_command(path: str, *, start_s: float | None = None, baseline: str = 
         raise ConfigError(f"--start: must be a finite number of seconds, got {start_s}")
     r = free_oscillation_from_file(path, start_s=start_s, baseline=baseline)  # type: ignore[arg-type]
     print(format_freeosc(path, r))
+    return 0
+
+
+def format_relax(path: str, r: Relaxation, material: str) -> str:
+    """The back-relaxation figures as the lab reads them (the config line is :func:`relax_command`'s)."""
+    gain = ("agrees" if abs(r.gain - 1.0) <= 0.05 else
+            "DIFFERS by more than 5 %: the observer holds the tip where its model's gain puts it; fit the material on a "
+            "sweep of this strip (identify sweep, identify fit) or check the amplitude against the sweep's")
+    return (
+        f"{path}: back-relaxation under {r.held_v:.3g} V (median while on) for {r.duration_s:.4g} s ({r.n_samples} "
+        f"valid laser samples), model {material}\n"
+        f"  fraction b = {r.fraction:.4g}, time constant tau = {r.tau_s:.4g} s (+- {r.fraction_std:.2g}, "
+        f"{r.tau_std_s:.2g} s from the laser noise alone: the model's own error is not in them; residual "
+        f"{r.residual_rms_m * 1e6:.3g} um rms)\n"
+        f"  gain against the material's G(0): x{r.gain:.4g}: {gain}"
+    )
+
+
+def _run_material_and_stimulus(p: Path) -> tuple[str | None, str | None, str]:
+    """From a run file: its material as the run loaded it (path or name), the material's name, and
+    what drove it ('open-loop step', or what else)."""
+    import yaml
+
+    from ..datalog.reader import open_run
+
+    with open_run(p) as run:
+        text = run.meta.get("config_yaml") or ""
+        name = run.meta.get("material")
+    try:
+        cfg = (yaml.safe_load(text) or {}) if text else {}
+    except yaml.YAMLError:
+        cfg = {}
+    ctl = cfg.get("controller") if isinstance(cfg, dict) else None
+    kind = ctl.get("type") if isinstance(ctl, dict) else None
+    ol = ctl.get("open_loop") if isinstance(ctl, dict) else None
+    signal = (ol or {}).get("signal", "zero") if isinstance(ol, (dict, type(None))) else None
+    stimulus = "open-loop step" if kind == "open_loop" and signal == "step" else (
+        f"open-loop {signal}" if kind == "open_loop" else f"a {kind or 'unknown'} controller in closed loop")
+    material = cfg.get("material") if isinstance(cfg, dict) else None
+    return (str(material) if material else None), (str(name) if name else None), stimulus
+
+
+def relax_command(path: str, *, material: str | None = None) -> int:
+    """Print the back-relaxation of a held open-loop step: 0 with the config line, 1 when the record
+    resolves none (no line to copy)."""
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"{p}: no such run file")
+    if p.suffix.lower() not in (".h5", ".hdf5"):
+        raise ConfigError(f"{p}: not a run file (.h5)")
+    run_material, run_name, stimulus = _run_material_and_stimulus(p)
+    if stimulus != "open-loop step":
+        raise ConfigError(f"{p}: the record is driven by {stimulus}; identify relax needs an open-loop voltage step "
+                          "held for several tau (controller: {type: open_loop, open_loop: {signal: step, ...}})")
+    if material is None:
+        if not run_material:
+            raise ConfigError(f"{p}: the run file names no material: give --material")
+        try:
+            mat = load_material(run_material)
+        except ConfigError:
+            raise ConfigError(f"{p}: the run's material {run_material} does not load from here (a path relative to "
+                              "where the run was started?): give --material") from None
+        if run_name and mat.name != run_name:
+            raise ConfigError(f"{p}: {run_material} here is material {mat.name!r}, the run's was {run_name!r}: "
+                              "give --material")
+    else:
+        mat = load_material(material)
+    r = relaxation_from_file(p, mat)
+    print(format_relax(str(p), r, mat.name))
+    if r.at_bound:
+        print(f"  no back-relaxation resolved: tau = {r.tau_s:.3g} s is at an end of the search (0.5 s to the "
+              f"record's length; b = {r.fraction:.3g}); hold the step longer than a few tau, or leave "
+              "estimator.back_relaxation_fraction at 0")
+        return 1
+    if not (0.0 <= r.fraction <= 0.9) or r.tau_s > 600.0:
+        print(f"  no back-relaxation the observer can take: b = {r.fraction:.3g}, tau = {r.tau_s:.3g} s (it takes "
+              "0 <= b <= 0.9, tau <= 600 s; b < 0: the tip creeps forward under the held voltage); leave "
+              "estimator.back_relaxation_fraction at 0")
+        return 1
+    print(f"  config: estimator: {{kind: observer, back_relaxation_fraction: {r.fraction:.4g}, "
+          f"back_relaxation_tau_s: {r.tau_s:.4g}}}")
     return 0
 
 

@@ -296,6 +296,9 @@ def _from_run(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
     from ..datalog.reader import open_run
 
     with open_run(path) as run:
+        missing = [c for c in ("t_s", "laser_m", "u_v", "flags") if c not in run.samples]
+        if missing:
+            raise ConfigError(f"{path}: the run file has no {', '.join(missing)} channel: not a record of ieap-rt run")
         if run.n_samples < 20:
             raise ConfigError(f"{path}: the run holds {run.n_samples} samples, too few for a free oscillation")
         t = run.array("t_s")
