@@ -122,6 +122,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--material", default="ipmc2")
     ap.add_argument("--mismatch-seed", type=int, default=3, help="seed of the plant's drawn mismatch")
+    ap.add_argument("--rig-mismatch", action="store_true",
+                    help="the rig profile's own fixed mismatch instead of a draw (docs/observer.md's identified model)")
+    ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to the plant's sim section "
+                                                    "(e.g. 'gain_knee_v: 0')")
     ap.add_argument("--start-seed", type=int, default=1, help="seed of the fit's perturbed start")
     ap.add_argument("--seed", type=int, default=11, help="seed of the runs' noise")
     ap.add_argument("--out", default="runs/roundtrip")
@@ -135,7 +139,11 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     name = args.material
     shipped = load_material(name)
-    sim = {"profile": "rig", "mismatch": {"draw": True, "seed": args.mismatch_seed}}
+    sim = {"profile": "rig"} if args.rig_mismatch else {"profile": "rig", "mismatch": {"draw": True, "seed": args.mismatch_seed}}
+    if args.sim_extra:
+        import yaml
+
+        sim.update(yaml.safe_load("{" + args.sim_extra + "}"))
     base = {"material": str(path_of(name)), "sim": sim, "backend": {"driver": "nidaq"}}
 
     # the plant

@@ -44,7 +44,8 @@ CONFIGS = REPO / "configs"
 
 
 def make_config(tmp: Path, material: str, controller: str, feedback: str, estimator: str, reference: dict,
-                duration_s: float, sim_extra: dict, est_extra: dict | None = None) -> Path:
+                duration_s: float, sim_extra: dict, est_extra: dict | None = None,
+                identified: Path | None = None) -> Path:
     base = yaml.safe_load((CONFIGS / f"{controller}_{material}.yaml").read_text())
     base["feedback"] = feedback
     # the shipped config's own estimator keys stay (pi_cpc1 accepts a slower observer explicitly)
@@ -54,8 +55,19 @@ def make_config(tmp: Path, material: str, controller: str, feedback: str, estima
     base["duration_s"] = duration_s
     base.setdefault("sim", {}).update(sim_extra)
     base.setdefault("watchdog", {})
+    suffix = ""
+    if identified is not None:
+        # the model identified on the plant (part `identify`): the run's material (controller design,
+        # observer) is the fitted file, the observer has the measured back-relaxation, and the simulated
+        # strip stays the shipped material with its profile's effects
+        ident = yaml.safe_load((identified / f"{material}.yaml").read_text())
+        base["material"] = str((identified / ident["material"]).resolve())
+        if estimator == "observer":
+            base["estimator"].update(ident["estimator"])
+        base["sim"]["plant_material"] = material
+        suffix = "_identified"
     # a controller designed once per config name and reused (runs/controllers/NAME.npz)
-    name = f"{controller}_{material}_{feedback}_{estimator}"
+    name = f"{controller}_{material}_{feedback}_{estimator}{suffix}"
     path = tmp / f"{name}.yaml"
     path.write_text(yaml.safe_dump(base))
     return path
@@ -87,10 +99,12 @@ def step_figures(path: Path) -> dict:
     # from 1 s to the end, the closing ramp to 0 V of a completed run (the last 10 ms) left out
     win = (t >= 1.0) & (t <= 15.0 - 0.02)
     within = bool(win.any() and np.all(np.abs(x[win] - 1e-3) <= 0.1e-3) and t[-1] >= 15.0 - 0.02)
+    lo_hi = (float(x[win].min() * 1e3), float(x[win].max() * 1e3)) if win.any() else (math.nan, math.nan)
     m = step_metrics(t, x, 1e-3, t0=0.5)
     ok = np.isfinite(est) & np.isfinite(x)
     return {"end": c["_reason"], "trip_t_s": c["_trip"], "end_t_s": float(t[-1]), "tip_within_10pct": within,
             "ts_s": m.ts_s if m.settled else None, "tip_at_end_mm": float(x[-1] * 1e3),
+            "tip_min_mm": lo_hi[0], "tip_max_mm": lo_hi[1],
             "rms_est_minus_laser_mm": float(np.sqrt(np.mean((est[ok] - x[ok]) ** 2)) * 1e3)}
 
 
@@ -140,6 +154,12 @@ def markdown(paths: list[str]) -> str:
             if line.startswith("{"):
                 r = json.loads(line)
                 r["profile"] = {"default": "instruments"}.get(r["profile"], r["profile"])  # before the sim had profiles
+                if r.get("sim_extra"):
+                    r["profile"] += " (" + ", ".join(f"{k} {v}" for k, v in r["sim_extra"].items()) + ")"
+                if r.get("model") == "identified":
+                    r["profile"] += ", identified model"
+                if r["part"] == "identify":
+                    continue
                 key = (r["part"], r["profile"], r["material"], r["controller"], r["feedback"], r["estimator"], r["duration_s"])
                 rows.setdefault(key, []).append(r)
     out = []
@@ -147,9 +167,11 @@ def markdown(paths: list[str]) -> str:
         keys = [k for k in rows if k[0] == part]
         if not keys:
             continue
+        span = part == "step" and any("tip_min_mm" in r for k in keys for r in rows[k])
         if part == "step":
-            out += ["| profile | material | controller | feedback | seeds | end (trip at s) | tip within ±10 % 1–15 s | t_s 5 % [s] | tip, last sample [mm] | RMS(est − laser) [mm] |",
-                    "|---|---|---|---|---|---|---|---|---|---|"]
+            out += ["| profile | material | controller | feedback | seeds | end (trip at s) | tip within ±10 % 1–15 s | t_s 5 % [s] | tip, last sample [mm] | RMS(est − laser) [mm] |"
+                    + (" tip min–max 1–15 s [mm] |" if span else ""),
+                    "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if span else "")]
         else:
             out += ["| profile | material | feedback | duration | seeds | end (at s) | RMS(tip − ref) [% of ref RMS] | first / last 10 min [%] | trend [%/h] | RMS(est − laser) [mm] |",
                     "|---|---|---|---|---|---|---|---|---|---|"]
@@ -169,6 +191,8 @@ def markdown(paths: list[str]) -> str:
                     figs = ["/".join("yes" if r["tip_within_10pct"] else "no" for r in rs),
                             "/".join(_fmt(r["ts_s"]) for r in rs), "/".join(_fmt(r["tip_at_end_mm"]) for r in rs),
                             "/".join(_fmt(r["rms_est_minus_laser_mm"]) for r in rs)]
+                    if span:
+                        figs.append("/".join(f"{_fmt(r.get('tip_min_mm'))}–{_fmt(r.get('tip_max_mm'))}" for r in rs))
                 else:
                     figs = ["/".join(_fmt(r["rms_pct_all"]) for r in rs),
                             "; ".join(f"{_fmt(r['rms_pct_first'])} / {_fmt(r['rms_pct_last'])}" for r in rs),
@@ -183,6 +207,55 @@ def markdown(paths: list[str]) -> str:
     return "\n".join(out)
 
 
+def identify(material: str, out: Path, seed: int, profile: str, sim_extra: dict | None = None) -> dict:
+    """The lab's identification on the simulated strip (``profile``'s effects): the round trip's
+    free oscillation, sweep and fit (``tools/identify_roundtrip.py --rig-mismatch``: the profile's own
+    mismatch), then a 1.5 V open-loop step held 120 s and ``identify relax`` on it with the fitted
+    material. Writes ``out/<material>.yaml`` (the fitted material's path and the observer's keys)."""
+    from ieap_rt.identify.relax import relaxation_from_file
+    from ieap_rt.materials import load as load_material
+
+    if profile != "rig":
+        raise SystemExit("identify: the round trip runs on the rig profile only (--profile rig)")
+    rt = out / f"roundtrip_{material}"
+    cmd = ["nice", "-n", "10", sys.executable, str(REPO / "tools" / "identify_roundtrip.py"), "--material", material,
+           "--rig-mismatch", "--out", str(rt), "--seed", str(seed)]
+    extra = {k: v for k, v in (sim_extra or {}).items() if k != "profile"}
+    if extra:
+        cmd += ["--sim-extra", yaml.safe_dump(extra, default_flow_style=True).strip()[1:-1]]
+    if material == "cpc1":  # its slow actuator barely excites the resonance with a step (the round trip's doc)
+        cmd += ["--stimulus", "burst"]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    fitted = rt / f"{material}_fitted.yaml"
+    if not fitted.exists():
+        raise SystemExit(f"identify {material}: the round trip wrote no fitted material:\n{p.stdout[-2000:]}{p.stderr[-2000:]}")
+    misfit = [ln.strip() for ln in p.stdout.splitlines() if ln.strip().startswith("fitted   actuation")]
+    hold = {"material": str(fitted.resolve()), "controller": {"type": "open_loop", "open_loop": {
+        "signal": "step", "amplitude_v": 1.5, "start_s": 0.5}}, "u_max_v": 3.5, "duration_s": 120.0,
+        "backend": {"driver": "nidaq"}, "sim": {**extra, "profile": profile, "plant_material": material}}
+    cfg = out / f"hold_{material}.yaml"
+    cfg.write_text(yaml.safe_dump(hold))
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    code, path, line = run(cfg, seed, runs)
+    if code != 0 or path is None:
+        raise SystemExit(f"identify {material}: the held step failed: {line}")
+    r = relaxation_from_file(path, load_material(fitted))
+    if r.at_bound or not (0.0 <= r.fraction <= 0.9):
+        raise SystemExit(f"identify {material}: the held step resolves no back-relaxation the observer can take "
+                         f"(b = {r.fraction:.3g}, tau = {r.tau_s:.3g} s, at a bound: {r.at_bound})")
+    ident = {"material": str(fitted.resolve().relative_to(out.resolve())),
+             "estimator": {"back_relaxation_fraction": float(f"{r.fraction:.4g}"),
+                           "back_relaxation_tau_s": float(f"{r.tau_s:.4g}")}}
+    (out / f"{material}.yaml").write_text(
+        f"# identified on the simulated strip {material}, profile {profile}, seed {seed} (tools/observer_table.py "
+        f"identify)\n# {misfit[0] if misfit else ''}\n# relax: gain x{r.gain:.4g} against the fitted G(0), residual "
+        f"{r.residual_rms_m * 1e6:.3g} um rms\n" + yaml.safe_dump(ident))
+    return {"fitted": ident["material"], "misfit_vs_true_plant": misfit[0] if misfit else None,
+            "relax_fraction": r.fraction, "relax_tau_s": r.tau_s, "relax_gain": r.gain,
+            "relax_residual_um": r.residual_rms_m * 1e6}
+
+
 def _feedbacks(names: list[str]) -> list[tuple[str, str]]:
     """(feedback, estimator) pairs of --feedbacks, in the table's order."""
     pairs = {"laser": ("laser", "inverse"), "inverse": ("ieap", "inverse"), "observer": ("ieap", "observer")}
@@ -191,7 +264,7 @@ def _feedbacks(names: list[str]) -> list[tuple[str, str]]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("part", choices=["step", "sine", "long", "table"])
+    ap.add_argument("part", choices=["identify", "step", "sine", "long", "table"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--materials", nargs="+", default=None)
     ap.add_argument("--controllers", nargs="+", default=None)
@@ -204,6 +277,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep the run files")
     ap.add_argument("--feedbacks", nargs="+", choices=("laser", "inverse", "observer"),
                     default=["laser", "inverse", "observer"], help="step, sine: which feedbacks to run")
+    ap.add_argument("--identified", metavar="DIR", default=None,
+                    help="identify: where to write the identified models; step, sine, long: run with them "
+                         "(the fitted material and the observer's back-relaxation of DIR/<material>.yaml)")
     ap.add_argument("--table", nargs="+", metavar="JSONL", help="print the markdown tables of earlier output and exit")
     args = ap.parse_args(argv)
     if args.table:
@@ -218,6 +294,16 @@ def main(argv: list[str] | None = None) -> int:
     out = tmp / "runs"
     out.mkdir()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    identified = Path(args.identified).resolve() if args.identified else None
+    if args.part == "identify":
+        if identified is None:
+            raise SystemExit("identify: give --identified DIR")
+        identified.mkdir(parents=True, exist_ok=True)
+        for mat in args.materials or ["cpc1", "ipmc2", "ipmc3"]:
+            rec = {"part": "identify", "material": mat, "seed": args.seeds[0], "profile": profile,
+                   **identify(mat, identified, args.seeds[0], profile, sim_extra)}
+            print(json.dumps(rec), flush=True)
+        return 0
     cases = []
     if args.part == "step":
         ref = {"kind": "step", "amplitude_mm": 1.0, "start_s": 0.5}
@@ -235,12 +321,15 @@ def main(argv: list[str] | None = None) -> int:
         for mat in args.materials or ["cpc1", "ipmc2", "ipmc3"]:
             cases.append((mat, "hinf", "ieap", args.estimator, ref, args.duration or 7200.0, sine_figures))
     for mat, ctl, fb, est, ref, dur, fig in cases:
-        cfg = make_config(tmp, mat, ctl, fb, est, ref, dur, sim_extra, est_extra)
+        cfg = make_config(tmp, mat, ctl, fb, est, ref, dur, sim_extra, est_extra, identified)
         for seed in args.seeds:
             code, path, line = run(cfg, seed, out)
             rec = {"part": args.part, "material": mat, "controller": ctl, "feedback": fb,
                    "estimator": est if fb == "ieap" else "-", "seed": seed, "duration_s": dur,
-                   "profile": profile, "exit": code, "summary": line}
+                   "profile": profile, "model": "identified" if identified else "table 1", "exit": code,
+                   "summary": line}
+            if any(k != "profile" for k in sim_extra):
+                rec["sim_extra"] = {k: v for k, v in sim_extra.items() if k != "profile"}
             if path is not None:
                 rec.update(fig(path))
                 if not args.keep:
