@@ -77,7 +77,7 @@ from ieap_rt.config import FieldError, param, parse
 from ieap_rt.errors import ConfigError, DriverError
 from ieap_rt.models import NOMINAL, Perturbation, sensor_actuation_ss
 from ieap_rt.rt.backend import Backend, BackendSetup
-from ieap_rt.rt.kernel import compile_source, linear_expr, sparse_realization
+from ieap_rt.rt.kernel import compile_source, linear_expr, sparse_realization, update_lines
 from ieap_rt.uncertainty import DEFAULT_SET, UncertaintySet
 
 __all__ = ["SimBackend", "SimOptions", "MismatchConfig", "DEFAULT_DRIFT", "PROFILES", "RIG", "resolve"]
@@ -408,10 +408,8 @@ class SimBackend(Backend):
             a(f"        elif V < {-lim!r}: V = {-lim!r}")
         if knee > 0:
             a(f"        Vn = {knee!r} * tanh(V * {1.0 / knee!r})")
-        for i in range(n):
-            a(f"        n{i} = {linear_expr([(Ad[i, j], xs[j]) for j in range(n)] + [(Bd[i, j], ins[j]) for j in range(len(ins))])}")
-        for i in range(n):
-            a(f"        {xs[i]} = n{i}")
+        for line in update_lines(xs, [f"n{i}" for i in range(n)], Ad, np.asarray(Bd).reshape(n, len(ins)), ins):
+            a(f"        {line}")
         self.source = "\n".join(L) + "\n"
         self._factory = compile_source(self.source, "_plant", {}, "<ieap_rt sim plant>")
         self._noise = np.zeros(3 * _NOISE_BLOCK)

@@ -17,11 +17,14 @@ import linecache
 from dataclasses import dataclass, field
 from typing import Any
 
+import math
+
 import numpy as np
 
 from ..errors import DesignError
 
-__all__ = ["check_finite", "Fragments", "sparse_realization", "ss_fragments", "compile_source", "linear_expr"]
+__all__ = ["check_finite", "Fragments", "sparse_realization", "ss_fragments", "update_lines", "compile_source",
+           "linear_expr"]
 
 
 @dataclass
@@ -35,13 +38,20 @@ class Fragments:
 
 
 def sparse_realization(
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, condmax: float = 1e4
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, condmax: float = 1e4, *, prune: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A similar realization with a block-diagonal (real modal) A where that is well conditioned.
 
     Returns (A, B, C, D, T) with x_original = T x_new. Falls back to the identity when the modal
     transform's condition number exceeds ``condmax`` (near-repeated eigenvalues), so that rounding
-    stays at the level of a few ulps times ``condmax``.
+    stays at the level of a few ulps times ``condmax``. Outside bdschur's diagonal blocks A is zero
+    in exact arithmetic, and is set so (the rounding residue there would be code that multiplies by
+    1e-15).
+
+    ``prune``: also drop the blocks whose part of the output is rounding residue: a block's
+    contribution from input j is at most |C_b| |B_b,j| / (1 - |A_b|) (2-norms; a stable block), and a
+    block below ``PRUNE_REL`` of the largest block's (and of |D_j|) for every input is left out. T then has only the kept columns
+    (for callers that need no inverse: the estimator; a controller's anti-windup maps through T).
     """
     A = np.atleast_2d(np.asarray(A, float))
     n = A.shape[0]
@@ -51,7 +61,7 @@ def sparse_realization(
     try:
         from control import bdschur
 
-        Ab, T, _blocks = bdschur(A, condmax=condmax)
+        Ab, T, blocks = bdschur(A, condmax=condmax)
     except Exception:  # slycot missing or the reduction failed: keep the dense form
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
     T = np.asarray(T, float)
@@ -59,10 +69,36 @@ def sparse_realization(
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
     Ti = np.linalg.inv(T)
     Ab = Ti @ A @ T
-    # drop rounding residue outside the blocks: bdschur's A is exactly block diagonal in theory
-    tiny = 1e-15 * max(1.0, float(np.max(np.abs(Ab))))
-    Ab[np.abs(Ab) < tiny] = 0.0
-    return Ab, Ti @ np.asarray(B, float), np.asarray(C, float) @ T, np.asarray(D, float), T
+    mask = np.zeros((n, n), bool)
+    edges = np.concatenate([[0], np.cumsum(np.asarray(blocks, int))])
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        mask[lo:hi, lo:hi] = True
+    Ab[~mask] = 0.0
+    Bb, Cb, Db = Ti @ np.asarray(B, float), np.asarray(C, float) @ T, np.asarray(D, float)
+    if not prune:
+        return Ab, Bb, Cb, Db, T
+    Bb2, Cb2 = Bb.reshape(n, -1), Cb.reshape(-1, n)
+    Db2 = np.asarray(Db, float).reshape(Cb2.shape[0], Bb2.shape[1])
+    # per input (their units differ by many decades): each block's bound, and the largest
+    spans = list(zip(edges[:-1], edges[1:]))
+    bound = np.zeros((len(spans), Bb2.shape[1]))
+    for i, (lo, hi) in enumerate(spans):
+        rho = float(np.max(np.abs(np.linalg.eigvals(Ab[lo:hi, lo:hi]))))
+        for j in range(Bb2.shape[1]):
+            gain = np.linalg.norm(Cb2[:, lo:hi], 2) * np.linalg.norm(Bb2[lo:hi, j])
+            bound[i, j] = math.inf if rho >= 1.0 else gain / (1.0 - rho)
+    scale = np.maximum(bound.max(axis=0), np.abs(Db2).max(axis=0))
+    negligible = np.all(bound < PRUNE_REL * scale, axis=1)
+    keep = np.array([k for i, (lo, hi) in enumerate(spans) if not negligible[i] for k in range(lo, hi)], int)
+    if keep.size == n:
+        return Ab, Bb, Cb, Db, T
+    return (Ab[np.ix_(keep, keep)], Bb2[keep].reshape((keep.size,) + np.shape(Bb)[1:]),
+            Cb2[:, keep].reshape(np.shape(Cb)[:-1] + (keep.size,)), Db, T[:, keep])
+
+
+#: ``sparse_realization(prune=True)``: a block whose output bound is below this fraction of the
+#: largest (or of |D|) is rounding residue
+PRUNE_REL = 1e-12
 
 
 def check_finite(what: str, **matrices) -> None:
@@ -139,13 +175,24 @@ def ss_fragments(
     for j, y in enumerate(outputs):
         terms = [(C[j, i], x[i]) for i in range(n)] + [(D[j, i], f"({u})") for i, u in enumerate(inputs)]
         out.append(f"{y} = {linear_expr(terms)}")
-    upd = []
-    tmp = [f"{prefix}n{i}" for i in range(n)]
-    for i in range(n):
-        terms = [(A[i, j], x[j]) for j in range(n)] + [(B[i, j], f"({u})") for j, u in enumerate(inputs)]
-        upd.append(f"{tmp[i]} = {linear_expr(terms)}")
-    upd.extend(f"{x[i]} = {tmp[i]}" for i in range(n))  # no tuple packing: nothing allocated
+    upd = update_lines(x, [f"{prefix}n{i}" for i in range(n)], A, B, [f"({u})" for u in inputs])
     return Fragments(states=x, init=init, output=out, update=upd)
+
+
+def update_lines(states: list[str], temps: list[str], A: np.ndarray, B: np.ndarray, inputs: list[str]) -> list[str]:
+    """Source lines of x <- A x + B u: in order, a state whose old value a later line still reads
+    goes through its temporary and is assigned at the end, any other in place (a modal A: every 1x1
+    block and one of each 2x2 pair); no tuple packing, so nothing is allocated."""
+    n = len(states)
+    upd, late = [], []
+    for i in range(n):
+        terms = [(A[i, j], states[j]) for j in range(n)] + [(B[i, j], u) for j, u in enumerate(inputs)]
+        if np.any(A[i + 1:, i] != 0.0):
+            upd.append(f"{temps[i]} = {linear_expr(terms)}")
+            late.append(f"{states[i]} = {temps[i]}")
+        else:
+            upd.append(f"{states[i]} = {linear_expr(terms)}")
+    return upd + late
 
 
 def compile_source(source: str, name: str, namespace: dict, filename: str) -> Any:

@@ -204,12 +204,13 @@ class LoopGen:
 Stage = Callable[[LoopGen], None]
 
 
-def _state(what: str, prefix: str, sys: tuple, inputs: list[str], outputs: list[str], known: set[str]
-           ) -> tuple[Fragments, np.ndarray]:
-    """State-space fragments of ``sys`` (modal realization), refusing an output that feeds through an
-    input not yet ``known`` when the output is computed. Returns (fragments, T)."""
+def _state(what: str, prefix: str, sys: tuple, inputs: list[str], outputs: list[str], known: set[str],
+           *, prune: bool = False) -> tuple[Fragments, np.ndarray]:
+    """State-space fragments of ``sys`` (modal realization; ``prune``: without the blocks whose part
+    of the output is rounding residue), refusing an output that feeds through an input not yet
+    ``known`` when the output is computed. Returns (fragments, T)."""
     check_finite(what, **dict(zip("ABCD", sys)))
-    A, B, C, D, T = sparse_realization(*sys)
+    A, B, C, D, T = sparse_realization(*sys, prune=prune)
     n = np.atleast_2d(A).shape[0] if np.size(A) else 0
     if (n and np.size(B) != n * len(inputs)) or np.size(D) != len(outputs) * len(inputs):
         raise DesignError(f"loop generation: {what}: B {np.shape(B)} / D {np.shape(D)} do not fit the inputs {inputs}")
@@ -272,9 +273,14 @@ def stage_pacing(g: LoopGen) -> None:
 def stage_read(g: LoopGen) -> None:
     p = g.plan
     g.a("raw = read()")
-    g.a(f"laser_m = (raw[0] - {g.lit(p.laser_offset_v, 'laser_offset_v')}) * {g.lit(1.0 / p.laser_v_per_m, '1/laser_v_per_m')}")
-    g.a(f"sensor_a = raw[1] * {g.lit(1.0 / p.sensor_v_per_a, '1/sensor_v_per_a')}")
-    g.a(f"i_act = raw[2] * {g.lit(1.0 / p.imon_v_per_a, '1/imon_v_per_a')}")
+
+    def scaled(raw: str, scale: float, what: str) -> str:
+        return raw if scale == 1.0 else f"{raw} * {g.lit(scale, what)}"
+
+    off = float(g.lit(p.laser_offset_v, "laser_offset_v"))
+    g.a("laser_m = " + scaled("raw[0]" if off == 0.0 else f"(raw[0] - {off!r})", 1.0 / p.laser_v_per_m, "1/laser_v_per_m"))
+    g.a("sensor_a = " + scaled("raw[1]", 1.0 / p.sensor_v_per_a, "1/sensor_v_per_a"))
+    g.a("i_act = " + scaled("raw[2]", 1.0 / p.imon_v_per_a, "1/imon_v_per_a"))
     g.var.update(laser="laser_m", sensor="sensor_a", i_act="i_act")
     g.finite += ["laser_m", "sensor_a", "i_act"]
 
@@ -291,7 +297,7 @@ def estimator_linear(g: LoopGen) -> None:
     p = g.plan
     inputs = [g.var.get(role, role) for role in p.est_inputs]
     known = {g.var[r] for r in MEASURED if r in g.var}
-    frags, _T = _state("estimator", "xq", p.est, inputs, ["est"], known)
+    frags, _T = _state("estimator", "xq", p.est, inputs, ["est"], known, prune=True)
     g.init += frags.init
     for line in frags.output:
         g.a(line)

@@ -112,7 +112,7 @@ def test_traceback_from_the_loop_shows_the_generated_line(monkeypatch):
         L.run_plan(fn, plan, Broken(), Ring(1024))
     text = "".join(traceback.format_exception(info.value))
     assert "<ieap_rt loop " in text
-    assert "i_act = raw[2] * " in text  # the line itself, from linecache
+    assert "i_act = raw[2]" in text  # the line itself, from linecache
 
 
 def test_debug_writes_the_loop_source_beside_the_run_file(tmp_path):
