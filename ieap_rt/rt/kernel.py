@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import linecache
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,13 +45,18 @@ def sparse_realization(
 
     Returns (A, B, C, D, T) with x_original = T x_new. Falls back to the identity when the modal
     transform's condition number exceeds ``condmax`` (near-repeated eigenvalues), so that rounding
-    stays at the level of a few ulps times ``condmax``. Outside bdschur's diagonal blocks A is zero
-    in exact arithmetic, and is set so (the rounding residue there would be code that multiplies by
-    1e-15).
+    stays at the level of a few ulps times ``condmax``. Where bdschur's own block-diagonal A is zero
+    (outside its blocks, and inside them below the quasi-triangle) A is set to zero: the recomputed
+    T^-1 A T holds rounding residue there, which would be code multiplying by 1e-15. (No threshold on
+    the size of an entry: a small one may carry a state of large units.)
 
-    ``prune``: also drop the blocks whose part of the output is rounding residue: a block's
-    contribution from input j is at most |C_b| |B_b,j| / (1 - |A_b|) (2-norms; a stable block), and a
-    block below ``PRUNE_REL`` of the largest block's (and of |D_j|) for every input is left out. T then has only the kept columns
+    ``prune``: also drop the blocks whose part of the output is rounding residue. A stable block
+    with eigenvectors V (A_b = V diag(lambda) V^-1) contributes from input j at most
+    sum_i |C_b v_i| |(V^-1 B_b)_ij| / (1 - |lambda_i|), a bound on the l1 norm of its impulse
+    response that holds for any diagonalizable block, normal or not; a block with |lambda| >= 1,
+    or one whose V is ill-conditioned (cond > 1e8: defective or clustered), is always kept. A
+    block below ``PRUNE_REL`` of the largest finite bound (and of |D_j|) for every input j that has
+    any path is left out; inputs without any are not counted. T then has only the kept columns
     (for callers that need no inverse: the estimator; a controller's anti-windup maps through T).
     """
     A = np.atleast_2d(np.asarray(A, float))
@@ -61,7 +67,7 @@ def sparse_realization(
     try:
         from control import bdschur
 
-        Ab, T, blocks = bdschur(A, condmax=condmax)
+        Am, T, blocks = bdschur(A, condmax=condmax)
     except Exception:  # slycot missing or the reduction failed: keep the dense form
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
     T = np.asarray(T, float)
@@ -69,31 +75,40 @@ def sparse_realization(
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
     Ti = np.linalg.inv(T)
     Ab = Ti @ A @ T
-    mask = np.zeros((n, n), bool)
+    Ab[np.asarray(Am) == 0.0] = 0.0  # bdschur's structure: zero outside the blocks and below them
     edges = np.concatenate([[0], np.cumsum(np.asarray(blocks, int))])
+    outside = np.ones((n, n), bool)
     for lo, hi in zip(edges[:-1], edges[1:]):
-        mask[lo:hi, lo:hi] = True
-    Ab[~mask] = 0.0
+        outside[lo:hi, lo:hi] = False
+    Ab[outside] = 0.0
     Bb, Cb, Db = Ti @ np.asarray(B, float), np.asarray(C, float) @ T, np.asarray(D, float)
     if not prune:
         return Ab, Bb, Cb, Db, T
     Bb2, Cb2 = Bb.reshape(n, -1), Cb.reshape(-1, n)
     Db2 = np.asarray(Db, float).reshape(Cb2.shape[0], Bb2.shape[1])
-    # per input (their units differ by many decades): each block's bound, and the largest
     spans = list(zip(edges[:-1], edges[1:]))
-    bound = np.zeros((len(spans), Bb2.shape[1]))
-    for i, (lo, hi) in enumerate(spans):
-        rho = float(np.max(np.abs(np.linalg.eigvals(Ab[lo:hi, lo:hi]))))
-        for j in range(Bb2.shape[1]):
-            gain = np.linalg.norm(Cb2[:, lo:hi], 2) * np.linalg.norm(Bb2[lo:hi, j])
-            bound[i, j] = math.inf if rho >= 1.0 else gain / (1.0 - rho)
-    scale = np.maximum(bound.max(axis=0), np.abs(Db2).max(axis=0))
-    negligible = np.all(bound < PRUNE_REL * scale, axis=1)
+    bound = np.array([_block_bound(Ab[lo:hi, lo:hi], Bb2[lo:hi], Cb2[:, lo:hi]) for lo, hi in spans])
+    # per input (their units differ by many decades): the largest finite bound, or |D_j|
+    finite = np.where(np.isfinite(bound), bound, 0.0)
+    scale = np.maximum(finite.max(axis=0), np.abs(Db2).max(axis=0))
+    live = scale > 0.0  # an input with no path at all says nothing about any block
+    small = (bound < PRUNE_REL * scale) | ~live
+    negligible = np.all(small, axis=1) & np.any(live)
     keep = np.array([k for i, (lo, hi) in enumerate(spans) if not negligible[i] for k in range(lo, hi)], int)
     if keep.size == n:
         return Ab, Bb, Cb, Db, T
     return (Ab[np.ix_(keep, keep)], Bb2[keep].reshape((keep.size,) + np.shape(Bb)[1:]),
             Cb2[:, keep].reshape(np.shape(Cb)[:-1] + (keep.size,)), Db, T[:, keep])
+
+
+def _block_bound(Ab: np.ndarray, Bb: np.ndarray, Cb: np.ndarray) -> np.ndarray:
+    """Per input, a bound on the l1 norm of a modal block's impulse response (inf: never prune)."""
+    lam, V = np.linalg.eig(Ab)
+    if float(np.max(np.abs(lam))) >= 1.0 or not np.all(np.isfinite(V)) or np.linalg.cond(V) > 1e8:
+        return np.full(Bb.shape[1], math.inf)
+    W = np.linalg.solve(V, Bb.astype(complex))  # V^-1 B
+    cv = np.linalg.norm(Cb @ V, axis=0)  # |C v_i| over the outputs
+    return np.array([float(np.sum(cv * np.abs(W[:, j]) / (1.0 - np.abs(lam)))) for j in range(Bb.shape[1])])
 
 
 #: ``sparse_realization(prune=True)``: a block whose output bound is below this fraction of the
@@ -182,12 +197,15 @@ def ss_fragments(
 def update_lines(states: list[str], temps: list[str], A: np.ndarray, B: np.ndarray, inputs: list[str]) -> list[str]:
     """Source lines of x <- A x + B u: in order, a state whose old value a later line still reads
     goes through its temporary and is assigned at the end, any other in place (a modal A: every 1x1
-    block and one of each 2x2 pair); no tuple packing, so nothing is allocated."""
+    block and one of each 2x2 pair); no tuple packing, so nothing is allocated. An input expression
+    that names one of the states reads them all old: then every state goes through its temporary."""
     n = len(states)
+    names = set(states)
+    reads_states = any(names & set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", u)) for u in inputs)
     upd, late = [], []
     for i in range(n):
         terms = [(A[i, j], states[j]) for j in range(n)] + [(B[i, j], u) for j, u in enumerate(inputs)]
-        if np.any(A[i + 1:, i] != 0.0):
+        if reads_states or np.any(A[i + 1:, i] != 0.0):
             upd.append(f"{temps[i]} = {linear_expr(terms)}")
             late.append(f"{states[i]} = {temps[i]}")
         else:

@@ -127,3 +127,40 @@ def test_debug_writes_the_loop_source_beside_the_run_file(tmp_path):
     text = srcs[0].read_text()
     compile(text, str(srcs[0]), "exec")
     assert text.startswith("def _loop(") and "write(us * " in text
+
+
+def test_the_loop_runs_the_observer_without_its_decoupled_fast_state():
+    """ipmc2's observer has 8 states, one of them (the electrical fast pole, z ~ 0) with no weight on
+    the estimate: the generated loop carries 7 (the dlsim tests hold it to the full filter)."""
+    import re
+
+    from ieap_rt import materials
+    from ieap_rt.design.estimators import observer_estimator
+    from ieap_rt.experiment import EstimatorConfig
+
+    est = observer_estimator(materials.load("ipmc2"), 1e-4, EstimatorConfig(kind="observer"))
+    assert est.A.shape[0] == 8
+    _, _, plan = make_plan("ipmc2", feedback="ieap", est=est.abcd, est_inputs=est.inputs)
+    _, src = L.build_loop(plan)
+    assert len(set(re.findall(r"\bxq(\d+) = 0\.0", src))) == 7
+
+
+def test_a_laser_offset_is_taken_off_the_reading():
+    """The rig's laser reads an offset at zero deflection (rig.py's example: 0.12 V): the same run
+    with the sim's laser offset and the plan's equal records the same tip as with none."""
+    import dataclasses
+
+    from ieap_rt.shm.ring import CH
+
+    from ._plans import make_sim
+
+    tips = []
+    for off in (0.0, 0.12):
+        m, lab, plan = make_plan("ipmc2", n=2000, laser_offset_v=off, laser_range_m=None)
+        be = make_sim(m, dataclasses.replace(lab, laser_offset_v=off), profile="ideal")
+        ring = Ring(4096)
+        fn, src = L.build_loop(plan)
+        L.run_plan(fn, plan, be, ring)
+        tips.append(ring.data[:1900, CH["laser_m"]].copy())
+    assert np.max(np.abs(tips[0])) > 1e-4
+    assert np.max(np.abs(tips[1] - tips[0])) < 1e-12

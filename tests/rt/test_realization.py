@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
+import pytest
 from scipy.linalg import block_diag
 
 from ieap_rt.rt.kernel import PRUNE_REL, sparse_realization
@@ -112,3 +113,71 @@ def test_generated_updates_in_place_equal_the_recursion_for_dense_and_modal_form
             np.testing.assert_allclose([ns[f"x{i}"] for i in range(n)], x, rtol=1e-12, atol=1e-12)
     assert sum(line.startswith("xn") for line in ss_fragments("x", modal, np.ones((5, 1)), np.ones((1, 5)),
                                                              np.zeros((1, 1)), ["u"], ["y"]).update) == 1
+
+
+def _pruned_matches(A, B, C, D, rel=1e-9):
+    A2, B2, C2, D2, _ = sparse_realization(A, B, C, D, prune=True)
+    w = np.r_[1e-3, np.logspace(-2, np.log10(np.pi / DT), 80)]
+    ref, got = _freqresp(A, B, C, D, w), _freqresp(A2, B2, C2, D2, w)
+    for j in range(np.shape(B)[1]):
+        peak = np.max(np.abs(ref[..., j]))
+        assert np.max(np.abs(got[..., j] - ref[..., j])) <= rel * peak, j
+    return A2.shape[0]
+
+
+
+@pytest.mark.parametrize("material", ["cpc1", "ipmc2", "ipmc3"])
+@pytest.mark.parametrize("extra", [{}, {"back_relaxation_fraction": 0.3, "back_relaxation_tau_s": 10.0},
+                                   {"model_noise_v_per_sqrt_hz": 1e-5}, {"model_noise_v_per_sqrt_hz": 1.0}])
+def test_pruning_keeps_the_response_of_every_observer(material, extra):
+    """Against the unpruned filter's frequency response (both inputs, each to 1e-9 of its peak, up
+    to Nyquist): what is pruned carries nothing; the bias and back-relaxation modes stay."""
+    from ieap_rt import materials
+    from ieap_rt.design.estimators import observer_estimator
+    from ieap_rt.experiment import EstimatorConfig
+
+    est = observer_estimator(materials.load(material), DT, EstimatorConfig(kind="observer", **extra))
+    A, B, C, D = est.abcd
+    n = _pruned_matches(A, B, C, D)
+    assert n < A.shape[0]
+    A2, *_ = sparse_realization(A, B, C, D, prune=True)
+    slow = np.sort(np.abs(np.linalg.eigvals(A)))[-2:]
+    for z in slow:  # the slowest modes (bias separation, relaxation) are never pruned
+        assert np.min(np.abs(np.abs(np.linalg.eigvals(A2)) - z)) < 1e-9
+
+
+def test_a_marginal_block_is_kept_and_does_not_hide_the_others():
+    """An integrator (|z| = 1, reachable or not) has no finite bound: it is kept, and the stable
+    blocks are judged against the finite bounds only."""
+    assert _pruned_matches(np.diag([1.0, 0.5]), np.array([[1e-3], [1.0]]), np.array([[1.0, 1.0]]),
+                           np.zeros((1, 1))) == 2
+    assert _pruned_matches(np.diag([1.0, 0.5, 0.9]), np.array([[0.0], [1.0], [1.0]]), np.ones((1, 3)),
+                           np.array([[1.0]])) == 3
+
+
+def test_a_non_normal_block_is_bounded_by_its_eigenvectors_not_its_norms():
+    """A repeated pole at 0.99 with states 1e12 apart in units (|C_b||B_b|/(1 - rho) = 1e-4 against
+    1e5 for the 0.5 pole) carries 98 % of the DC gain: kept. A complex pair made non-normal the
+    same way, too."""
+    A = np.array([[0.99, 1e12, 0.0], [0.0, 0.99, 0.0], [0.0, 0.0, 0.5]])
+    assert _pruned_matches(A, np.array([[0.0], [1e-9], [1.0]]), np.array([[1.0, 0.0, 1e5]]), np.zeros((1, 1))) == 3
+    A = np.array([[0.9, 1e12, 0.0], [-1e-14, 0.9, 0.0], [0.0, 0.0, 0.9]])
+    assert _pruned_matches(A, np.array([[0.0], [1.0], [1.0]]), np.array([[1.0, 0.0, 1e12]]), np.zeros((1, 1))) == 3
+
+
+def test_an_input_without_any_path_does_not_stop_pruning():
+    A = np.diag([0.9, 0.0])
+    B = np.array([[1.0, 0.0], [1.0, 0.0]])
+    C = np.array([[1.0, 1e-20]])
+    assert _pruned_matches(A, B[:, :1], C, np.zeros((1, 1))) == 1
+    assert _pruned_matches(A, B, C, np.zeros((1, 2))) == 1
+
+
+def test_an_input_expression_naming_a_state_reads_them_all_old():
+    from ieap_rt.rt.kernel import update_lines
+
+    A = np.diag([0.5, 0.5])
+    lines = update_lines(["x0", "x1"], ["t0", "t1"], A, np.array([[1.0], [1.0]]), ["(x0 - r)"])
+    ns = {"x0": 1.0, "x1": 1.0, "r": 0.0}
+    exec("\n".join(lines), ns)
+    assert (ns["x0"], ns["x1"]) == (1.5, 1.5)
