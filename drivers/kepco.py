@@ -21,7 +21,7 @@ Output is enabled only while the loop is armed: OFF at configure, ON at arm, OFF
 (safe_stop, the rollback of a failed start, emergency_stop from the supervisor).
 
 Transports are passed in: :class:`KepcoBOP` takes any object with pyserial's ``write``,
-``read_until`` and ``reset_input_buffer``, so tests hand it a pseudo-terminal (real pyserial, real
+``read_until``, ``in_waiting`` and ``read``, so tests hand it a pseudo-terminal (real pyserial, real
 bytes) or a (sent, reply) protocol list.
 """
 
@@ -64,16 +64,25 @@ class KepcoBOP:
         except Exception as exc:  # SerialTimeoutException, OSError: one line, never a traceback
             raise DriverError(f"{self.where}: cannot send {command!r}: {exc}") from exc
 
+    def _discard_stale(self) -> None:
+        """Read away what is already received (a late reply to an earlier query). Not
+        ``reset_input_buffer``: tcflush(TCIFLUSH) also drops bytes the line discipline has not yet
+        processed, and an XON among them is lost — the output then stays stopped (IXON) and the next
+        command times out on write (seen on the emulated BOP under load)."""
+        try:
+            waiting = int(getattr(self.port, "in_waiting", 0) or 0)
+            if waiting > 0:
+                self.port.read(waiting)
+        except Exception:
+            pass
+
     def write(self, command: str) -> None:
         """Setup: send a command that has no reply."""
         self._send(command)
 
     def query(self, command: str) -> str:
         """Setup: send a query and return its reply line (without CR LF)."""
-        try:
-            self.port.reset_input_buffer()
-        except Exception:
-            pass
+        self._discard_stale()
         self._send(command)
         try:
             line = self.port.read_until(b"\n")

@@ -146,6 +146,14 @@ class ExpectedProtocol:
         out, self._pending = self._pending[: i + 1], self._pending[i + 1:]
         return out
 
+    @property
+    def in_waiting(self) -> int:
+        return len(self._pending)
+
+    def read(self, n: int) -> bytes:
+        out, self._pending = self._pending[:n], self._pending[n:]
+        return out
+
     def reset_input_buffer(self) -> None:
         self._pending = b""
 

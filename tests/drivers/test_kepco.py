@@ -131,3 +131,16 @@ def test_a_limit_the_bop_refuses_is_reported_from_its_error_queue():
 def test_a_missing_port_is_one_line():
     with pytest.raises(DriverError, match=r"^Kepco BOP: cannot open serial port /dev/nonexistent_tty"):
         open_port("/dev/nonexistent_tty", 9600, 0.2)
+
+
+def test_a_late_reply_is_read_away_before_the_next_query_without_flushing():
+    """A reply that came after its query timed out is still in the input: the next query reads it
+    away (it never flushes with tcflush, which can drop an XON not yet processed and leave the
+    output stopped) and gets its own reply."""
+    class NoFlush(ExpectedProtocol):
+        def reset_input_buffer(self) -> None:
+            raise AssertionError("tcflush(TCIFLUSH) can drop a pending XON")
+
+    port = NoFlush([("OUTP?", "1")])
+    port._pending = b'0,"No error"\r\n'  # the stale reply
+    assert KepcoBOP(port).query("OUTP?") == "1"
