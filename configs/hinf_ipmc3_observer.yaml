@@ -9,6 +9,9 @@ feedback: ieap
 controller:
   type: structured
   structured: {k_v_per_m: 631.61, integral_zero_rad_s: 51.942, zero_w_rad_s: 58.77, zero_damping: 0.14641, pole_rad_s: 220.98, pole_w_rad_s: 267.31, pole_damping: 0.79999, prefilter_order: 0}
+# On a strip that relaxes back under a held voltage (the observer holds the tip only where its model
+# does): `ieap-rt identify relax RUN.h5` on an open-loop step held for several tau prints the keys,
+# e.g. estimator: {kind: observer, back_relaxation_fraction: 0.2, back_relaxation_tau_s: 10} (docs/observer.md).
 estimator: {kind: observer}
 reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}
 duration_s: 15
