@@ -64,9 +64,9 @@ generator whose local variables hold the plant's states (no attribute look-ups, 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Any, Literal
 
 import control as ct

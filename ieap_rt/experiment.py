@@ -54,6 +54,11 @@ __all__ = [
 ]
 
 
+#: the largest back-relaxation fraction and time constant the observer's model takes
+BACK_RELAXATION_MAX = 0.9
+BACK_RELAXATION_TAU_MAX_S = 600.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class EstimatorConfig:
     """The position estimator of IEAP feedback, by kind (``ieap_rt.design.estimators``).
@@ -85,7 +90,7 @@ class EstimatorConfig:
         5e-14, gt=0, le=1e-3, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
     )
     back_relaxation_fraction: float = param(
-        0.0, ge=0, le=0.9,
+        0.0, ge=0, le=BACK_RELAXATION_MAX,
         doc="observer: the actuator's back-relaxation in the observer's model, 1 - b/(tau s + 1) before G (a "
             "fraction b of a held deflection relaxes back over tau), as `ieap-rt identify relax` measures it on "
             "the rig; 0: none (the paper's model has none). A known input filter driven by the applied voltage: "
@@ -93,7 +98,7 @@ class EstimatorConfig:
             "for about tau)",
     )
     back_relaxation_tau_s: float = param(
-        10.0, gt=0, le=600.0, unit="s", doc="observer: time constant tau of that back-relaxation",
+        10.0, gt=0, le=BACK_RELAXATION_TAU_MAX_S, unit="s", doc="observer: time constant tau of that back-relaxation",
     )
     max_error_time_constant_s: float | None = param(
         None, gt=0, le=60.0, unit="s",

@@ -241,7 +241,9 @@ def identify(material: str, out: Path, seed: int, profile: str, sim_extra: dict 
     if code != 0 or path is None:
         raise SystemExit(f"identify {material}: the held step failed: {line}")
     r = relaxation_from_file(path, load_material(fitted))
-    if r.at_bound or not (0.0 <= r.fraction <= 0.9):
+    from ieap_rt.experiment import BACK_RELAXATION_MAX
+
+    if r.at_bound or not (0.0 <= r.fraction <= BACK_RELAXATION_MAX):
         raise SystemExit(f"identify {material}: the held step resolves no back-relaxation the observer can take "
                          f"(b = {r.fraction:.3g}, tau = {r.tau_s:.3g} s, at a bound: {r.at_bound})")
     ident = {"material": str(fitted.resolve().relative_to(out.resolve())),

@@ -220,9 +220,10 @@ def with_back_relaxation(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndar
     """The observer (inputs [i, u]) driven by u - b w instead of u, w = u / (tau s + 1) (ZOH): the
     back-relaxation 1 - b/(tau s + 1) in series before the model, as a known input filter.
 
-    w is a function of the applied voltage alone, started at rest as the plant is, so it has no
-    estimation error: the error dynamics (``error_poles``) are the filter's, and w adds one
-    eigenvalue e^(-dt/tau) to the estimator, not to its error. Extra state last.
+    w is a function of the applied voltage alone and the filter's gain on it is zero (a Riccati
+    solution with w appended noise-free gives the same filter), so ``error_poles`` stay the Kalman
+    filter's; w's own error, if the strip was not relaxed at the start (w = 0 assumes it), decays
+    only as e^(-t/tau), uncorrected (H(0) = 0). w adds the eigenvalue e^(-dt/tau). Extra state last.
     """
     n = A.shape[0]
     a = math.exp(-dt_s / tau_s)

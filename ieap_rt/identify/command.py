@@ -26,8 +26,8 @@ from .relax import Relaxation, relaxation_from_file
 from .sweepfile import SweepFile, load_sweep
 from .youngs import youngs_from_csv
 
-__all__ = ["youngs_command", "freeosc_command", "relax_command", "format_relax", "fit_command", "format_fit", "format_freeosc", "fitted_material_text",
-           "start_material"]
+__all__ = ["youngs_command", "freeosc_command", "relax_command", "format_relax", "fit_command", "format_fit",
+           "format_freeosc", "fitted_material_text", "start_material"]
 
 
 def _positive(value: float | None, flag: str, scale: float) -> float:
@@ -148,10 +148,12 @@ def relax_command(path: str, *, material: str | None = None) -> int:
               f"record's length; b = {r.fraction:.3g}); hold the step longer than a few tau, or leave "
               "estimator.back_relaxation_fraction at 0")
         return 1
-    if not (0.0 <= r.fraction <= 0.9) or r.tau_s > 600.0:
+    from ..experiment import BACK_RELAXATION_MAX, BACK_RELAXATION_TAU_MAX_S
+
+    if not (0.0 <= r.fraction <= BACK_RELAXATION_MAX) or r.tau_s > BACK_RELAXATION_TAU_MAX_S:
         print(f"  no back-relaxation the observer can take: b = {r.fraction:.3g}, tau = {r.tau_s:.3g} s (it takes "
-              "0 <= b <= 0.9, tau <= 600 s; b < 0: the tip creeps forward under the held voltage); leave "
-              "estimator.back_relaxation_fraction at 0")
+              f"0 <= b <= {BACK_RELAXATION_MAX:g}, tau <= {BACK_RELAXATION_TAU_MAX_S:g} s; b < 0: the tip creeps "
+              "forward under the held voltage); leave estimator.back_relaxation_fraction at 0")
         return 1
     print(f"  config: estimator: {{kind: observer, back_relaxation_fraction: {r.fraction:.4g}, "
           f"back_relaxation_tau_s: {r.tau_s:.4g}}}")

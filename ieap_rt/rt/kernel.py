@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import hashlib
 import linecache
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any
-
-import math
 
 import numpy as np
 
