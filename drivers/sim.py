@@ -73,7 +73,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ieap_rt.config import FieldError, param, parse
+from ieap_rt.config import FieldError, param, parse, written
 from ieap_rt.errors import ConfigError, DriverError
 from ieap_rt.models import NOMINAL, Perturbation, sensor_actuation_ss
 from ieap_rt.rt.backend import Backend, BackendSetup
@@ -109,6 +109,10 @@ class MismatchConfig:
             for name in ("freq", "gain", "damping", "slow_pole"):
                 if getattr(self, name) != 1.0:
                     raise FieldError(name, "give fixed factors or draw: true, not both")
+        else:
+            for name in ("within", "seed"):
+                if written(self, name):
+                    raise FieldError(name, "only a draw (draw: true) uses it: with fixed factors it has no effect")
 
     def perturbation(self, run_seed: int | None) -> Perturbation:
         """The factors this run's plant has (a draw is reproducible from its seed)."""
@@ -154,6 +158,18 @@ class SimOptions:
         None, doc="the simulated strip's material (a shipped name, or a file relative to the config); null: the run's. "
                   "For planning a run whose `material` is one identified on the rig: the plant stays the strip",
     )
+
+    def validate(self) -> None:
+        # an effect's parameters, where the effect is off (given 0, or the profile's 0: every material's
+        # rig profile has both effects on, the other profiles neither)
+        for switch, params in (("back_relaxation_fraction", ("back_relaxation_tau_s",)),
+                               ("bending_mode_residue", ("bending_mode_hz", "bending_mode_damping"))):
+            value = getattr(self, switch)
+            if value == 0 or (value is None and self.profile != "rig"):
+                for name in params:
+                    if written(self, name) and getattr(self, name) is not None:
+                        why = f"{switch} is 0" if value == 0 else f"profile {self.profile!r} has no such effect ({switch} 0)"
+                        raise FieldError(name, f"{why}: it has no effect (set {switch}, or remove it)")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,8 @@ A schema may define ``validate(self)`` for checks across fields; it raises :clas
 the key it blames, and the loader adds the file and the section's path. A section whose schema
 depends on its own content (``controller``: ``type`` picks the kind whose schema reads the rest)
 defines the classmethod ``from_config(data, *, source, path)`` and its inverse ``to_data(self)``.
+A ``validate`` that refuses keys with no effect asks :func:`written` whether a key was in the file
+(a key written at its default value has no effect either, and is refused alike).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import yaml
 
 from .errors import ConfigError
 
-__all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump_yaml"]
+__all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump_yaml", "written", "keep_written"]
 
 T = TypeVar("T")
 _MISSING = dataclasses.MISSING
@@ -51,6 +53,28 @@ class FieldError(Exception):
         super().__init__(f"{key}: {message}")
         self.key = key
         self.message = message
+
+
+#: the instance attribute :func:`parse` records the keys of its mapping in (not a field)
+_WRITTEN = "_written_keys"
+
+
+def written(obj: Any, name: str) -> bool:
+    """Whether the field ``name`` of a parsed section was written in its file, or differs from its
+    default (a section built in code: no record of its mapping)."""
+    if name in obj.__dict__.get(_WRITTEN, ()):
+        return True
+    f = next(f for f in dataclasses.fields(obj) if f.name == name)
+    default = f.default if f.default_factory is _MISSING else f.default_factory()
+    return bool(getattr(obj, name) != default)
+
+
+def keep_written(new: T, old: Any) -> T:
+    """``new`` (a ``dataclasses.replace`` of ``old``) with the record of the keys ``old`` was written with."""
+    keys = old.__dict__.get(_WRITTEN)
+    if keys is not None:
+        object.__setattr__(new, _WRITTEN, keys)
+    return new
 
 
 def param(
@@ -452,6 +476,7 @@ def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") 
             continue
         kwargs[name] = _convert(hints[name], data[name], f.metadata, f"{source}: {kp}", source, kp)
     obj = cls(**kwargs)
+    object.__setattr__(obj, _WRITTEN, frozenset(str(k) for k in data))
     validate = getattr(obj, "validate", None)
     if validate is not None:
         try:

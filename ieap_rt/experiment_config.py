@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from .config import FieldError, param, parse, read_yaml
+from .config import FieldError, keep_written, param, parse, read_yaml, written
 from .design.config import ControllerConfig
 from .design.feedforward import FeedforwardConfig
 from .errors import ConfigError
@@ -127,10 +127,13 @@ class EstimatorConfig:
             raise FieldError("kind", f"must be one of {', '.join(ESTIMATOR_KINDS)}, got {self.kind!r}")
         own = None if self.kind is None else ESTIMATOR_KEYS.get(self.kind)  # null: checked once resolved
         for f in dataclasses.fields(self):
-            if own is not None and f.name not in own and f.name != "kind" and getattr(self, f.name) != f.default:
+            if own is not None and f.name not in own and f.name != "kind" and written(self, f.name):
                 users = [k for k, keys in ESTIMATOR_KEYS.items() if f.name in keys]
                 raise FieldError(f.name, f"only the {' or '.join(users)} estimator uses it (kind is {self.kind!r}): set "
                                          f"kind: {users[0]}, or remove it")
+        if self.kind == "observer" and self.back_relaxation_fraction == 0 and written(self, "back_relaxation_tau_s"):
+            raise FieldError("back_relaxation_tau_s", "back_relaxation_fraction is 0 (no back-relaxation in the model): "
+                                                      "its time constant has no effect (set the fraction, or remove it)")
 
 
 #: the estimator keys each kind uses (a key of another kind is an error, not ignored).
@@ -235,7 +238,8 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.estimator.kind is None:  # the feedback's default estimator, resolved once here
             kind = "observer" if self.feedback == "ieap" else "inverse"
-            object.__setattr__(self, "estimator", dataclasses.replace(self.estimator, kind=kind))
+            object.__setattr__(self, "estimator", keep_written(dataclasses.replace(self.estimator, kind=kind),
+                                                               self.estimator))
 
     @property
     def dt_s(self) -> float:
@@ -309,6 +313,23 @@ class ExperimentConfig:
         if not closed and self.reference != ReferenceConfig():
             raise FieldError("reference", f"a {self.controller.type!r} controller applies its own signal and follows no "
                                           "reference: remove the reference section")
+        if not self.record.enabled:
+            for key in ("out_dir", "flush_s"):  # (the ring is used without a run file too)
+                if written(self.record, key):
+                    raise FieldError(f"record.{key}", "record.enabled is false: no run file is written, so it has no "
+                                                      "effect (remove it, or enable the record)")
+        ff = self.feedforward
+        for key in (f.name for f in dataclasses.fields(ff)):
+            if key in ("enabled", "learning", "initial_table") or not written(ff, key):
+                continue  # learning and initial_table without the feedforward: _check_learning says why
+            if not ff.enabled:
+                raise FieldError(f"feedforward.{key}", "feedforward.enabled is false: it has no effect (remove it)")
+            if key.startswith("learn") and not ff.learning:
+                raise FieldError(f"feedforward.{key}", "feedforward.learning is false: only the learner uses it "
+                                                       "(remove it, or set learning: true)")
+            if key == "transition_delay_s" and not REFERENCE_KINDS[self.reference.kind].holds_level:
+                raise FieldError(f"feedforward.{key}", f"only a step's or a constant's transition is shaped with it, "
+                                                       f"not a {self.reference.kind} reference's (remove it)")
         if closed and self.sweep:
             raise FieldError("sweep", "only `ieap-rt identify sweep` of an open-loop config uses it (controller type is "
                                       f"{self.controller.type!r}): remove it")

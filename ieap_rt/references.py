@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import FieldError, param, parse, to_dict
+from .config import FieldError, param, parse, to_dict, written
 from .errors import ConfigError
 
 __all__ = [
@@ -82,9 +82,8 @@ class ReferenceConfig:
         kind = REFERENCE_KINDS.get(self.kind)
         if kind is None:
             raise FieldError("kind", f"unknown reference kind {self.kind!r}; known: {', '.join(REFERENCE_KINDS)}")
-        defaults = {f.name: f.default for f in fields(self)}
-        for name in defaults:
-            if name != "kind" and name not in kind.keys and getattr(self, name) != defaults[name]:
+        for name in (f.name for f in fields(self)):
+            if name != "kind" and name not in kind.keys and written(self, name):
                 raise FieldError(name, f"not used by a {self.kind!r} reference (it uses {', '.join(kind.keys)})")
         if kind.check is not None:
             kind.check(self)

@@ -35,7 +35,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-from .config import FieldError, param, parse, read_yaml
+from .config import FieldError, param, parse, read_yaml, written
 from .errors import ConfigError
 
 __all__ = [
@@ -267,6 +267,9 @@ class LabConfig:
                                               f"{self.ai_range_v(self.ai_laser):g} V)")
         if self.ao_range_v > self.dac_range_v:
             raise FieldError("ao.range_v", f"must be <= dac_range_v ({self.dac_range_v:g} V)")
+        if self.ai_v_mon is None and written(self, "voltage_monitor_v_per_v"):
+            raise FieldError("voltage_monitor_v_per_v", "ai_v_mon is null (the voltage monitor is not wired): its scale "
+                                                        "has no effect (remove it, or wire the monitor)")
         if not self.device or any(c in self.device for c in "/ ,"):
             raise FieldError("device", f"expected a device name such as Dev1, got {self.device!r}")
 

@@ -126,6 +126,39 @@ CORPUS = {
                                                         stop_s=3)}, "controller.open_loop.stop_s", "not used by"),
     "frequency_with_step": ({"controller": _open_loop(signal="step", amplitude_v=1, frequency_hz=2)},
                             "controller.open_loop.frequency_hz", "not used by"),
+    # ... also where the key is written at its default value (it has no effect either way)
+    "start_s_at_default_with_constant": ({"reference": {"kind": "constant", "start_s": 0.5}}, "reference.start_s",
+                                         "not used by"),
+    "amplitude_at_default_with_zero": ({"controller": _open_loop(signal="zero", amplitude_v=2.0)},
+                                       "controller.open_loop.amplitude_v", "not used by"),
+    "leak_at_default_with_observer": ({"estimator": {"kind": "observer", "leak_hz": 0.02}}, "estimator.leak_hz",
+                                      "only the inverse"),
+    "observer_key_at_default_with_ieap_inverse": ({"feedback": "ieap", "estimator": {"kind": "inverse",
+                                                                                     "sensor_noise_a": 5e-14}},
+                                                  "estimator.sensor_noise_a", "only the observer"),
+    # the record, the feedforward, the estimator, the sim, the rig file: a key of an effect that is off
+    "out_dir_without_record": ({"record": {"enabled": False, "out_dir": "elsewhere"}}, "record.out_dir",
+                               "record.enabled is false"),
+    "flush_without_record": ({"record": {"enabled": False, "flush_s": 0.1}}, "record.flush_s",
+                             "record.enabled is false"),
+    "ff_key_without_ff": ({"feedforward": {"enabled": False, "accept_saturation": True}},
+                          "feedforward.accept_saturation", "feedforward.enabled is false"),
+    "ff_default_key_without_ff": ({"feedforward": {"enabled": False, "order": 4}}, "feedforward.order",
+                                  "feedforward.enabled is false"),
+    "learning_gain_without_learning": ({"feedforward": {"learning_gain": 0.3}}, "feedforward.learning_gain",
+                                       "learning is false"),
+    "transition_delay_with_sine": ({"reference": {"kind": "sine", "frequency_hz": 1},
+                                    "feedforward": {"transition_delay_s": 0.1}}, "feedforward.transition_delay_s",
+                                   "not a sine reference"),
+    "relax_tau_without_fraction": ({"feedback": "ieap", "estimator": {"back_relaxation_tau_s": 5}},
+                                   "estimator.back_relaxation_tau_s", "back_relaxation_fraction is 0"),
+    "sim_seed_without_draw": ({"sim": {"mismatch": {"gain": 1.1, "seed": 3}}}, "sim.mismatch.seed",
+                              "only a draw"),
+    "sim_relax_tau_without_effect": ({"sim": {"profile": "instruments", "back_relaxation_tau_s": 5}},
+                                     "sim.back_relaxation_tau_s", "has no such effect"),
+    "sim_mode_hz_with_residue_0": ({"sim": {"profile": "rig", "bending_mode_residue": 0, "bending_mode_hz": 80}},
+                                   "sim.bending_mode_hz", "bending_mode_residue is 0"),
+    "v_mon_scale_not_wired": ({"lab": {"ai_v_mon": None}}, "lab.voltage_monitor_v_per_v", "not wired"),
 }
 
 
@@ -186,3 +219,29 @@ def test_the_shipped_configs_still_pass(capsys):
         from ieap_rt.experiment_config import load_experiment
 
         load_experiment(p)
+
+
+def test_a_run_file_option_without_a_run_file_is_refused(tmp_path, capsys, monkeypatch):
+    """--out where no run file is written has no effect; --no-record on a config with an out_dir is fine."""
+    monkeypatch.chdir(tmp_path)
+    off = _config(tmp_path, "off", record={"enabled": False}, duration_s=0.2, reference={"kind": "constant"})
+    _refused(capsys, ["run", off, "--sim", "--out", "x"], off, "record.enabled is false", "--out has no effect")
+    on = _config(tmp_path, "on", record={"out_dir": "kept"}, duration_s=0.2, reference={"kind": "constant"})
+    _refused(capsys, ["run", on, "--sim", "--no-record", "--out", "x"], "--out with --no-record")
+    assert not (tmp_path / "x").exists() and not (tmp_path / "kept").exists()
+    assert _exit(["run", on, "--sim", "--seed", "1", "--no-record"]) == 0
+    assert not (tmp_path / "kept").exists()
+
+
+@pytest.mark.parametrize("sweep, key", [
+    ({"frequencies_hz": [1, 2, 3], "f_min_hz": 0.5}, "sweep.f_min_hz"),
+    ({"frequencies_hz": [1, 2, 3], "n_frequencies": 16}, "sweep.n_frequencies"),  # at its default: still no effect
+    ({"signal": "sine", "multisine_base_hz": 0.5}, "sweep.multisine_base_hz"),
+])
+def test_a_sweep_key_without_effect_is_refused(sweep, key, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = _config(tmp_path, controller={"type": "open_loop"}, sweep=sweep)
+    checked = _refused(capsys, ["check", path], path, key, "no effect" if "f_" in key or "n_" in key else "only a")
+    swept = _refused(capsys, ["identify", "sweep", path, "--sim"], path, key)
+    assert checked == swept
+    assert not (tmp_path / "runs").exists()

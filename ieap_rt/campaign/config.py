@@ -123,6 +123,21 @@ def _known_material(name: str, where: str, base_dir: Path) -> None:
         raise ConfigError(f"{where}: unknown material {name!r} ({exc})") from None
 
 
+def _axis_without_effect(key: str, block: BlockConfig) -> str:
+    """'' if the further axis ``key`` changes the runs, else why it does not (the block's own axes and
+    the campaign set these keys after it, or never read them)."""
+    top = key.split(".")[0]
+    if key == "name":
+        return "every run is named by its label: the axis has no effect (remove it)"
+    if top == "record":
+        return "a campaign writes every run file under its --out directory: the axis has no effect (remove it)"
+    own = {"duration_s": "references' duration_s", "reference": "references", "feedback": "feedbacks",
+           "material": "materials", "controller.type": "controllers", "controller": "controllers"}
+    if key in own and (key in ("duration_s", "reference") or getattr(block, own[key].split("'")[0]) is not None):
+        return f"the block's {own[key]} set it for every run: the axis would replace them (use {own[key]})"
+    return ""
+
+
 def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
     """Load a campaign file and every run config it names (nothing runs).
 
@@ -157,6 +172,9 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
         for key, values in block.axes.items():
             if not isinstance(values, list) or not values:
                 raise ConfigError(f"{where}.axes.{key}: expected a non-empty list of values, got {values!r}")
+            bad = _axis_without_effect(str(key), block)
+            if bad:
+                raise ConfigError(f"{where}.axes.{key}: {bad}")
         for axis, values in (("materials", block.materials), ("controllers", block.controllers),
                              ("feedbacks", block.feedbacks)):
             if values is not None and not values:
@@ -191,6 +209,9 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             ov.update(dict(axes))
             try:
                 cfg = load_experiment(base, ov)
+                if not cfg.record.enabled:
+                    raise ConfigError(f"{base}: record.enabled: false, but a campaign records every run (its "
+                                      "analysis reads the run files): remove it")
             except ConfigError as exc:
                 what = "/".join(str(x) for x in (c, m, fb, rname, *[f"{k}={v}" for k, v in zip(block.axes, vals)])
                                 if x is not None)

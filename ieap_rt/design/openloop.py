@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from ..config import FieldError, param
+from ..config import FieldError, param, written
 from .kinds import ControllerKind
 
 if TYPE_CHECKING:
@@ -68,7 +68,7 @@ class OpenLoopConfig:
     def validate(self) -> None:
         uses = SIGNAL_KEYS[self.signal]
         for field in dataclasses.fields(self):
-            if field.name != "signal" and field.name not in uses and getattr(self, field.name) != field.default:
+            if field.name != "signal" and field.name not in uses and written(self, field.name):
                 raise FieldError(field.name, f"not used by signal {self.signal!r} (it uses {', '.join(uses) or 'nothing'})")
         if self.signal == "sine" and self.frequency_hz is None:
             raise FieldError("frequency_hz", "missing: a sine needs its frequency (a number > 0, Hz)")

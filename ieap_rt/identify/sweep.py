@@ -42,7 +42,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..config import FieldError, param, parse
+from ..config import FieldError, param, parse, written
 from ..design.openloop import OpenLoopConfig, multisine_tones, played_frequency
 from ..errors import ConfigError, IdentifyError, RunAborted, UsageError
 from ..experiment_config import ExperimentConfig, load_experiment
@@ -71,6 +71,13 @@ class SweepConfig:
     multisine_base_hz: float | None = param(None, gt=0, unit="Hz")
 
     def validate(self) -> None:
+        if self.frequencies_hz is not None:  # the list replaces the range
+            for name in ("f_min_hz", "f_max_hz", "n_frequencies"):
+                if written(self, name):
+                    raise FieldError(name, "frequencies_hz is given and replaces the range: it has no effect (remove "
+                                           "one of them)")
+        if self.signal == "sine" and written(self, "multisine_base_hz"):
+            raise FieldError("multisine_base_hz", "signal is 'sine': only a multisine has a base frequency (remove it)")
         if self.frequencies_hz is None and self.f_min_hz >= self.f_max_hz:
             raise FieldError("f_max_hz", f"must be above f_min_hz ({self.f_min_hz:g} Hz)")
         if self.frequencies_hz is not None:

@@ -41,7 +41,12 @@ def run_command(
         raise UsageError("--out: an empty path; give the directory of the run file")
     if out_dir is not None and "\0" in out_dir:
         raise UsageError("--out: the path contains a NUL byte")
+    if out_dir is not None and not record:
+        raise UsageError("--out with --no-record: no run file is written, so --out has no effect (drop one of them)")
     cfg = load_experiment(config)
+    if out_dir is not None and not cfg.record.enabled:
+        raise ConfigError(f"{cfg.source}: record.enabled is false: no run file is written, so --out has no effect "
+                          "(drop --out, or enable the record)")
     if duration_s is not None:
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ConfigError(f"--duration: must be a finite number > 0 s, got {duration_s:g}")

@@ -98,6 +98,30 @@ def test_a_bogus_plant_profile_in_the_file_is_one_line(work, capsys) -> None:
     assert not (work / "p-out").exists()
 
 
+@pytest.mark.parametrize("axis, words", [
+    ("name: [x, y]", ["axes.name", "label"]),
+    ("record.out_dir: [x]", ["axes.record.out_dir", "--out"]),
+    ("duration_s: [2, 3]", ["axes.duration_s", "references' duration_s"]),
+    ("feedback: [ieap]", ["axes.feedback", "feedbacks"]),  # the block has feedbacks
+    ("reference: [{kind: constant}]", ["axes.reference", "references"]),
+])
+def test_an_axis_without_effect_is_refused_at_load(work, capsys, axis, words) -> None:
+    """A further axis the block's own axes (or the campaign) set after it changes no run."""
+    (work / "ax.yaml").write_text(_campaign("ax") + f"    axes:\n      {axis}\n")
+    code, _, err = _cli(work, capsys, "campaign", "ax.yaml", "--sim", "--out", "ax-out")
+    assert code == 2 and err.count("\n") == 1 and "ax.yaml" in err and all(w in err for w in words), err
+    assert not (work / "ax-out").exists()
+
+
+def test_a_base_without_run_files_is_refused(work, capsys) -> None:
+    """A campaign records every run: a base that says record.enabled: false is refused, not ignored."""
+    (work / "norec.yaml").write_text(BASE + "record: {enabled: false}\n")
+    (work / "nr.yaml").write_text(_campaign("nr").replace("base: base.yaml", "base: norec.yaml"))
+    code, _, err = _cli(work, capsys, "campaign", "nr.yaml", "--sim", "--out", "nr-out")
+    assert code == 2 and err.count("\n") == 1 and "record.enabled" in err and "norec.yaml" in err, err
+    assert not (work / "nr-out").exists()
+
+
 @pytest.mark.parametrize("which", ["label", "name"])
 def test_names_too_long_for_a_file_are_refused_at_load(work, capsys, which) -> None:
     long = "x" * 300
