@@ -196,6 +196,9 @@ def _identify_parser(sub) -> None:
     p.add_argument("--out", metavar="FITTED.yaml", required=True)
     p.add_argument("--plot", metavar="FILE.png", default=None, help="default: FITTED.png")
     p.add_argument("--free-oscillation", metavar="RECORD", default=None, help="take f0 and xi from this record")
+    p.add_argument("--curve", metavar="AMPLITUDE_SWEEP", default=None,
+                   help="an amplitude sweep (sweep: {amplitudes_v: [...]}): fit the actuator's static input curve "
+                        "from it and the linear model to SWEEP corrected by it")
     p.add_argument("--starts", type=_integer(1, 100), default=6, help="Nelder-Mead starts (the start material and draws around it)")
     p.add_argument("--max-evaluations", type=_integer(1, 10_000_000), default=6000, metavar="N", help="per Nelder-Mead round")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the extra starts")
@@ -221,7 +224,7 @@ def _identify(args: argparse.Namespace) -> int:
                              view=_view(args))
     return C.fit_command(args.sweep, out=args.out, material=args.material, plot=args.plot,
                          freeosc=args.free_oscillation, starts=args.starts, seed=args.seed, force=args.force,
-                         max_evaluations=args.max_evaluations)
+                         max_evaluations=args.max_evaluations, curve=args.curve)
 
 
 def _dispatch(args: argparse.Namespace) -> int:

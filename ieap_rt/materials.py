@@ -59,6 +59,26 @@ class Material:
     permittivity_actuator_f_m: float = param(gt=0, unit="F m^-1", doc="dielectric permittivity, actuator ke_a")
     coupling_sensor_j_c: float = param(nonzero=True, unit="J C^-1", doc="charge-stress coupling, sensor a0_s")
     coupling_actuator_j_c: float = param(nonzero=True, unit="J C^-1", doc="charge-stress coupling, actuator a0_a")
+    #: optional (absent: a linear actuator): the static input nonlinearity N, knots and N there
+    #: (:mod:`ieap_rt.inputcurve`; fitted by ``identify fit`` from a sweep at several amplitudes)
+    input_curve_v: tuple[float, ...] | None = param(
+        None, gt=0, unit="V", doc="knots of the static input curve N (optional; absent: linear)")
+    input_curve_n_v: tuple[float, ...] | None = param(
+        None, gt=0, unit="V", doc="N at the knots: the linear model's input for those voltages")
+
+    def validate(self) -> None:
+        from .config import FieldError
+
+        if (self.input_curve_v is None) != (self.input_curve_n_v is None):
+            raise FieldError("input_curve_n_v" if self.input_curve_n_v is None else "input_curve_v",
+                             "input_curve_v and input_curve_n_v go together (or neither: linear)")
+        if self.input_curve_v is not None:
+            from .inputcurve import curve_of
+
+            try:
+                curve_of(self)
+            except ValueError as exc:
+                raise FieldError("input_curve_v", str(exc).removeprefix("input curve: ")) from None
 
     @property
     def half_thickness_m(self) -> float:

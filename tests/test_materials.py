@@ -20,7 +20,8 @@ def test_every_table1_value_round_trips_in_si(name, table1_si):
     m = materials.load(name)
     assert m.name == name
     expected = table1_si[name]
-    fields = {f.name for f in dataclasses.fields(m)} - {"name", "description", "source"}
+    fields = {f.name for f in dataclasses.fields(m)} - {"name", "description", "source", "input_curve_v",
+                                                       "input_curve_n_v"}  # optional: the input curve
     assert fields == set(expected), "Material fields and Table 1 disagree"
     for key, value in expected.items():
         assert getattr(m, key) == pytest.approx(value, rel=1e-12), key

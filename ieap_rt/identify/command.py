@@ -4,7 +4,8 @@
 - ``freeosc RUN.h5|CSV [--start S]``: natural frequency and damping ratio
 - ``relax RUN.h5 [--material M]``: back-relaxation of a held open-loop step (:mod:`.relax`)
 - ``sweep CONFIG [--sim] [--out DIR]``: frequency responses (:mod:`.sweep`)
-- ``fit SWEEP [--material START.yaml] --out FITTED.yaml``: the model's parameters (:mod:`.fit`)
+- ``fit SWEEP [--material START.yaml] [--curve AMPLITUDE_SWEEP] --out FITTED.yaml``: the model's
+  parameters (:mod:`.fit`), and with ``--curve`` the actuator's static input curve (:mod:`.curve`)
 
 Every user mistake is one line and exit 2; nothing is overwritten without ``--force``.
 """
@@ -20,6 +21,7 @@ from ..errors import ConfigError, IdentifyError
 from ..materials import Material
 from ..models import load_material
 from .fit import LITERATURE, SYMBOLS, FitResult, fit_sweep, misfit_figures
+from .curve import CurveFit
 from .freeosc import FreeOscillation, free_oscillation_from_file
 from .materialfile import material_yaml, write_new
 from .relax import Relaxation, relaxation_from_file
@@ -186,9 +188,14 @@ def start_material(sw: SweepFile, material: str | None) -> tuple[Material, str]:
 
 
 def fitted_material_text(res: FitResult, *, name: str, sweep_path: str, start_where: str,
-                         freeosc: tuple[str, FreeOscillation] | None, misfit: dict) -> str:
-    """The fitted material file's text: complete, with provenance in comments."""
+                         freeosc: tuple[str, FreeOscillation] | None, misfit: dict,
+                         curve: tuple[str, CurveFit] | None = None) -> str:
+    """The fitted material file's text: complete, with provenance in comments. ``curve``: the input
+    curve fitted from that amplitude sweep (the keys ``input_curve_v``/``input_curve_n_v``)."""
     m = res.material
+    if curve is not None:
+        c = curve[1].curve
+        m = m.replace(input_curve_v=c.knots_v, input_curve_n_v=c.values_v)
     now = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     (ga, gp), (ha, hp) = misfit["actuation"], misfit["sensing"]
     header = [
@@ -208,6 +215,12 @@ def fitted_material_text(res: FitResult, *, name: str, sweep_path: str, start_wh
         src, fo = freeosc
         notes["natural_frequency_hz"] = f"MEASURED: free oscillation {src} (+- {fo.natural_frequency_std_hz:.2g} Hz)"
         notes["damping_ratio"] = f"MEASURED: free oscillation {src} (+- {fo.damping_ratio_std:.2g}; log decrement {fo.logdec_damping_ratio:.4g})"
+    if curve is not None:
+        src, cf = curve
+        notes["input_curve_v"] = (f"FITTED: the amplitude sweep {src} ({len(cf.freqs_hz)} frequencies; worst misfit of a "
+                                  f"describing gain {100 * cf.residual:.2g} %, spread over the frequencies "
+                                  f"{100 * cf.spread:.2g} %)")
+        notes["input_curve_n_v"] = "FITTED with input_curve_v (piecewise linear, odd, slope 1 below the first knot)"
     for f in dataclasses.fields(Material):
         if f.name not in notes and f.name not in ("name", "description", "source"):
             notes[f.name] = "carried over from the start material"
@@ -252,10 +265,13 @@ def format_fit(res: FitResult, sw: SweepFile, sweep_path: str, start_misfit: dic
 
 def fit_command(sweep: str, *, out: str, material: str | None = None, plot: str | None = None,
                 freeosc: str | None = None, starts: int = 6, seed: int = 0, force: bool = False,
-                max_evaluations: int = 6000) -> int:
+                max_evaluations: int = 6000, curve: str | None = None) -> int:
     """Fit, report, write the material file and its Bode plot; returns 0.
 
-    The outputs are checked before the fit (so a refusal costs nothing) and written after it.
+    ``curve``: an amplitude sweep (:mod:`.curve`): the input curve N is fitted from it first, the
+    sweep's voltage responses are divided by N's describing gain at their amplitude, the linear
+    model is fitted to them, and the curve goes into the material file. The outputs are checked
+    before the fit (so a refusal costs nothing) and written after it.
     """
     out_p = Path(out)
     if out_p.suffix.lower() not in (".yaml", ".yml"):
@@ -269,7 +285,23 @@ def fit_command(sweep: str, *, out: str, material: str | None = None, plot: str 
     if not 1 <= max_evaluations <= 10_000_000:
         raise ConfigError(f"--max-evaluations: must be between 1 and 10000000, got {max_evaluations}")
     sw = load_sweep(sweep)
+    if len({p.frequency_hz for p in sw.points}) < len(sw.points):
+        raise ConfigError(f"{sweep}: an amplitude sweep (several amplitudes per frequency): give it as --curve, and a "
+                          "frequency sweep as the sweep to fit")
+    cfit = None
+    if curve is not None:
+        from .curve import fit_curve, format_curve, linearize_sweep
+
+        cfit = fit_curve(load_sweep(curve), where=curve)
+        print(format_curve(cfit, curve))
+        sw = linearize_sweep(sw, cfit.curve)
     start, start_where = start_material(sw, material)
+    from ..inputcurve import curve_of
+
+    if cfit is None and curve_of(start) is not None:  # the start's curve, carried over, linearizes the sweep
+        from .curve import linearize_sweep
+
+        sw = linearize_sweep(sw, curve_of(start))  # type: ignore[arg-type]
     fo = None
     if freeosc:
         r = free_oscillation_from_file(freeosc)
@@ -285,7 +317,7 @@ def fit_command(sweep: str, *, out: str, material: str | None = None, plot: str 
         )
     misfit = misfit_figures(res.material, sw)
     text = fitted_material_text(res, name=out_p.stem, sweep_path=sweep, start_where=start_where, freeosc=fo,
-                                misfit=misfit)
+                                misfit=misfit, curve=None if cfit is None or curve is None else (curve, cfit))
     write_new(out_p, text, force=force, what="material file")
     from .plot import plot_fit
 

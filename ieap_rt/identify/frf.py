@@ -29,10 +29,13 @@ from ..errors import ConfigError
 __all__ = ["harmonic_amplitudes", "BlockResponse", "block_responses", "Response", "summarize", "unwrap_deg"]
 
 
-def harmonic_amplitudes(y: np.ndarray, t_s: np.ndarray, freqs_hz: np.ndarray) -> np.ndarray:
+def harmonic_amplitudes(y: np.ndarray, t_s: np.ndarray, freqs_hz: np.ndarray, harmonics: int = 1) -> np.ndarray:
     """Complex amplitudes Y_k of ``y`` at ``freqs_hz`` by least squares with an offset and a ramp.
 
     ``y`` may be 2-D (samples x channels): every channel is fitted with the same columns.
+    ``harmonics`` > 1: the multiples 2..harmonics of each frequency are fitted too (not returned): a
+    nonlinear plant's harmonics are then not partly taken by the ramp, which over a few periods is
+    not orthogonal to them, and from it into the fundamental (an amplitude sweep, :mod:`.curve`).
     """
     t = np.asarray(t_s, float)
     tc = t - t.mean()
@@ -41,10 +44,17 @@ def harmonic_amplitudes(y: np.ndarray, t_s: np.ndarray, freqs_hz: np.ndarray) ->
     for wk in w:
         cols.append(np.cos(wk * t))
         cols.append(np.sin(wk * t))
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    for h in range(2, int(harmonics) + 1):
+        for wk in w:
+            if dt and h * wk * dt < 0.5 * math.pi:  # below half the Nyquist frequency
+                cols.append(np.cos(h * wk * t))
+                cols.append(np.sin(h * wk * t))
     M = np.column_stack(cols)
     coef, *_ = np.linalg.lstsq(M, np.asarray(y, float), rcond=None)
-    a = coef[2::2]
-    b = coef[3::2]
+    nf = w.size
+    a = coef[2:2 + 2 * nf:2]
+    b = coef[3:3 + 2 * nf:2]
     return a - 1j * b
 
 
@@ -59,7 +69,7 @@ class BlockResponse:
 
 def block_responses(u: np.ndarray, outputs: dict[str, np.ndarray], *, rate_hz: float, period_samples: int,
                     freqs_hz: np.ndarray, settle_s: float, max_blocks: int = 10,
-                    where: str = "sweep") -> BlockResponse:
+                    where: str = "sweep", harmonics: int = 1) -> BlockResponse:
     """Split the record after ``settle_s`` into blocks of whole periods and estimate each block.
 
     Parameters
@@ -74,6 +84,8 @@ def block_responses(u: np.ndarray, outputs: dict[str, np.ndarray], *, rate_hz: f
         The drive's frequencies (multiples of ``rate_hz / period_samples``).
     max_blocks
         At most this many blocks (each block at least one period); at least 2 are needed.
+    harmonics
+        Fit the multiples up to this one too (:func:`harmonic_amplitudes`).
 
     Raises
     ------
@@ -96,7 +108,7 @@ def block_responses(u: np.ndarray, outputs: dict[str, np.ndarray], *, rate_hz: f
     ratios: dict[str, list] = {c: [] for c in names}
     for b in range(nb):
         s0 = k0 + b * per_block * n
-        amps = harmonic_amplitudes(Y[s0 : s0 + per_block * n], t, freqs_hz)  # (n_freqs, 1 + channels)
+        amps = harmonic_amplitudes(Y[s0 : s0 + per_block * n], t, freqs_hz, harmonics)  # (n_freqs, 1 + channels)
         U = amps[:, 0]
         drive.append(U)
         for j, c in enumerate(names):

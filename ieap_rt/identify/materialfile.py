@@ -4,7 +4,7 @@ The file has the shipped materials' layout (``configs/materials/*.yaml``): one k
 :class:`~ieap_rt.materials.Material`, the unit in the key, and a comment per line saying whether
 the value was fitted (with its start value and how well the data determine it), measured by a
 step of the identification (free oscillation, Young's modulus) or carried over from the start
-material. It loads back with :func:`ieap_rt.materials.load`.
+material. An optional key that is not set (the input curve, :mod:`ieap_rt.inputcurve`) is left out. It loads back with :func:`ieap_rt.materials.load`.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ __all__ = ["material_yaml", "write_new"]
 def _fmt(value: object) -> str:
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_fmt(float(x)) for x in value) + "]"
     if isinstance(value, float):
         text = f"{value:.6g}"
         # YAML 1.1 (and our loader) reads 1e-06 as a float; keep a mantissa dot-free form like the shipped files
@@ -35,6 +37,8 @@ def material_yaml(m: Material, header: list[str], notes: dict[str, str]) -> str:
     lines = [f"# {h}" if h else "#" for h in header]
     for f in dataclasses.fields(Material):
         value = getattr(m, f.name)
+        if value is None:  # an optional key not set (the input curve: a linear actuator)
+            continue
         doc = f.metadata.get("doc", "")
         unit = f.metadata.get("unit", "")
         note = notes.get(f.name, "")

@@ -16,6 +16,8 @@ The experiment config's ``sweep`` section (all optional)::
       f_max_hz: 15.0
       n_frequencies: 16        # log-spaced; or give frequencies_hz: [...]
       amplitude_v: 2.0         # sine amplitude; the multisine's peak
+      amplitudes_v: null       # sine: [A1, A2, ...]: every frequency at each of these amplitudes (an
+                               #   amplitude sweep: the input curve, identify fit --curve; .curve)
       min_periods: 2           # measured at least this many periods ...
       min_duration_s: 30       # ... and at least this long, after
       settle_s: 5.0            # the settling discarded at the start of each run (at least
@@ -63,6 +65,8 @@ class SweepConfig:
     n_frequencies: int = param(16, ge=3, le=200)
     frequencies_hz: tuple[float, ...] | None = param(None, gt=0, unit="Hz", doc="explicit list (overrides the range)")
     amplitude_v: float = param(2.0, gt=0, unit="V")
+    amplitudes_v: tuple[float, ...] | None = param(
+        None, gt=0, unit="V", doc="sine: every frequency at each of these amplitudes (an amplitude sweep)")
     min_periods: float = param(2.0, ge=2, doc="measured periods at least")
     min_duration_s: float = param(30.0, ge=0, unit="s", doc="measured time at least")
     settle_s: float = param(5.0, ge=0, unit="s", doc="discarded at the start of each run")
@@ -82,10 +86,22 @@ class SweepConfig:
             raise FieldError("f_max_hz", f"must be above f_min_hz ({self.f_min_hz:g} Hz)")
         if self.frequencies_hz is not None:
             f = self.frequencies_hz
-            if len(f) < 3:
+            if len(f) < (1 if self.amplitudes_v is not None else 3):  # an amplitude sweep: one is enough
                 raise FieldError("frequencies_hz", f"need at least 3 frequencies, got {len(f)}")
             if any(b <= a for a, b in zip(f, f[1:])):
                 raise FieldError("frequencies_hz", "must increase")
+        if self.amplitudes_v is not None:
+            a = self.amplitudes_v
+            if self.signal != "sine":
+                raise FieldError("amplitudes_v", "an amplitude sweep plays sines (signal: sine)")
+            if len(a) < 3:
+                raise FieldError("amplitudes_v", f"need at least 3 amplitudes, got {len(a)}")
+            if any(y <= x for x, y in zip(a, a[1:])):
+                raise FieldError("amplitudes_v", "must increase")
+
+    def amplitudes(self) -> tuple[float, ...]:
+        """The played amplitudes (one, or those of an amplitude sweep)."""
+        return self.amplitudes_v if self.amplitudes_v is not None else (self.amplitude_v,)
 
     def freqs(self) -> np.ndarray:
         if self.frequencies_hz is not None:
@@ -111,16 +127,17 @@ def _whole(t_s: float, period_s: float) -> float:
 
 def plan_sweep(sc: SweepConfig, rate_hz: float) -> list[SweepRun]:
     """The runs of a sweep (setup; no I/O)."""
-    runs = []
+    runs: list[SweepRun] = []
     if sc.signal == "sine":
         played = sorted({played_frequency(f, rate_hz) for f in sc.freqs()})
-        for i, f in enumerate(played):
+        for f in played:
             n = int(round(rate_hz / f))
             T = n / rate_hz
             settle = _whole(max(sc.settle_s, sc.settle_periods * T), T)
             meas = _whole(max(sc.min_periods * T, sc.min_duration_s), T)
-            ol = OpenLoopConfig(signal="sine", amplitude_v=sc.amplitude_v, frequency_hz=f)
-            runs.append(SweepRun(i, ol, (f,), n, settle, settle + meas))
+            for amp in sc.amplitudes():
+                ol = OpenLoopConfig(signal="sine", amplitude_v=amp, frequency_hz=f)
+                runs.append(SweepRun(len(runs), ol, (f,), n, settle, settle + meas))
         return runs
     base = sc.multisine_base_hz or float(sc.freqs()[0])
     n0 = max(2, int(round(rate_hz / base)))
@@ -142,9 +159,13 @@ def zoh_factor(freqs_hz: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.exp(-0.5j * wT) * np.sinc(wT / (2.0 * math.pi))
 
 
-def analyse_run(path: Path, run: SweepRun, rate_hz: float, max_blocks: int) -> list[SweepPoint]:
+#: an amplitude sweep's fits take the harmonics up to this one too (a nonlinear plant's: :mod:`.frf`)
+AMPLITUDE_SWEEP_HARMONICS = 9
+
+
+def analyse_run(path: Path, run: SweepRun, rate_hz: float, max_blocks: int, harmonics: int = 1) -> list[SweepPoint]:
     """The sweep points of one run file (raises IdentifyError for a run that did not complete or
-    whose voltage reached the limit)."""
+    whose voltage reached the limit); ``harmonics``: :func:`~.frf.block_responses`'."""
     from ..datalog.reader import open_run
     from ..shm.ring import FLAG_ENDING, FLAG_SATURATED, FLAG_STOPPING, FLAG_WATCHDOG
 
@@ -173,7 +194,7 @@ def analyse_run(path: Path, run: SweepRun, rate_hz: float, max_blocks: int) -> l
     f = np.asarray(run.freqs_hz)
     where = f"sweep: run file {path}"
     br = block_responses(u, {"x": x, "i": i}, rate_hz=rate_hz, period_samples=run.period_samples, freqs_hz=f,
-                         settle_s=run.settle_s, max_blocks=max_blocks, where=where)
+                         settle_s=run.settle_s, max_blocks=max_blocks, where=where, harmonics=harmonics)
     z = zoh_factor(f, rate_hz)
     pos = summarize(br.ratios["x"] / z)
     cur = summarize(br.ratios["i"] / z)
@@ -240,8 +261,9 @@ def sweep_config(cfg: ExperimentConfig) -> SweepConfig:
     if not cfg.record.enabled:
         raise ConfigError(f"{src}: record.enabled: a sweep needs its run files (set it true)")
     sc = parse(SweepConfig, cfg.sweep, source=src, path="sweep")
-    if sc.amplitude_v > cfg.u_max_v:
-        raise ConfigError(f"{src}: sweep.amplitude_v: {sc.amplitude_v:g} V is beyond u_max_v ({cfg.u_max_v:g} V)")
+    for key, amp in (("amplitude_v", sc.amplitude_v), ("amplitudes_v", max(sc.amplitudes()))):
+        if amp > cfg.u_max_v:
+            raise ConfigError(f"{src}: sweep.{key}: {amp:g} V is beyond u_max_v ({cfg.u_max_v:g} V)")
     nyq = 0.5 * cfg.rate_hz
     top = float(sc.freqs()[-1])
     if top >= 0.25 * nyq:
@@ -258,7 +280,10 @@ def sweep_config(cfg: ExperimentConfig) -> SweepConfig:
 
 def run_name(cfg: ExperimentConfig, sc: SweepConfig, run: SweepRun) -> str:
     """The config name (and so the run file's name) of one run of the sweep."""
-    return f"{cfg.name}_sweep{run.index:02d}_{run.freqs_hz[0]:.4g}Hz" if sc.signal == "sine" else f"{cfg.name}_multisine"
+    if sc.signal != "sine":
+        return f"{cfg.name}_multisine"
+    amp = "" if sc.amplitudes_v is None else f"_{run.open_loop.amplitude_v:.4g}V"
+    return f"{cfg.name}_sweep{run.index:02d}_{run.freqs_hz[0]:.4g}Hz{amp}"
 
 
 def sweep_run_config(cfg: ExperimentConfig, sc: SweepConfig, run: SweepRun) -> ExperimentConfig:
@@ -303,7 +328,8 @@ def run_sweep(cfg: ExperimentConfig, *, sim: bool, out_dir: Path, seed: int | No
                                          f"{res.path}); no sweep file was written")
         if res.path is None:
             raise IdentifyError(f"sweep: {f0:.4g} Hz: no run file was written ({res.reason})")
-        pts = analyse_run(res.path, run, cfg.rate_hz, sc.max_blocks)
+        pts = analyse_run(res.path, run, cfg.rate_hz, sc.max_blocks,
+                          1 if sc.amplitudes_v is None else AMPLITUDE_SWEEP_HARMONICS)
         if not backend:
             from ..datalog.reader import open_run
 
@@ -316,13 +342,14 @@ def run_sweep(cfg: ExperimentConfig, *, sim: bool, out_dir: Path, seed: int | No
             p = pts[-1]
             bar.update(run.index + 1, done_s, f"{p.frequency_hz:6.3g} Hz |G| {p.position_mag_m_v * 1e3:.3g} mm/V "
                        f"{p.position_phase_deg:6.1f} deg")
-    points.sort(key=lambda p: p.frequency_hz)
+    points.sort(key=lambda p: (p.frequency_hz, p.amplitude_v))
     material = cfg.material
     if "/" in material or material.endswith((".yaml", ".yml")):
         material = str(Path(material).resolve())
     sw = SweepFile(
         kind="ieap-rt-sweep", config=str(cfg.source), material=material, backend=backend, signal=sc.signal,
-        amplitude_v=sc.amplitude_v, created_utc=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        amplitude_v=max(sc.amplitudes()), amplitudes_v=sc.amplitudes_v,
+        created_utc=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         seed=base_seed, points=tuple(_continuous(points)),
     )
     return sw, paths
@@ -353,7 +380,7 @@ def sweep_command(config: str, *, sim: bool, out_dir: str | None, seed: int | No
         raise ConfigError(f"{target}: exists; not overwritten (use --force)")
     runs = plan_sweep(sc, cfg.rate_hz)
     total = sum(r.duration_s for r in runs)
-    print(f"ieap-rt identify sweep {cfg.name}: {len(runs)} open-loop {sc.signal} run(s), {sc.amplitude_v:g} V, "
+    print(f"ieap-rt identify sweep {cfg.name}: {len(runs)} open-loop {sc.signal} run(s), {'/'.join(f'{a:g}' for a in sc.amplitudes())} V, "
           f"{runs[0].freqs_hz[0]:.3g}-{runs[-1].freqs_hz[-1]:.3g} Hz, {total:.0f} s in all, backend "
           f"{'sim' if sim else cfg.backend.driver}")
     control = Control.open("sweep", out_dir=out, config=cfg.name)

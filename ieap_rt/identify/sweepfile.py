@@ -9,6 +9,8 @@ One YAML file, readable by people and by ``ieap-rt identify fit``::
     backend: "sim (ipmc2; ...)"             # what the runs ran on (the simulated plant's profile)
     signal: sine                            # sine | multisine
     amplitude_v: 2.0
+    amplitudes_v: null                      # an amplitude sweep: its amplitudes (rows of one frequency
+                                            # then follow each other, amplitude increasing)
     created_utc: 2026-12-15T16:00:00Z
     points:
       - {frequency_hz: 0.2, ...}            # one row per drive frequency (SweepPoint)
@@ -81,7 +83,8 @@ class SweepFile:
     material: str = param(doc="the material of that config (a shipped name or a path)")
     backend: str = param("", doc="what the runs ran on")
     signal: Literal["sine", "multisine"] = param("sine")
-    amplitude_v: float = param(gt=0, unit="V")
+    amplitude_v: float = param(gt=0, unit="V", doc="the drive amplitude (an amplitude sweep's largest)")
+    amplitudes_v: tuple[float, ...] | None = param(None, gt=0, unit="V", doc="an amplitude sweep's amplitudes")
     created_utc: str = param("")
     seed: int | None = param(None)
     points: tuple[SweepPoint, ...] = param(doc="one row per drive frequency")
@@ -91,9 +94,10 @@ class SweepFile:
 
         if len(self.points) < 3:
             raise FieldError("points", f"need at least 3 frequencies to fit, got {len(self.points)}")
-        f = [p.frequency_hz for p in self.points]
+        f = [(p.frequency_hz, p.amplitude_v) for p in self.points]
         if any(b <= a for a, b in zip(f, f[1:])):
-            raise FieldError("points", "frequencies must increase from row to row")
+            raise FieldError("points", "frequencies must increase from row to row (an amplitude sweep's rows of one "
+                             "frequency: the amplitudes)")
 
     @property
     def freqs_hz(self) -> np.ndarray:
