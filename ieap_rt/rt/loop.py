@@ -30,7 +30,15 @@ nonfinite           NaN or inf in an input, the estimate or the command
 stop request        the supervisor's stop word in the ring header (SIGINT/SIGTERM, writer error)
 recorder overrun    the writer fell a whole ring behind: stop rather than lose samples
 supervisor died     the parent process is gone (checked every 1024 samples)
+learner stalled     free-running and held in step: no answer from the learner for ``hold_s``
 ==================  =====================================================================
+
+Lockstep (free pacing with a feedforward table only): a learner that holds the table
+(:meth:`~ieap_rt.shm.fftable.FFTable.hold`) is waited for where a period q >= 2 starts, until it has
+answered period q - 2 (the one-period latency), so that a free-running run learns the same on any
+machine. The wait beats the heartbeat (the guardian sees a live loop), ends on the stop word or a
+dead supervisor, and after ``hold_s`` trips ``error:learner-stalled``. It is not in the sample's
+compute time. A paced loop never waits: its code has no such stage.
 
 Anti-windup, the same as the design's limited simulation: x <- A x + B e + L (u_sat - u).
 """
@@ -76,6 +84,7 @@ __all__ = [
     "END_PARENT",
     "END_FINISH",
     "END_ESTIMATE",
+    "END_LEARNER",
     "END_REASONS",
     "STOP_INTERRUPT",
     "STOP_WRITER",
@@ -93,6 +102,7 @@ END_OVERRUN = 6
 END_PARENT = 7
 END_FINISH = 8  # completed: the last end_ramp_n samples ramped the command to 0 V
 END_ESTIMATE = 9
+END_LEARNER = 10  # free-running, held in step: the learner did not answer within hold_s
 END_REASONS = {
     END_COMPLETED: "completed",
     END_SATURATION: "watchdog:saturation",
@@ -104,6 +114,7 @@ END_REASONS = {
     END_PARENT: "error:supervisor-died",
     END_FINISH: "completed",
     END_ESTIMATE: "watchdog:estimate-error",
+    END_LEARNER: "error:learner-stalled",
 }
 
 from ..shm.ring import STOP_INTERRUPT, STOP_TERMINATE, STOP_WRITER  # noqa: E402 - re-exported for the loop's users
@@ -160,6 +171,9 @@ class LoopPlan:
     #: with ``ff``: the shaped reference r_s the error uses, head and cycle aligned with ref_head/ref_cycle
     shaped_head: list[float] | None = None
     shaped_cycle: list[float] | None = None
+    #: free pacing with ``ff``: how long the loop waits at a period boundary for a learner that holds it
+    #: in step before it trips (``error:learner-stalled``); the learner answers within one poll (5 ms)
+    hold_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.ff is None:
@@ -272,6 +286,25 @@ def _late_count(g: LoopGen, condition: str) -> None:
     g.add_line("late_run = 0", 3)
 
 
+def _hold(g: LoopGen) -> None:
+    """Free pacing with a feedforward table: where period q >= 2 starts (``jc == 0``, ``periods == q``),
+    wait until the table's publisher has answered period q - 2 (module doc), beating; not while ending."""
+    hold_ns = g.int_lit(float(g.lit(g.plan.hold_s, "hold_s")) * 1e9, "hold_s")
+    g.init.append("stalled = 0")
+    g.add_line(f"if jc == 0 and ffw[{FF.W_ANSWERED}] < periods - 1 and not mode:")
+    g.add_line(f"hold_end = clock() + {hold_ns}", 3)
+    g.add_line(f"while ffw[{FF.W_ANSWERED}] < periods - 1:", 3)
+    g.add_line("t_start = clock()", 4)
+    g.add_line(f"hv[{H_BEAT}] = t_start", 4)
+    g.add_line(f"if hv[{H_STOP}] or getppid() != ppid:", 4)
+    g.add_line("break", 5)
+    g.add_line("if t_start > hold_end:", 4)
+    g.add_line("stalled = 1", 5)
+    g.add_line("break", 5)
+    g.add_line("sleep(0.0002)", 4)
+    g.checks.append(("stalled", END_LEARNER))
+
+
 def stage_pacing(g: LoopGen) -> None:
     p = g.plan
     period_ns = g.int_lit(float(g.lit(p.dt_s, "dt_s")) * 1e9, "dt_s")
@@ -293,6 +326,8 @@ def stage_pacing(g: LoopGen) -> None:
         _late_count(g, "wait()")
         g.add_line("t_start = clock()")
     elif p.pacing == "free":
+        if p.ff is not None:
+            _hold(g)
         g.add_line("t_start = clock()")
     else:
         raise DesignError(f"loop generation: unknown pacing {p.pacing!r}")

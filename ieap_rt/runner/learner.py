@@ -36,6 +36,15 @@ in their progress; a revert restarts both from the last good table.
 
 The table a period played is identified by its samples (``u_ff_v`` holds them exactly), so a
 learning step always builds on what was played, however late the learner was.
+
+Lockstep (``lockstep=True``: a free-running loop, which runs as fast as the CPU allows). The learner
+holds the loop (:meth:`~ieap_rt.shm.fftable.FFTable.hold`): the loop waits where period q starts
+until period q - 2 is answered. The learner answers period p (``answered(p + 1)``, after its
+publication) once the loop has recorded the first sample of period p + 1, so that the loop has
+taken the publication answered before: a publication never finds the previous one waiting
+(``late``), and every period is taught or judged exactly once. The verdicts and the tables then
+depend on the samples only, not on when the supervisor polls: the same seed learns the same tables
+on any machine. Once learning ends (``done``), or fails, the loop is released.
 """
 
 from __future__ import annotations
@@ -105,6 +114,12 @@ class Table(Protocol):
 
     def publish(self, cycle: np.ndarray, timeout_s: float | None = None) -> bool: ...
 
+    def hold(self) -> None: ...
+
+    def answered(self, periods: int) -> None: ...
+
+    def release(self) -> None: ...
+
 
 @dataclass
 class LearningLog:
@@ -160,11 +175,13 @@ class Learner:
     skip_first
         The first period teaches nothing (``not used``): the run starts from an initial table, and the
         loop jumps to it from the model's head at that period's start.
+    lockstep
+        Hold the loop in step (a free-running run; see the module doc): the table is held from here on.
     """
 
     def __init__(self, ring: Ring, table: Table, first_cycle: np.ndarray, model_cycle: np.ndarray,
                  filt: LearningFilter, head_n: int, gain: float, *, skip_first: bool = False,
-                 position: str = "fb_m") -> None:
+                 position: str = "fb_m", lockstep: bool = False) -> None:
         n = int(table.n)
         if filt.n != n or np.shape(first_cycle) != (n,) or np.shape(model_cycle) != (n,):
             raise ValueError(f"learner: the table, its cycles and the filter do not have the same period ({n})")
@@ -191,19 +208,35 @@ class Learner:
         self.position = position
         self.log = LearningLog(good_table_v=first.cycle.copy())
         self._ch = CH
+        self.lockstep = bool(lockstep)
+        if self.lockstep:
+            table.hold()
 
     # ---------------------------------------------------------------- the supervisor's call
-    def poll(self) -> None:
+    def poll(self, final: bool = False) -> None:
         """Handle every period completed since the last call (the newest one learns; older ones, if
-        the supervisor fell behind, are recorded as ``late``)."""
+        the supervisor fell behind, are recorded as ``late``). In lockstep each period is handled once
+        the loop has started the next one, and every one may learn; ``final``: the loop has ended,
+        every completed period is handled."""
         if self.done:
             return
         written = int(self.ring.header[H_WRITE])
+        if self.lockstep and not final:  # the first sample of period p + 1 is recorded: its boundary is passed
+            written -= 1
         complete = (written - self.head_n) // self.n if written >= self.head_n else 0
         while self._next_period < complete and not self.done:
             p = self._next_period
             self._next_period += 1
-            self._period(p, newest=(p == complete - 1))
+            self._period(p, newest=self.lockstep or p == complete - 1)
+            if self.lockstep:
+                self.table.answered(p + 1)
+        if self.done:
+            self.release()
+
+    def release(self) -> None:
+        """Let the loop run on without waiting for this learner (it ended, or failed)."""
+        if self.lockstep:
+            self.table.release()
 
     # ---------------------------------------------------------------- one period
     def _period(self, p: int, newest: bool) -> None:

@@ -70,6 +70,9 @@ from .learner import Learner, prepare_learning, record_learning
 
 __all__ = ["run_experiment", "run_config", "RunResult", "WRITER_STOPPED_S", "WRITER_HUNG_S"]
 
+#: the supervisor's poll while its learner holds a free-running loop in step (the loop may wait for it at
+#: each period boundary; a poll of the supervisor costs ~0.1 ms)
+HOLD_POLL_S = 0.005
 #: how long a writer may stay stopped (SIGSTOP, state T) once the loop has ended before it is killed
 WRITER_STOPPED_S = 2.0
 #: how long a running writer may make no progress once the loop has ended (it drains the ring, then
@@ -269,6 +272,8 @@ def run_experiment(
         writer_status = 0
         stall = _Stall(ring)
         tty = live and sys.stdout.isatty()
+        if learner.holds:  # the loop may wait at each period boundary for the learner: look more often
+            poll_s = min(poll_s, HOLD_POLL_S)
         while True:
             time.sleep(poll_s)
             attached.poll()
@@ -317,7 +322,7 @@ def run_experiment(
             _show(_live_line(ring, cfg.duration_s, stats) + "\n")
         if not guardian_done:
             _wait_guardian(guardian_pid)
-        learner.poll()  # the periods completed since the last poll (recorded; the loop is gone)
+        learner.poll(final=True)  # the periods completed since the last poll (recorded; the loop is gone)
         learning = learner.finish(path)
     finally:
         if attached is not None:
@@ -360,13 +365,19 @@ class _Learning:
         self.learner = learner
         self.error = ""
 
-    def poll(self) -> None:
+    @property
+    def holds(self) -> bool:
+        """The learner holds a free-running loop in step (it waits for the learner's answers)."""
+        return self.learner is not None and self.learner.lockstep and not self.learner.done
+
+    def poll(self, final: bool = False) -> None:
         if self.learner is None:
             return
         try:
-            self.learner.poll()
-        except Exception as exc:  # a bug in the learner: stop learning, say so at the end
+            self.learner.poll(final)
+        except Exception as exc:  # a bug in the learner: stop learning, say so at the end; the loop waits no more
             self.error = f"learning stopped: {type(exc).__name__}: {exc}"
+            self.learner.release()
             self.learner = None
 
     def finish(self, path: Path | None) -> str:
@@ -414,7 +425,8 @@ def _start_learning(prep: Prepared, ring: Ring) -> _Learning:
         return _Learning(prep, None)
     return _Learning(prep, Learner(ring, table, setup.first_cycle, setup.model_cycle, setup.filt, setup.head_n,
                                    prep.cfg.feedforward.learning_gain, skip_first=setup.seeded_from is not None,
-                                   position="laser_m" if prep.cfg.feedforward.learn_from == "laser" else "fb_m"))
+                                   position="laser_m" if prep.cfg.feedforward.learn_from == "laser" else "fb_m",
+                                   lockstep=prep.plan.pacing == "free"))
 
 
 class _Stall:

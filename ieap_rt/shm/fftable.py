@@ -10,7 +10,8 @@ plays the other one::
 
     words    WORDS int64 slots: W_NEXT (the bank to play from the next period on, set by publish),
              W_ACTIVE (the bank the loop plays, set by the loop), W_PERIODS (cycles the loop has
-             completed), W_PUBLISHED (cycles published so far)
+             completed), W_PUBLISHED (cycles published so far), W_ANSWERED (periods the publisher
+             has answered, while it holds a free-running loop in step; :data:`RELEASED` otherwise)
     banks    2 x n float64: bank 0, then bank 1
 
 Protocol (one publisher, the loop the only reader; x86-64 does not reorder stores with stores):
@@ -23,6 +24,14 @@ Protocol (one publisher, the loop the only reader; x86-64 does not reorder store
 
 The bank the loop plays is never written while it plays it: a publication is taken whole, at a
 period boundary, or not at all. The loop allocates nothing for it (a memoryview item read).
+
+Lockstep (a free-running loop only, :mod:`ieap_rt.rt.loop`'s pacing stage): a publisher that
+:meth:`hold` s the loop answers each period p (a verdict, and its publication if any) by storing
+``W_ANSWERED = p + 1`` (:meth:`answered`) *after* the publication's ``W_NEXT``; the loop, about to
+start period q >= 2, waits (bounded, beating) until ``W_ANSWERED >= q - 1``: period q - 2 answered,
+the one-period latency. So what the loop plays no longer depends on how fast the publisher runs.
+:meth:`release` (``W_ANSWERED = RELEASED``) lets the loop run on without waiting again. A paced
+loop never waits.
 """
 
 from __future__ import annotations
@@ -33,12 +42,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["FFTable", "W_NEXT", "W_ACTIVE", "W_PERIODS", "W_PUBLISHED", "WORDS"]
+__all__ = ["FFTable", "W_NEXT", "W_ACTIVE", "W_PERIODS", "W_PUBLISHED", "W_ANSWERED", "RELEASED", "WORDS"]
 
 W_NEXT = 0
 W_ACTIVE = 1
 W_PERIODS = 2
 W_PUBLISHED = 3
+W_ANSWERED = 4
+#: ``W_ANSWERED`` of a table nobody holds the loop for: more periods than any run has
+RELEASED = 2**62
 WORDS = 8
 _WORD_BYTES = WORDS * 8
 
@@ -65,6 +77,7 @@ class FFTable:
         self._arr = np.frombuffer(self.buf, dtype=np.float64, count=2 * self.n, offset=_WORD_BYTES).reshape(2, self.n)
         self._arr[0] = c
         self._arr[1] = c
+        self.words[W_ANSWERED] = RELEASED
 
     # ---------------------------------------------------------------- the publisher's side
     def publish(self, cycle: np.ndarray, timeout_s: float | None = None) -> bool:
@@ -90,6 +103,24 @@ class FFTable:
         self.words[W_PUBLISHED] = self.words[W_PUBLISHED] + 1
         self.words[W_NEXT] = target  # last: the loop may take it from its next wrap on
         return True
+
+    def hold(self) -> None:
+        """Hold a free-running loop in step from now on (setup, before the loop starts): it waits at
+        each period boundary for :meth:`answered` (see the module doc)."""
+        self.words[W_ANSWERED] = 0
+
+    def answered(self, periods: int) -> None:
+        """Periods 0 .. ``periods`` - 1 are answered (their publication, if any, is made)."""
+        if self.words[W_ANSWERED] != RELEASED:
+            self.words[W_ANSWERED] = int(periods)
+
+    def release(self) -> None:
+        """The loop waits no more (learning ended, or failed)."""
+        self.words[W_ANSWERED] = RELEASED
+
+    @property
+    def held(self) -> bool:
+        return self.words[W_ANSWERED] != RELEASED
 
     def pending(self) -> bool:
         """A publication the loop has not taken yet."""

@@ -67,3 +67,26 @@ def test_the_measure_catches_a_loop_that_allocates_and_frees_per_sample():
     run_plan(fn, plan, make_sim(m, lab, **IDEAL), Ring(N + 256))
     peak = _peak_over_run(fn, plan, make_sim(m, lab, **IDEAL), Ring(N + 256))
     assert peak >= 65536
+
+
+def test_a_free_running_loop_with_a_held_feedforward_table_allocates_nothing_per_sample():
+    """The lockstep check at every period boundary (a publisher always ahead: the loop never waits)."""
+    import numpy as np
+
+    from ieap_rt.references import build_reference
+    from ieap_rt.shm.fftable import W_ANSWERED, FFTable
+
+    ref = ReferenceConfig(kind="sine", amplitude_mm=0.3, frequency_hz=20.0, start_s=0.0)  # 30 periods in the run
+    r = build_reference(ref, 1e4)
+    ff = FFTable([0.0] * len(r.head), 0.1 * np.sin(2 * np.pi * np.arange(len(r.cycle)) / len(r.cycle)))
+    m, lab, plan = make_plan("ipmc2", n=N, ref=ref, laser_range_m=None, ff=ff, shaped_head=list(r.head),
+                             shaped_cycle=list(r.cycle))
+    assert plan.pacing == "free"
+    ff.hold()
+    ff.words[W_ANSWERED] = 1000  # answered ahead
+    fn, src = build_loop(plan)
+    assert "hold_end" in src
+    run_plan(fn, plan, make_sim(m, lab, **IDEAL), Ring(N + 256))
+    peak = _peak_over_run(fn, plan, make_sim(m, lab, **IDEAL), Ring(N + 256))
+    extra = sys.getsizeof(list(r.head)) + sys.getsizeof(list(r.cycle))  # run_plan's shaped-table copies
+    assert peak <= _run_args_bytes(plan) + extra + 16 * STEP_BYTES_MAX

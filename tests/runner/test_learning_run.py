@@ -5,7 +5,7 @@ per-sample record, read with h5py)."""
 from __future__ import annotations
 
 import json
-import os
+import time
 from pathlib import Path
 
 import h5py
@@ -17,7 +17,9 @@ from ieap_rt.datalog.learned import read_learned_table
 from ieap_rt.errors import ConfigError
 from ieap_rt.experiment_config import load_experiment
 from ieap_rt.runner import learner as LR
+from ieap_rt.rt.setup import replace_plan
 from ieap_rt.runner.run import prepare_run, run_experiment
+from ieap_rt.shm.ring import FLAG_WATCHDOG
 
 REPO = Path(__file__).resolve().parents[2]
 CONTROLLER = yaml.safe_load((REPO / "configs" / "hinf_ipmc2.yaml").read_text())["controller"]
@@ -82,16 +84,6 @@ def _periods(path: Path):
         return g, rows, {k: g[k][:] for k in g}, dict(g.attrs)
 
 
-#: These two run the real loop free-running: how many periods the supervisor's learner teaches depends
-#: on how fast the machine runs the loop against the supervisor's poll (on a fast, idle machine it
-#: teaches too few of them to reach the bars), so they run only where asked for (IEAP_RT_SLOW=1, a
-#: quiet machine) until the learner is held in step with a free-running loop. The learner's logic is
-#: tested without that dependence in tests/runner/test_learner.py.
-WALL_CLOCK_DEPENDENT = pytest.mark.skipif(os.environ.get("IEAP_RT_SLOW") != "1",
-                                          reason="depends on the machine's speed: run with IEAP_RT_SLOW=1")
-
-
-@WALL_CLOCK_DEPENDENT
 @pytest.mark.slow
 def test_learning_in_a_run_and_its_table_seeds_the_next(tmp_path):
     cfg = _config(tmp_path)
@@ -102,14 +94,12 @@ def test_learning_in_a_run_and_its_table_seeds_the_next(tmp_path):
     rms = np.array([r for r, _ in rows])
     amp = 1e-3
     # the model's feedforward leaves the 20 % gain error (~ S x 0.2 of the amplitude at 3 Hz); learning removes
-    # it. (A period the supervisor reached too late to learn from is "late": fewer steps, the same end.)
-    # How many periods teach depends on when the supervisor looks (a loaded machine makes it late): the
-    # bars are for the end of the run.
+    # it. Free-running, the learner holds the loop in step: every period teaches (but one with the end ramp in it)
     assert len(rows) >= 18
     assert rms[1] > 0.1 * amp
     assert rms[-4:].min() < 0.004 * amp
     verdicts = ds["verdict"][:len(rows)].tolist()
-    assert verdicts.count(LR.LEARNED) >= len(rows) // 2 and LR.SATURATED not in verdicts
+    assert _all_learned(verdicts)
     np.testing.assert_allclose(ds["rms_laser_m"][:len(rows)], rms, rtol=1e-12)
     # the recorded table is one the loop played: the u_ff_v of a period that played it, sample for sample
     good = ds["table_v"]
@@ -135,7 +125,6 @@ def test_learning_in_a_run_and_its_table_seeds_the_next(tmp_path):
     assert "(this run: 2.0)" in msg and "\n" not in msg
 
 
-@WALL_CLOCK_DEPENDENT
 @pytest.mark.slow
 def test_a_run_whose_learning_reaches_the_limit_goes_back(tmp_path):
     """The real loop: a plant 15 % weaker than the model behind a 3.3 V limit that its 3 Hz sine needs
@@ -158,3 +147,65 @@ def test_a_run_whose_learning_reaches_the_limit_goes_back(tmp_path):
     assert v[i + 1] == LR.SUPERSEDED  # the table queued behind it was learned with the old gain
     assert ds["table_id"][i + 2] in ds["table_id"][:i]  # back to a table played before the limit
     np.testing.assert_array_equal(rows[i + 2][1], rows[list(ds["table_id"]).index(ds["table_id"][i + 2])][1])
+
+
+def _all_learned(verdicts: list[int]) -> bool:
+    """Every period learned, but the last if the run's end ramp is in it."""
+    return verdicts[:-1] == [LR.LEARNED] * (len(verdicts) - 1) and verdicts[-1] in (LR.LEARNED, LR.NOT_USED)
+
+
+def _record(path: Path) -> tuple[dict, dict]:
+    """The run file's /learning datasets and the samples that do not time the loop."""
+    with h5py.File(path, "r") as f:
+        learning = {k: f["learning"][k][:] for k in f["learning"]}
+        samples = {c: f["samples"][c][:] for c in ("ref_raw_m", "laser_m", "u_v", "u_ff_v", "flags")}
+    return learning, samples
+
+
+@pytest.mark.slow
+def test_a_free_running_run_learns_the_same_however_slow_its_learner(tmp_path, monkeypatch):
+    """The same seed, once as fast as the machine runs and once with the learner slowed by 60 ms a period
+    (injected: longer than the guardian's 40 ms timeout, and than a free-running period of ~12 ms), gives
+    the same tables, per-period record and samples: the loop waited for the learner at each boundary,
+    beating (the guardian did not act)."""
+    cfg = _config(tmp_path, duration_s=4.0)
+    _, fast = _run(cfg, tmp_path / "fast")
+    real = LR.Learner._period
+    slowed: list[int] = []
+
+    def slow_period(self, p, newest):
+        slowed.append(p)
+        time.sleep(0.06)
+        return real(self, p, newest)
+
+    monkeypatch.setattr(LR.Learner, "_period", slow_period)
+    _, slow = _run(cfg, tmp_path / "slow")
+    assert fast.completed and slow.completed, (fast.reason, slow.reason)
+    (la, sa), (lb, sb) = _record(fast.path), _record(slow.path)
+    assert len(slowed) == len(la["verdict"]) >= 6
+    assert sorted(la) == sorted(lb)
+    for k in la:
+        np.testing.assert_array_equal(la[k], lb[k], err_msg=k)
+    for c in sa:
+        np.testing.assert_array_equal(sa[c], sb[c], err_msg=c)
+    assert _all_learned(la["verdict"].tolist())
+    with h5py.File(slow.path, "r") as f:
+        assert "guardian" not in f.attrs
+
+
+def test_a_learner_that_never_answers_ends_the_run_in_a_recorded_safe_stop(tmp_path, monkeypatch):
+    """The loop waits for it boundedly (``hold_s``, here 0.3 s), then ramps to 0 V and ends
+    ``error:learner-stalled``, recorded in the run file; the guardian did not take the wait for a hang."""
+    monkeypatch.setattr(LR.Learner, "poll", lambda self, final=False: None)  # holds the loop, never answers
+    prep = prepare_run(load_experiment(_config(tmp_path, duration_s=4.0)), sim=True, seed=1, realtime=False)
+    prep = replace_plan(prep, hold_s=0.3)
+    res = run_experiment(prep, out_dir=tmp_path / "d", live=False)
+    assert res.reason == "error:learner-stalled" and res.exit_code == 1
+    n = prep.plan.ff.n
+    head = len(prep.plan.ref_head)
+    with h5py.File(res.path, "r") as f:
+        assert f.attrs["end_reason"] == "error:learner-stalled" and "guardian" not in f.attrs
+        u = f["samples/u_v"][:]
+        flags = f["samples/flags"][:].astype(int)
+    assert u.size == head + 2 * n + prep.plan.ramp_n and u[-1] == 0.0  # stopped at the first boundary it waited at
+    assert np.all(flags[head + 2 * n:] & FLAG_WATCHDOG) and not np.any(flags[:head + 2 * n] & FLAG_WATCHDOG)
