@@ -4,9 +4,25 @@ The loop programs the BOP through its analog input from a DAQ AO (output = gain 
 offset, the rig file's ``amplifier_*`` values; rating of the 20-10MC: +-20 V, +-10 A, limits above
 it are refused when the rig file loads). SCPI over RS-232 is for setup and safety only, never
 inside the loop. Sources: the Kepco BOP-MG / 1KW operator manual (BOP HIPWR 111315; §3.3.3.2,
-§3.3.6, §3.5.6, appendix B), the BIT 4886 operator manual (§4.1, appendix B), and the public
-drivers that set a BOP's voltage-mode compliance (PyMeasure's ``KepcoBOP3612``, magdynlab's
-``KEPCO_BOP``)::
+§3.3.6, §3.5.6, appendix B), the BIT 4886 operator manual (P/N 243-1303; §4.1.1.1, appendix B), and
+the public drivers that set a BOP's voltage-mode compliance (PyMeasure's ``KepcoBOP3612``, a BOP
+36-12 with a BIT 4886: ``CURRent %g`` is "the compliance current" in voltage mode; magdynlab's
+``KEPCO_BOP``).
+
+**Two dialects** (:data:`DIALECTS`), chosen from the interface ``*IDN?`` names (:func:`interface_of`):
+
+- ``MG`` (a 1 kW BOP's own SCPI), as below;
+- ``BIT`` (a BIT 4886 / 4882 / 232 card, the only SCPI a 200 W BOP 20-10 has): the card has a *main*
+  channel, the mode's own quantity, and a *limit* channel, the complementary one, both programmed
+  with the same two commands (BIT 4886 manual §4.1.1.1): in voltage mode ``CURR <A>`` is the
+  current limit (symmetric), read back with ``CURR?``. The card's appendix B documents no
+  ``CURR:PROT``, no ``OUTP:MODE`` and no external reference mode, so none is sent: the off state is
+  the card's own ``OUTP OFF`` (``kepco_output_off_mode`` is an MG setting), and the BOP's analog
+  input programs the output beside the card's ``VOLT 0`` (read back with ``VOLT?``).
+
+Whichever the dialect, a clamp command the unit answers with ``-113`` (undefined header) is retried
+with the other dialect's (``CURR:PROT`` <-> ``CURR``), and the clamp that was accepted is read back
+and compared before the output may come on; if neither is accepted the start is refused. MG::
 
     ESC                   clears the unit's input buffer; the BOP answers CR LF (§3.5.6.1)
     *IDN?                 -> KEPCO,BIT 4886 20-10 ... | KEPCO BOP BIT232 REV. 3.1 | KEPCO,BOP1KW 50-20 ...
@@ -31,11 +47,14 @@ that says to switch it off on the front panel, rather than parse around it. XON/
 data. RS-232 at the rig file's baud rate (the unit's is OFF by default: set it on the front panel,
 §3.5.6), 8N1, XON/XOFF.
 
-*Unverified for a 20-10:* a BOP 20-10 is a 200 W unit that speaks SCPI only through a BIT card (BIT
-4886 or BIT 232), whose dialect may differ from the 1 kW MG's. The commands above are the MG's; a
-card that does not know one answers -113 (undefined header) and the setup is refused naming that
-command and the interface ``*IDN?`` reported. PyMeasure's BIT 4886 driver sets the voltage-mode
-compliance with ``CURR <A>`` instead.
+BIT (BIT 4886 manual §4.1.1.1; *unverified on the lab's unit*: the BIT 232's and BIT 4882's command
+sets are taken to be the BIT 4886's, and whether the card knows ``SYST:REM`` -- the setup is refused
+with -113 naming it if not)::
+
+    ESC, *IDN?, OUTP OFF, OUTP? as above
+    SYST:REM ON, FUNC:MODE VOLT, VOLT 0
+    CURR <A>              the limit channel in voltage mode: the current clamp (§4.1.1.1)
+    each followed by SYST:ERR?, then read back: CURR? (compared), VOLT? (0)
 
 Output is enabled only while the loop is armed: OFF at configure, ON at arm, OFF at every stop
 (safe_stop, the rollback of a failed start, emergency_stop from the supervisor).
@@ -54,7 +73,8 @@ from typing import Any, Callable
 
 from ieap_rt.errors import DriverError
 
-__all__ = ["KepcoBOP", "KepcoPart", "BopSettings", "open_port", "interface_of", "OFF_MODES"]
+__all__ = ["KepcoBOP", "KepcoPart", "BopSettings", "Dialect", "DIALECTS", "dialect_of", "open_port", "interface_of",
+           "OFF_MODES"]
 
 _FLOW = bytes([0x11, 0x13])  # XON, XOFF: never data
 ESC = b"\x1b"
@@ -63,6 +83,31 @@ OFF_MODES = {"resistive": "RESISTIVE", "active": "ACTIVE"}
 #: how far a read-back protection limit may be from the one programmed [A]: the unit returns its
 #: calibrated value (the BIT 4886 manual, B.2: VOLT 14 may read back 13.9997)
 _PROT_TOL_A = 0.01
+
+
+@dataclass(frozen=True)
+class Dialect:
+    """The SCPI a BOP's interface speaks for what :meth:`KepcoBOP.setup` programs."""
+
+    name: str
+    clamp: str  #: the voltage-mode current clamp (followed by the limit in A)
+    clamp_query: str
+    clamp_source: str  #: where the manual says it clamps
+    off_mode: bool  #: OUTP:MODE is in its command set
+    external_reference: bool  #: VOLT:MODE EXT is in its command set
+
+
+DIALECTS = {
+    "MG": Dialect("MG", "CURR:PROT", "CURR:PROT?", "protection limit, BOP-MG manual B.27-B.35, §3.3.3.2",
+                  off_mode=True, external_reference=True),
+    "BIT": Dialect("BIT", "CURR", "CURR?", "limit channel, BIT 4886 manual §4.1.1.1", off_mode=False,
+                   external_reference=False),
+}
+
+
+def dialect_of(interface: str) -> Dialect:
+    """The dialect of an interface :func:`interface_of` named (``BIT ...`` -> BIT, else MG)."""
+    return DIALECTS["BIT" if interface.startswith("BIT") else "MG"]
 
 
 def open_port(port: str, baud: int, timeout_s: float) -> Any:
@@ -95,10 +140,14 @@ class BopSettings:
     off_mode: str
     protection_a: tuple[float, ...]
     volt_mode: str
+    clamp: str = "CURR:PROT"  #: the command that set the clamp
+    dialect: str = "MG"
 
     def describe(self) -> str:
         prot = ", ".join(f"{a:+.3f}" for a in self.protection_a)
-        return f"protection limit {prot} A (read back), off = {self.off_mode}, reference {self.volt_mode}"
+        src = DIALECTS["BIT" if self.clamp == "CURR" else "MG"].clamp_source
+        return (f"{self.dialect} dialect: current clamp {prot} A by {self.clamp} ({src}; read back), off = "
+                f"{self.off_mode}, reference {self.volt_mode}")
 
 
 class KepcoBOP:
@@ -230,29 +279,66 @@ class KepcoBOP:
         self.write(command)
         self.check(command)
 
-    def setup(self, current_limit_a: float, off_mode: str = "resistive") -> BopSettings:
-        """Setup: remote, voltage mode, 0 V, what off means, the protection limit, the external (analog)
-        reference; every command's errors checked, then the mode, the limit and the reference read back."""
-        mode = OFF_MODES[off_mode]
-        for command in ("SYST:REM ON", "FUNC:MODE VOLT", "VOLT 0", f"OUTP:MODE {mode}",
-                        f"CURR:PROT {current_limit_a:.4f}", "VOLT:MODE EXT"):
+    def setup(self, current_limit_a: float, off_mode: str = "resistive", dialect: Dialect = DIALECTS["MG"]) \
+            -> BopSettings:
+        """Setup: remote, voltage mode, 0 V, what off means (MG), the current clamp, the external (analog)
+        reference (MG); every command's errors checked, then the mode, the clamp and the reference read
+        back. A clamp command answered -113 is retried with the other dialect's (see the module doc)."""
+        for command in ("SYST:REM ON", "FUNC:MODE VOLT", "VOLT 0"):
             self.command(command)
-        got_mode = self.query("OUTP:MODE?").upper()
-        if not mode.startswith(got_mode[:4]) or not got_mode.startswith(mode[:4]):
-            raise DriverError(f"{self.where}: OUTP:MODE? answered {got_mode!r} after OUTP:MODE {mode}")
-        reply = self.query("CURR:PROT?")
+        mode = OFF_MODES[off_mode]
+        if dialect.off_mode:
+            self.command(f"OUTP:MODE {mode}")
+        clamp = self._clamp(current_limit_a, dialect)
+        if dialect.external_reference:
+            self.command("VOLT:MODE EXT")
+        if dialect.off_mode:
+            got_mode = self.query("OUTP:MODE?").upper()
+            if not mode.startswith(got_mode[:4]) or not got_mode.startswith(mode[:4]):
+                raise DriverError(f"{self.where}: OUTP:MODE? answered {got_mode!r} after OUTP:MODE {mode}")
+        else:
+            got_mode = "the card's OUTP OFF (no OUTP:MODE)"
+        query = DIALECTS["BIT" if clamp == "CURR" else "MG"].clamp_query
+        reply = self.query(query)
         try:
             prot = tuple(float(v) for v in reply.split(","))
         except ValueError:
-            raise DriverError(f"{self.where}: CURR:PROT? answered {reply!r}, expected a current in A") from None
+            raise DriverError(f"{self.where}: {query} answered {reply!r}, expected a current in A") from None
         if not prot or any(abs(abs(a) - current_limit_a) > _PROT_TOL_A for a in prot):
-            raise DriverError(f"{self.where}: the protection limit reads back {reply!r}, not the "
+            raise DriverError(f"{self.where}: the current clamp reads back {reply!r} ({query}), not the "
                               f"{current_limit_a:g} A programmed (amplifier_current_limit_a)")
-        volt_mode = self.query("VOLT:MODE?").upper()
-        if not volt_mode.startswith("EXT"):
-            raise DriverError(f"{self.where}: VOLT:MODE? answered {volt_mode!r} after VOLT:MODE EXT: the external "
-                              "reference is not selected")
-        return BopSettings(got_mode, prot, volt_mode)
+        if dialect.external_reference:
+            volt_mode = self.query("VOLT:MODE?").upper()
+            if not volt_mode.startswith("EXT"):
+                raise DriverError(f"{self.where}: VOLT:MODE? answered {volt_mode!r} after VOLT:MODE EXT: the external "
+                                  "reference is not selected")
+        else:
+            reply = self.query("VOLT?")
+            try:
+                volts = float(reply)
+            except ValueError:
+                raise DriverError(f"{self.where}: VOLT? answered {reply!r}, expected a voltage") from None
+            if abs(volts) > 0.01:
+                raise DriverError(f"{self.where}: VOLT? reads back {reply!r} after VOLT 0: the card's own program "
+                                  "would add to the analog input")
+            volt_mode = "analog input + card at 0 V"
+        return BopSettings(got_mode, prot, volt_mode, clamp, dialect.name)
+
+    def _clamp(self, current_limit_a: float, dialect: Dialect) -> str:
+        """Setup: program the voltage-mode current clamp; the command that was accepted."""
+        order = [dialect.clamp] + [d.clamp for d in DIALECTS.values() if d.clamp != dialect.clamp]
+        refused = []
+        for header in order:
+            command = f"{header} {current_limit_a:.4f}"
+            self.write(command)
+            errs = self.errors()
+            if not errs:
+                return header
+            if not all(e.startswith("-113") for e in errs):
+                raise DriverError(f"{self.where}: after {command}: {'; '.join(errs)}")
+            refused.append(command)
+        raise DriverError(f"{self.where}: neither {' nor '.join(refused)} is known to the unit (-113 Undefined header): "
+                          "the current clamp cannot be programmed, so the output stays off")
 
     def output(self, on: bool) -> None:
         """Setup/teardown: switch the output and read the state back."""
@@ -292,7 +378,7 @@ class KepcoPart:
         return port, bop
 
     @staticmethod
-    def identify(lab, bop: KepcoBOP) -> str:
+    def identify(lab, bop: KepcoBOP) -> str:  # (the rig file's interface then picks the dialect)
         """Setup: ``*IDN?``, and the interface it names against the rig file's ``kepco_interface``."""
         idn = bop.identify()
         found = interface_of(idn)
@@ -309,7 +395,8 @@ class KepcoPart:
         try:
             self.idn = self.identify(lab, self.bop)
             self.bop.output(False)
-            self.settings = self.bop.setup(lab.amplifier_current_limit_a, lab.kepco_output_off_mode)
+            self.settings = self.bop.setup(lab.amplifier_current_limit_a, lab.kepco_output_off_mode,
+                                           dialect_of(lab.kepco_interface))
         except BaseException as exc:
             try:
                 self.close()

@@ -196,7 +196,7 @@ class LabConfig:
                         "prints what the unit reports; a mismatch is refused (unverified for the lab's unit)",
     )
     kepco_output_off_mode: Literal["resistive", "active"] = param(
-        "resistive", doc="what OUTP OFF leaves at the terminals (OUTP:MODE, manual B.17, §3.3.6): resistive, "
+        "resistive", doc="MG units: what OUTP OFF leaves at the terminals (OUTP:MODE, manual B.17, §3.3.6): resistive, "
                          "voltage mode at 0 V, for a resistive load -- an IEAP strip is a resistive-capacitive "
                          "load storing little energy, which needs no energy sink; active: the stage stays ready "
                          "to absorb a reactive or electronic load's energy. battery (current mode at 0 A) is not "
@@ -267,6 +267,10 @@ class LabConfig:
                                               f"{self.ai_range_v(self.ai_laser):g} V)")
         if self.ao_range_v > self.dac_range_v:
             raise FieldError("ao.range_v", f"must be <= dac_range_v ({self.dac_range_v:g} V)")
+        if self.kepco_interface.startswith("BIT") and written(self, "kepco_output_off_mode"):
+            raise FieldError("kepco_output_off_mode", f"a {self.kepco_interface} card has no OUTP:MODE (its OUTP OFF is "
+                                                      "its own; BIT 4886 manual, appendix B): it has no effect (remove "
+                                                      "it; it is an MG setting)")
         if self.ai_v_mon is None and written(self, "voltage_monitor_v_per_v"):
             raise FieldError("voltage_monitor_v_per_v", "ai_v_mon is null (the voltage monitor is not wired): its scale "
                                                         "has no effect (remove it, or wire the monitor)")

@@ -34,7 +34,7 @@ kepco_port: null                     # e.g. /dev/ttyS0 (Linux) or COM1 (Windows)
 kepco_baud: 9600                     # the unit's own baud rate is OFF until set to this on its front panel
 kepco_timeout_s: 1.0
 kepco_interface: BIT 4886            # the SCPI card *IDN? names (BIT 4886 | BIT 232 | MG); unverified: rig check says
-kepco_output_off_mode: resistive     # OUTP:MODE: what OUTP OFF leaves at the strip (resistive: 0 V; see docs/rig.md)
+# kepco_output_off_mode: resistive  # MG units only (OUTP:MODE): a BIT card's OUTP OFF is its own
 
 laser: omron_z4m_s40                 # preset: 400 V/m, 0 V at rest, +-10 mm, 40 um (sibling Z4M-W40's figures; unverified)
 # laser_v_per_m: 400.0              # left out: the preset's figures; set them here once measured

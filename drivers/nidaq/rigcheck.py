@@ -20,7 +20,7 @@ from ieap_rt.rt.backend import BackendSetup
 from ieap_rt.rig import to_measure
 from ieap_rt.rt.realtime import enter_realtime, leave_realtime
 
-from ..kepco import KepcoPart, interface_of
+from ..kepco import KepcoPart, dialect_of, interface_of
 from .daq import NiDaq
 from .library import load_library, probe, zero_output
 from .options import NidaqOptions
@@ -103,7 +103,7 @@ def _kepco(lab, say: Callable[[str], None]) -> bool:
             + ("ok" if good else "FAIL: set kepco_interface to what the unit reports"))
         ok &= good
         bop.output(False)
-        settings = bop.setup(lab.amplifier_current_limit_a, lab.kepco_output_off_mode)
+        settings = bop.setup(lab.amplifier_current_limit_a, lab.kepco_output_off_mode, dialect_of(found))
         say(f"{where}: {settings.describe()}, output off: ok")
     except DriverError as exc:
         say(f"{where}: FAIL: {exc}")

@@ -1,5 +1,6 @@
 """An emulated Kepco BOP on a pseudo-terminal, and a (sent, reply) protocol transport, both as the
-BOP-MG / 1KW operator manual (BOP HIPWR 111315) describes the unit's RS-232 side.
+BOP-MG / 1KW operator manual (BOP HIPWR 111315) describes the unit's RS-232 side, in either dialect:
+the MG's own SCPI, or a BIT 4886 card's (BIT 4886 manual P/N 243-1303, §4.1.1.1, appendix B).
 
 :class:`BopEmulator` holds the master side of a pty pair and answers on it as the instrument does;
 the driver opens the slave side with real pyserial. What it does, and where the manual says so:
@@ -20,8 +21,16 @@ the driver opens the slave side with real pyserial. What it does, and where the 
 - ``OUTP:MODE ACTIVE|RESISTIVE|BATTERY`` (B.17), read back by ``OUTP:MODE?`` (B.18) in long form;
   ``CURR:PROT?`` returns one value (B.28's BOTH form), ``VOLT:MODE?`` FIX or EXT, ``FUNC:MODE?`` 0 | 1.
 
+``dialect="BIT"`` (the default for an ``*IDN?`` naming a BIT card): the card's main and limit
+channels (§4.1.1.1): in voltage mode ``VOLT`` programs the main channel and ``CURR <A>`` the limit
+channel, the current the output is clamped at (symmetric, up to the rating), read back by ``VOLT?``
+and ``CURR?`` (appendix B, the ``<exp_value>`` form); ``CURR:PROT``, ``CURR:LIM``, ``OUTP:MODE`` and
+``VOLT:MODE``, which its appendix B does not list, are undefined headers (-113). The line protocol,
+ESC, XON/XOFF and echo as the MG's (the card sits in the same BOP; its own RS-232 section was not
+read in full).
+
 Where the manual is silent, the emulator's choice: a query's reply and the terminator of its line are
-one CR LF (not the reply's CR LF and then another); the MG's replies, not a BIT card's.
+one CR LF (not the reply's CR LF and then another); a BIT card's RS-232 line as the MG's.
 
 It can be told to stay silent (timeouts), to answer with garbage, to leave its replies unterminated,
 or to be another instrument. Every output switch is time-stamped (CLOCK_MONOTONIC ns when its bytes
@@ -52,8 +61,10 @@ class BopEmulator:
     """A Kepco BOP 20-10 answering SCPI on the master side of a pty (run it with ``with``)."""
 
     def __init__(self, *, idn: str = "KEPCO,BIT 4886 20-10  08-04-2023,H249977,4.04-1.82", mode: str = "ok",
-                 flow_control: bool = True, echo: bool = False, unknown: tuple[str, ...] = ()) -> None:
+                 flow_control: bool = True, echo: bool = False, unknown: tuple[str, ...] = (),
+                 dialect: str | None = None) -> None:
         self.idn = idn
+        self.dialect = dialect or ("BIT" if "BIT" in idn.upper() else "MG")
         self.mode = mode  # ok | silent | garbage | noterm
         self.flow_control = flow_control
         self.echo = echo
@@ -65,6 +76,8 @@ class BopEmulator:
         self.escapes = 0
         self.state = {"remote": False, "func": "VOLT", "volt_mode": "FIX", "volt": 0.0, "curr_prot": RATED_A * 1.01,
                       "curr_lim": RATED_A, "off_mode": "ACTIVE", "output": False}
+        if self.dialect == "BIT":  # the card's two channels (§4.1.1.1): no protect channel, no off mode
+            self.state = {"remote": False, "func": "VOLT", "volt": 0.0, "curr": RATED_A, "output": False}
         self.errors: list[str] = []
         self.output_history: list[bool] = []
         self.output_ns: list[int] = []  # when each entry of output_history was received
@@ -73,8 +86,9 @@ class BopEmulator:
 
     @property
     def clamp_a(self) -> float:
-        """The current the output is clamped at in voltage mode: the protection limit (§3.3.3.2)."""
-        return float(self.state["curr_prot"])
+        """The current the output is clamped at in voltage mode: the protection limit (MG, §3.3.3.2),
+        the limit channel (BIT, §4.1.1.1)."""
+        return float(self.state["curr" if self.dialect == "BIT" else "curr_prot"])
 
     def __enter__(self) -> "BopEmulator":
         self._thread.start()
@@ -147,6 +161,8 @@ class BopEmulator:
         if cmd.rstrip("?") in self.unknown or cmd in self.unknown:
             self.errors.append('-113,"Undefined header"')
             return None
+        if self.dialect == "BIT":
+            return self._answer_bit(cmd, arg, t_ns)
         if cmd == "*IDN?":
             return self.idn
         if cmd == "SYST:ERR?":
@@ -183,6 +199,33 @@ class BopEmulator:
                 self.errors.append('-222,"Data out of range"')
             else:
                 st["curr_lim"] = value
+        elif cmd == "OUTP" and arg in ("ON", "OFF"):
+            st["output"] = arg == "ON"
+            self.output_history.append(st["output"])
+            self.output_ns.append(t_ns)
+        else:
+            self.errors.append('-113,"Undefined header"')
+        return None
+
+
+    def _answer_bit(self, cmd: str, arg: str, t_ns: int) -> str | None:
+        """A BIT 4886 card's commands (§4.1.1.1, appendix B); anything else is -113."""
+        st = self.state
+        queries = {"*IDN?": lambda: self.idn, "SYST:ERR?": lambda: self.errors.pop(0) if self.errors else '0,"No error"',
+                   "OUTP?": lambda: "1" if st["output"] else "0", "FUNC:MODE?": lambda: "0" if st["func"] == "VOLT" else "1",
+                   "VOLT?": lambda: f"{st['volt']:.5E}", "CURR?": lambda: f"{st['curr']:.5E}"}
+        if cmd in queries:
+            return queries[cmd]()
+        if cmd == "SYST:REM" and arg in ("ON", "OFF"):
+            st["remote"] = arg == "ON"
+        elif cmd == "FUNC:MODE" and arg in ("VOLT", "CURR"):
+            st["func"] = arg
+        elif cmd in ("VOLT", "CURR"):
+            value, top = float(arg), (20.0 if cmd == "VOLT" else RATED_A)
+            if abs(value) > top:
+                self.errors.append('-222,"Data out of range"')
+            else:
+                st[cmd.lower()] = value
         elif cmd == "OUTP" and arg in ("ON", "OFF"):
             st["output"] = arg == "ON"
             self.output_history.append(st["output"])

@@ -6,65 +6,111 @@ import time
 
 import pytest
 
-from ieap_rt.drivers.kepco import KepcoBOP, KepcoPart, interface_of, open_port
+from ieap_rt.drivers.kepco import DIALECTS, KepcoBOP, KepcoPart, interface_of, open_port
 from ieap_rt.errors import DriverError
 from ieap_rt.rig import LabConfig
 
 from ._bop import BopEmulator, ExpectedProtocol
 
 IDN = "KEPCO,BIT 4886 20-10  08-04-2023,H249977,4.04-1.82"
+IDN_MG = "KEPCO,BOP1KW 50-20 ,E156884, 2.01"
 NO_ERROR = '0,"No error"'
+UNDEFINED = '-113,"Undefined header"'
 
 
 def _part(transport, **lab) -> KepcoPart:
     return KepcoPart(LabConfig(kepco_port="/dev/ttyX", **lab), opener=lambda port, baud, timeout: transport)
 
 
-def _setup_pairs(limit: str = "1.5000", prot_reply: str = "1.50000E+00", off: str = "RESISTIVE") -> list:
-    """What configure exchanges, with the replies the manual gives (B.13-B.35, §3.5.6.2)."""
-    pairs = [("\x1b", ""), ("*IDN?", IDN), ("OUTP OFF", ""), ("OUTP?", "0")]
+def _mg(**lab) -> dict:
+    return dict(kepco_interface="MG", **lab)
+
+
+def _setup_pairs(limit: str = "1.5000", prot_reply: str = "1.50000E+00", off: str = "RESISTIVE",
+                 dialect: str = "BIT") -> list:
+    """What configure exchanges, with the replies the manuals give: a BIT 4886 card's (§4.1.1.1,
+    appendix B: CURR is the voltage mode's limit channel; VOLT? and CURR? in <exp_value> form) or the
+    MG's (B.13-B.35), each line's CR LF as §3.5.6.2 says."""
+    if dialect == "BIT":
+        pairs = [("\x1b", ""), ("*IDN?", IDN), ("OUTP OFF", ""), ("OUTP?", "0")]
+        for command in ("SYST:REM ON", "FUNC:MODE VOLT", "VOLT 0", f"CURR {limit}"):
+            pairs += [(command, ""), ("SYST:ERR?", NO_ERROR)]
+        return pairs + [("CURR?", prot_reply), ("VOLT?", "0.00000E+00")]
+    pairs = [("\x1b", ""), ("*IDN?", IDN_MG), ("OUTP OFF", ""), ("OUTP?", "0")]
     for command in ("SYST:REM ON", "FUNC:MODE VOLT", "VOLT 0", f"OUTP:MODE {off}", f"CURR:PROT {limit}",
                     "VOLT:MODE EXT"):
         pairs += [(command, ""), ("SYST:ERR?", NO_ERROR)]
     return pairs + [("OUTP:MODE?", off), ("CURR:PROT?", prot_reply), ("VOLT:MODE?", "EXT")]
 
 
-def test_setup_arm_and_stop_exchange_exactly_these_pairs():
-    with ExpectedProtocol(_setup_pairs() + [
+@pytest.mark.parametrize("dialect, lab, clamp, reference", [
+    ("BIT", {}, "CURR", "analog input + card at 0 V"),
+    ("MG", _mg(), "CURR:PROT", "EXT"),
+])
+def test_setup_arm_and_stop_exchange_exactly_these_pairs(dialect, lab, clamp, reference):
+    with ExpectedProtocol(_setup_pairs(dialect=dialect) + [
         ("OUTP ON", ""), ("OUTP?", "1"),
         ("OUTP OFF", ""), ("OUTP?", "0"),
     ]) as port:
-        part = _part(port, amplifier_current_limit_a=1.5)
+        part = _part(port, amplifier_current_limit_a=1.5, **lab)
         part.configure()
         part.arm()
         part.safe_stop()
         part.safe_stop()  # idempotent: nothing more is sent
         part.close()
-    assert port.closed and part.idn == IDN
-    assert part.settings is not None and part.settings.protection_a == (1.5,) and part.settings.volt_mode == "EXT"
+    assert port.closed and part.idn == (IDN if dialect == "BIT" else IDN_MG)
+    s = part.settings
+    assert s is not None and s.protection_a == (1.5,) and s.clamp == clamp and s.volt_mode == reference
+    assert f"current clamp +1.500 A by {clamp}" in part.describe()
 
 
 def test_the_off_mode_is_the_rig_files():
-    with ExpectedProtocol(_setup_pairs(off="ACTIVE")) as port:
-        part = _part(port, amplifier_current_limit_a=1.5, kepco_output_off_mode="active")
+    with ExpectedProtocol(_setup_pairs(off="ACTIVE", dialect="MG")) as port:
+        part = _part(port, **_mg(amplifier_current_limit_a=1.5, kepco_output_off_mode="active"))
         part.configure()
     assert part.settings is not None and part.settings.off_mode == "ACTIVE"
 
 
+@pytest.mark.parametrize("dialect", ["BIT", "MG"])
 @pytest.mark.parametrize("reply", ["2.00000E+00", "1.5,-2.0", "abc"])
-def test_a_protection_limit_that_reads_back_otherwise_is_refused(reply):
-    with ExpectedProtocol(_setup_pairs(prot_reply=reply)[:-1]) as port:  # refused before VOLT:MODE?
-        with pytest.raises(DriverError, match=r"(protection limit reads back|CURR:PROT\? answered)"):
+def test_a_clamp_that_reads_back_otherwise_is_refused(reply, dialect):
+    lab = _mg() if dialect == "MG" else {}
+    with ExpectedProtocol(_setup_pairs(prot_reply=reply, dialect=dialect)[:-1]) as port:  # refused before the last
+        with pytest.raises(DriverError, match=r"(current clamp reads back|CURR(:PROT)?\? answered)"):
+            _part(port, amplifier_current_limit_a=1.5, **lab).configure()
+    assert port.closed
+
+
+def test_a_unit_without_its_dialects_clamp_falls_back_to_the_other_and_reads_that_back():
+    """An MG-named unit that answers CURR:PROT with -113 gets the BIT card's CURR, and CURR? is compared."""
+    pairs = _setup_pairs(dialect="MG")
+    i = pairs.index(("CURR:PROT 1.5000", ""))
+    pairs = (pairs[: i + 1] + [("SYST:ERR?", UNDEFINED), ("SYST:ERR?", NO_ERROR), ("CURR 1.5000", ""),
+                               ("SYST:ERR?", NO_ERROR), ("VOLT:MODE EXT", ""), ("SYST:ERR?", NO_ERROR),
+                               ("OUTP:MODE?", "RESISTIVE"), ("CURR?", "1.50000E+00"), ("VOLT:MODE?", "EXT")])
+    with ExpectedProtocol(pairs) as port:
+        part = _part(port, **_mg(amplifier_current_limit_a=1.5))
+        part.configure()
+    assert part.settings is not None and part.settings.clamp == "CURR" and part.settings.protection_a == (1.5,)
+
+
+def test_a_unit_that_knows_neither_clamp_is_refused_and_never_switched_on():
+    pairs = _setup_pairs()
+    i = pairs.index(("CURR 1.5000", ""))
+    pairs = pairs[: i + 1] + [("SYST:ERR?", UNDEFINED), ("SYST:ERR?", NO_ERROR), ("CURR:PROT 1.5000", ""),
+                              ("SYST:ERR?", UNDEFINED), ("SYST:ERR?", NO_ERROR)]
+    with ExpectedProtocol(pairs) as port:
+        with pytest.raises(DriverError, match=r"neither CURR 1.5000 nor CURR:PROT 1.5000 is known to the unit"):
             _part(port, amplifier_current_limit_a=1.5).configure()
     assert port.closed
 
 
-def test_an_interface_without_curr_prot_is_refused_naming_the_command():
+def test_another_error_after_the_clamp_is_not_a_fallback():
     pairs = _setup_pairs()
-    i = pairs.index(("CURR:PROT 1.5000", ""))
-    pairs = pairs[: i + 1] + [("SYST:ERR?", '-113,"Undefined header"'), ("SYST:ERR?", NO_ERROR)]
+    i = pairs.index(("CURR 1.5000", ""))
+    pairs = pairs[: i + 1] + [("SYST:ERR?", '-222,"Data out of range"'), ("SYST:ERR?", NO_ERROR)]
     with ExpectedProtocol(pairs) as port:
-        with pytest.raises(DriverError, match=r"after CURR:PROT 1.5000: -113 Undefined header$"):
+        with pytest.raises(DriverError, match=r"after CURR 1.5000: -222 Data out of range$"):
             _part(port, amplifier_current_limit_a=1.5).configure()
 
 
@@ -139,14 +185,21 @@ def test_failed_stop_readback_sends_off_again_and_says_so():
 # ---------------------------------------------------------------- real pyserial on a pseudo-terminal
 
 
-def test_real_serial_setup_and_switching_against_the_emulated_bop():
-    with BopEmulator() as bop:
-        part = KepcoPart(LabConfig(kepco_port=bop.port, amplifier_current_limit_a=3.0))
+@pytest.mark.parametrize("dialect", ["BIT", "MG"])
+def test_real_serial_setup_and_switching_against_the_emulated_bop(dialect):
+    idn = {"MG": {"idn": IDN_MG}, "BIT": {}}[dialect]
+    with BopEmulator(**idn) as bop:
+        assert bop.dialect == dialect
+        part = KepcoPart(LabConfig(kepco_port=bop.port, amplifier_current_limit_a=3.0,
+                                   kepco_interface="MG" if dialect == "MG" else "BIT 4886"))
         part.configure()
         assert part.idn == bop.idn and bop.escapes == 1, "the unit's input buffer was cleared first"
-        assert bop.state == {"remote": True, "func": "VOLT", "volt_mode": "EXT", "volt": 0.0, "curr_prot": 3.0,
-                             "curr_lim": 10.0, "off_mode": "RESISTIVE", "output": False}
-        assert bop.clamp_a == 3.0, "the protection limit is the clamp in voltage mode"
+        if dialect == "MG":
+            assert bop.state == {"remote": True, "func": "VOLT", "volt_mode": "EXT", "volt": 0.0, "curr_prot": 3.0,
+                                 "curr_lim": 10.0, "off_mode": "RESISTIVE", "output": False}
+        else:
+            assert bop.state == {"remote": True, "func": "VOLT", "volt": 0.0, "curr": 3.0, "output": False}
+        assert bop.clamp_a == 3.0, "the dialect's clamp (MG: protection limit; BIT: limit channel) is programmed"
         assert bop.errors == []
         part.arm()
         assert bop.state["output"] is True
@@ -181,10 +234,10 @@ def test_an_echoing_unit_on_a_real_serial_line_is_refused():
         assert bop.state["output"] is False
 
 
-def test_a_unit_whose_interface_lacks_curr_prot_is_refused_and_nothing_is_switched_on():
-    with BopEmulator(unknown=("CURR:PROT",)) as bop:
+def test_a_unit_that_knows_no_clamp_is_refused_and_nothing_is_switched_on():
+    with BopEmulator(unknown=("CURR",)) as bop:  # a BIT card without CURR: and it has no CURR:PROT either
         part = KepcoPart(LabConfig(kepco_port=bop.port, amplifier_current_limit_a=1.0))
-        with pytest.raises(DriverError, match=r"after CURR:PROT 1.0000: -113 Undefined header$"):
+        with pytest.raises(DriverError, match=r"neither CURR 1.0000 nor CURR:PROT 1.0000 is known"):
             part.configure()
         assert bop.output_history == [False] and part.port is None
 
@@ -211,7 +264,7 @@ def test_a_limit_the_bop_refuses_is_reported_from_its_error_queue():
         port = open_port(bop.port, 9600, 1.0)
         try:
             with pytest.raises(DriverError, match=r"-222 Data out of range"):
-                KepcoBOP(port).setup(12.0)
+                KepcoBOP(port).setup(12.0, dialect=DIALECTS["BIT"])
         finally:
             port.close()
 

@@ -34,7 +34,9 @@ def test_rig_check_with_loopback_and_kepco_passes(stub_rig, tmp_path):
     assert "ai_laser: Dev1/ai0 differential +-10 V: ok" in out and "ao: Dev1/ao0 +-10 V: ok" in out
     assert f"kepco {bop.port}: {bop.idn}\n" in out
     assert f"kepco {bop.port}: interface BIT 4886 (the rig file's kepco_interface: BIT 4886): ok" in out
-    assert f"kepco {bop.port}: protection limit +2.000 A (read back), off = RESISTIVE, reference EXT, output off: ok" in out
+    assert (f"kepco {bop.port}: BIT dialect: current clamp +2.000 A by CURR (limit channel, BIT 4886 manual §4.1.1.1; "
+            "read back), off = the card's OUTP OFF (no OUTP:MODE), reference analog input + card at 0 V, output off: ok"
+            in out)
     assert bop.clamp_a == 2.0 and bop.escapes == 1
     assert "loopback ao0 +1.000 V -> ai4 +1.0000 V: ok" in out and "loopback ao0 -1.000 V -> ai4 -1.0000 V: ok" in out
     assert "paced loop 0.5 s at 10000 Hz, 0 V out: 5000 samples, late " in out and "jitter" in out

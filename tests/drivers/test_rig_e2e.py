@@ -77,10 +77,10 @@ def test_short_experiment_completes_on_the_stub_with_the_kepco_switched(stub_rig
         assert bop.output_history == [False, True, False], "output OFF at setup, ON while armed, OFF at the end"
         on = bop.received.index("OUTP ON")
         assert bop.received[on:] == ["OUTP ON", "OUTP?", "OUTP OFF", "OUTP?"], "no SCPI while the loop runs"
-        assert bop.state["volt_mode"] == "EXT" and bop.state["func"] == "VOLT" and bop.state["remote"]
-        assert bop.clamp_a == pytest.approx(2.0), "the protection limit programmed: the voltage-mode clamp"
-        assert bop.state["off_mode"] == "RESISTIVE" and bop.escapes == 1 and bop.errors == []
-        assert {"CURR:PROT?", "VOLT:MODE?", "OUTP:MODE?"} <= set(bop.received[:on]), "each read back before arm"
+        assert bop.dialect == "BIT" and bop.state["func"] == "VOLT" and bop.state["remote"] and bop.state["volt"] == 0
+        assert bop.clamp_a == pytest.approx(2.0), "the BIT card's limit channel programmed: the voltage-mode clamp"
+        assert bop.escapes == 1 and bop.errors == []
+        assert {"CURR?", "VOLT?"} <= set(bop.received[:on]), "each read back before arm"
     with _run_file(tmp_path / "runs") as run:
         assert run.end_reason == "completed" and run.n_samples == 3000
         assert "nidaq: NI-DAQmx Dev1" in run.meta["backend"] and "Kepco" in run.meta["backend"]
