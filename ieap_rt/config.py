@@ -38,7 +38,8 @@ import yaml
 
 from .errors import ConfigError
 
-__all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump_yaml", "written", "keep_written"]
+__all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump_yaml", "written", "keep_written",
+           "unknown_key"]
 
 T = TypeVar("T")
 _MISSING = dataclasses.MISSING
@@ -431,6 +432,16 @@ def _hints(cls: type) -> dict[str, Any]:
     return _HINTS_CACHE[cls]
 
 
+def unknown_key(key: Any, known: list[str], *, source: str, path: str) -> ConfigError:
+    """The one-line error of a key that is none of ``known`` (with the nearest known one, if any)."""
+    near = difflib.get_close_matches(str(key), known, n=1)
+    hint = f" (did you mean {near[0]!r}?)" if near else f"; known keys: {', '.join(known)}"
+    shown = str(key) if str(key).isprintable() else repr(str(key))
+    shown = shown if len(shown) <= 60 else shown[:57] + "..."
+    kp = f"{path}.{shown}" if path else shown
+    return ConfigError(f"{source}: {kp}: unknown key{hint}")
+
+
 def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") -> T:
     """Build and validate an instance of the dataclass ``cls`` from a mapping.
 
@@ -457,12 +468,7 @@ def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") 
     hints = _hints(cls)
     for key in data:
         if key not in fields:
-            near = difflib.get_close_matches(str(key), list(fields), n=1)
-            hint = f" (did you mean {near[0]!r}?)" if near else f"; known keys: {', '.join(fields)}"
-            shown = str(key) if str(key).isprintable() else repr(str(key))
-            shown = shown if len(shown) <= 60 else shown[:57] + "..."
-            kp = f"{path}.{shown}" if path else shown
-            raise ConfigError(f"{source}: {kp}: unknown key{hint}")
+            raise unknown_key(key, list(fields), source=source, path=path)
     kwargs = {}
     for name, f in fields.items():
         kp = f"{path}.{name}" if path else name

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from .config import FieldError, keep_written, param, parse, read_yaml, written
+from .config import FieldError, param, parse, read_yaml, written
 from .design.config import ControllerConfig
+from .design.estimators import EstimatorConfig, default_estimator
 from .design.feedforward import FeedforwardConfig
 from .errors import ConfigError
 from .references import REFERENCE_KINDS, ReferenceConfig, check_in_run
@@ -54,97 +55,6 @@ __all__ = [
     "load_experiment",
     "merge_overrides",
 ]
-
-
-#: the largest back-relaxation fraction and time constant the observer's model takes
-BACK_RELAXATION_MAX = 0.9
-BACK_RELAXATION_TAU_MAX_S = 600.0
-
-
-@dataclass(frozen=True, kw_only=True)
-class EstimatorConfig:
-    """The position estimator of IEAP feedback, by kind (``ieap_rt.design.estimators``).
-
-    ``inverse``: the inverse sensing model (leak_hz, discretization). ``observer``: a steady-state
-    Kalman filter on [G; H G] driven by the applied voltage, with a random-walk bias state of the
-    sensor current (model_noise_v_per_sqrt_hz, bias_drift_a_per_sqrt_s, sensor_noise_a), its error
-    dynamics faster than the control loop (max_error_time_constant_s), optionally with the
-    actuator's back-relaxation in its model (back_relaxation_fraction, back_relaxation_tau_s).
-    """
-
-    kind: str | None = param(
-        None, doc="inverse | observer (ieap_rt.design.estimators.ESTIMATOR_KINDS); null: observer with IEAP feedback "
-                  "(it holds a level and runs cpc1, where the inverse's integrator drifts and its mirrored zero costs "
-                  "phase), inverse with laser feedback (the estimate is only recorded there)")
-    leak_hz: float = param(0.02, gt=0, le=1.0, unit="Hz", doc="leaky-integrator corner, below the band")
-    discretization: Literal["tustin", "zoh", "foh", "matched"] = param(
-        "zoh", doc="zoh: F's far poles map to z ~ 0 (Tustin would put them near z = -1)"
-    )
-    model_noise_v_per_sqrt_hz: float | None = param(
-        None, gt=0, le=100.0, unit="V/sqrt(Hz)",
-        doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD); larger "
-            "trusts the sensor more (lower crossover from model to sensor). null: chosen at setup, the largest of "
-            "1e-5, 3e-5, ..., 1 whose error dynamics are faster than the control loop (else the fastest)",
-    )
-    bias_drift_a_per_sqrt_s: float = param(
-        1e-13, gt=0, le=1e-3, unit="A/sqrt(s)",
-        doc="observer: random walk of the sensor current's bias; 1e-13 lies within the simulated plant's "
-            "per-material guesses (2e-14 to 2e-13, unverified; the paper's abort times bound it to fA-pA)",
-    )
-    sensor_noise_a: float = param(
-        5e-14, gt=0, le=1e-3, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
-    )
-    back_relaxation_fraction: float = param(
-        0.0, ge=0, le=BACK_RELAXATION_MAX,
-        doc="observer: the actuator's back-relaxation in the observer's model, 1 - b/(tau s + 1) before G (a "
-            "fraction b of a held deflection relaxes back over tau), as `ieap-rt identify relax` measures it on "
-            "the rig; 0: none (the paper's model has none). A known input filter driven by the applied voltage: "
-            "it assumes the strip relaxed at the start (after an earlier hold wait 5 tau, else the estimate is off "
-            "for about tau)",
-    )
-    back_relaxation_tau_s: float = param(
-        10.0, gt=0, le=BACK_RELAXATION_TAU_MAX_S, unit="s", doc="observer: time constant tau of that back-relaxation",
-    )
-    max_error_time_constant_s: float | None = param(
-        None, gt=0, le=60.0, unit="s",
-        doc="observer, IEAP feedback: the slowest estimation error mode must be faster than this; null: the "
-            "control loop's slowest mode (laser loop, same controller, the actuation model). A larger value accepts "
-            "an observer slower than the loop (a sensor bias jump then shows in the estimate for about that long); "
-            "a chosen model noise still aims at the loop",
-    )
-
-    @property
-    def kind_name(self) -> str:
-        """The kind; a null kind is resolved by the experiment from its feedback (``ExperimentConfig``)."""
-        if self.kind is None:
-            raise ConfigError("estimator.kind: null outside an experiment (its feedback picks the kind)")
-        return self.kind
-
-    def validate(self) -> None:
-        from .design.estimators import ESTIMATOR_KINDS  # lazily: design imports this module
-
-        if self.kind is not None and self.kind not in ESTIMATOR_KINDS:
-            raise FieldError("kind", f"must be one of {', '.join(ESTIMATOR_KINDS)}, got {self.kind!r}")
-        own = None if self.kind is None else ESTIMATOR_KEYS.get(self.kind)  # null: checked once resolved
-        for f in dataclasses.fields(self):
-            if own is not None and f.name not in own and f.name != "kind" and written(self, f.name):
-                users = [k for k, keys in ESTIMATOR_KEYS.items() if f.name in keys]
-                raise FieldError(f.name, f"only the {' or '.join(users)} estimator uses it (kind is {self.kind!r}): set "
-                                         f"kind: {users[0]}, or remove it")
-        if self.kind == "observer" and self.back_relaxation_fraction == 0 and written(self, "back_relaxation_tau_s"):
-            raise FieldError("back_relaxation_tau_s", "back_relaxation_fraction is 0 (no back-relaxation in the model): "
-                                                      "its time constant has no effect (set the fraction, or remove it)")
-
-
-#: the estimator keys each kind uses (a key of another kind is an error, not ignored).
-#: max_error_time_constant_s is in neither: it is an acceptance for the material and controller of
-#: the file, standing for whenever an observer runs it (a campaign's estimator.kind axis), not a
-#: parameter of one estimator's model
-ESTIMATOR_KEYS = {
-    "inverse": ("leak_hz", "discretization", "max_error_time_constant_s"),
-    "observer": ("model_noise_v_per_sqrt_hz", "bias_drift_a_per_sqrt_s", "sensor_noise_a", "back_relaxation_fraction",
-                 "back_relaxation_tau_s", "max_error_time_constant_s"),
-}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -221,7 +131,8 @@ class ExperimentConfig:
     u_max_v: float = param(3.5, gt=0, le=20.0, unit="V", doc="actuator voltage limit")
     duration_s: float = param(15.0, gt=0, unit="s")
     controller: ControllerConfig = param(doc="see ieap_rt.design.config")
-    estimator: EstimatorConfig = param(default_factory=EstimatorConfig)
+    estimator: EstimatorConfig = param(
+        default_factory=EstimatorConfig, doc="the position estimator, by kind (ieap_rt.design.estimators)")
     reference: ReferenceConfig = param(default_factory=ReferenceConfig)
     feedforward: FeedforwardConfig = param(
         default_factory=FeedforwardConfig, doc="u_ff from the model and the reference (ieap_rt.design.feedforward)")
@@ -237,9 +148,7 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         if self.estimator.kind is None:  # the feedback's default estimator, resolved once here
-            kind = "observer" if self.feedback == "ieap" else "inverse"
-            object.__setattr__(self, "estimator", keep_written(dataclasses.replace(self.estimator, kind=kind),
-                                                               self.estimator))
+            object.__setattr__(self, "estimator", self.estimator.resolved(default_estimator(self.feedback)))
 
     @property
     def dt_s(self) -> float:

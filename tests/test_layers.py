@@ -39,6 +39,7 @@ BASE = (
     "ieap_rt.errors",
     "ieap_rt.outputs",  # writing output files without destroying what is in their place
     "ieap_rt.config",
+    "ieap_rt.registry",  # the kinds' registries (controller, estimator, reference)
     "ieap_rt.materials",
     "ieap_rt.models",
     "ieap_rt.uncertainty",  # the model-uncertainty set (beside models)

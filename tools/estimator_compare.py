@@ -11,7 +11,7 @@ and, separately, a constant bias of 1 pA. Printed per material and estimator:
 - ``band_err_pct``: worst |x_hat/x - 1| over 0.1-10 Hz with a perfect model (no noise): what the
   estimator's structure itself costs in the working band.
 
-Estimators: ``observer`` (this project's steady-state Kalman filter, defaults of EstimatorConfig);
+Estimators: ``observer`` (this project's steady-state Kalman filter, defaults of ObserverConfig);
 ``cf1`` the first-order complementary filter of docs/domain.md §9, x_hat = 1/(s+wc) i/k_v +
 wc/(s+wc) G u, with wc at 0.1 Hz; ``cf2`` its second-order version (sensor path (s/(s+wc))^2 i/(k_v s),
 model path its complement); ``inverse`` the leaky inverse of the sensing model.
@@ -31,9 +31,9 @@ from scipy.signal import dlsim
 
 from ieap_rt import materials, models
 from ieap_rt.design.discretize import discretize
-from ieap_rt.design.estimators import inverse_estimator, observer_estimator
+from ieap_rt.design.estimators.inverse import InverseConfig, inverse_estimator
+from ieap_rt.design.estimators.observer import ObserverConfig, observer_estimator
 from ieap_rt.design.interconnect import full_plant
-from ieap_rt.experiment_config import EstimatorConfig
 
 DT = 1e-4
 DRIFT = {"cpc1": 2e-14, "ipmc2": 2e-14, "ipmc3": 2e-13}  # drivers/sim.py DEFAULT_DRIFT
@@ -57,7 +57,7 @@ def complementary(m, order: int, wc: float) -> tuple:
 
 
 def main() -> int:
-    cfg = EstimatorConfig(kind="observer")
+    cfg = ObserverConfig()
     for name in ("cpc1", "ipmc2", "ipmc3"):
         m = materials.load(name)
         P = full_plant(m, DT)
@@ -74,7 +74,7 @@ def main() -> int:
             "observer": (observer_estimator(m, DT, cfg).abcd, True),
             "cf1": (complementary(m, 1, 2 * math.pi * 0.1), True),
             "cf2": (complementary(m, 2, 2 * math.pi * 0.1), True),
-            "inverse": (inverse_estimator(m, DT, EstimatorConfig()).abcd, False),
+            "inverse": (inverse_estimator(m, DT, InverseConfig()).abcd, False),
         }
         f = np.logspace(-1, 1, 60)
         G = np.array([complex(models.actuation_tf(m)(1j * 2 * math.pi * ff)) for ff in f])

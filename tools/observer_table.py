@@ -241,7 +241,7 @@ def identify(material: str, out: Path, seed: int, profile: str, sim_extra: dict 
     if code != 0 or path is None:
         raise SystemExit(f"identify {material}: the held step failed: {line}")
     r = relaxation_from_file(path, load_material(fitted))
-    from ieap_rt.experiment_config import BACK_RELAXATION_MAX
+    from ieap_rt.design.estimators.observer import BACK_RELAXATION_MAX
 
     if r.at_bound or not (0.0 <= r.fraction <= BACK_RELAXATION_MAX):
         raise SystemExit(f"identify {material}: the held step resolves no back-relaxation the observer can take "

@@ -31,12 +31,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import ConfigError, DesignError
+from ..registry import Registry
 
 if TYPE_CHECKING:
     import control as ct
@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from .artifact import ControllerArtifact
     from .discretize import DiscreteSS, FreqDeviation
 
-__all__ = ["ControllerKind", "KindDesign", "REGISTRY", "register", "get_kind", "kind_names", "parse_section",
+__all__ = ["ControllerKind", "KindDesign", "REGISTRY", "KINDS", "register", "get_kind", "kind_names", "parse_section",
            "check_loop"]
 
 #: kind name -> "module:attribute" of its ControllerKind (imported on first use)
@@ -58,7 +58,6 @@ REGISTRY: dict[str, str] = {
     "robust_structured": "ieap_rt.design.robust_structured:KIND",
 }
 
-_LOADED: dict[str, "ControllerKind"] = {}
 
 
 @dataclass(frozen=True)
@@ -101,31 +100,18 @@ class ControllerKind:
     paper_slot: str | None = None
 
 
+KINDS: "Registry[ControllerKind]" = Registry(
+    "controller", ControllerKind, REGISTRY,
+    lambda name, known: f"controller.type: unknown controller kind {name!r} (known: {', '.join(sorted(known))})")
+#: register(kind, *, replace=False): a controller kind at run time (tests, plugins)
+register = KINDS.register
+#: the kind registered as ``name``; an unknown name is a ConfigError naming the known ones
+get_kind = KINDS.get
+
+
 def kind_names() -> list[str]:
-    """The registered kinds' names (no module is imported)."""
-    return sorted(set(REGISTRY) | set(_LOADED))
-
-
-def register(kind: ControllerKind, *, replace: bool = False) -> None:
-    """Register a kind at run time (tests, plugins); a name in use is refused unless ``replace``."""
-    if not replace and (kind.name in _LOADED or kind.name in REGISTRY):
-        raise DesignError(f"controller kind {kind.name!r} is already registered")
-    _LOADED[kind.name] = kind
-
-
-def get_kind(name: str) -> ControllerKind:
-    """The kind registered as ``name``; an unknown name is a ConfigError naming the known ones."""
-    if name in _LOADED:
-        return _LOADED[name]
-    where = REGISTRY.get(name)
-    if where is None:
-        raise ConfigError(f"controller.type: unknown controller kind {name!r} (known: {', '.join(kind_names())})")
-    module, attr = where.split(":")
-    kind = getattr(import_module(module), attr)
-    if not isinstance(kind, ControllerKind) or kind.name != name:
-        raise DesignError(f"controller kind {name!r}: {where} is not its ControllerKind")
-    _LOADED[name] = kind
-    return kind
+    """The registered kinds' names, sorted (no module is imported)."""
+    return sorted(KINDS.names())
 
 
 def parse_section(kind: ControllerKind, data: Any, source: str, path: str) -> Any:

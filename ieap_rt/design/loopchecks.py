@@ -177,7 +177,7 @@ def ieap_hold_s(material: "Material", cfg: "ExperimentConfig") -> float | None:
     forgets = estimator_kind(cfg.estimator.kind_name).forgets_level
     from ..references import REFERENCE_KINDS
 
-    if cfg.feedback != "ieap" or not REFERENCE_KINDS[ref.kind].holds_level or not forgets:
+    if cfg.feedback != "ieap" or not REFERENCE_KINDS[ref.kind].holds_level or forgets is None:
         return None  # the observer takes DC from the model: it does not forget a held level
     level = abs(ref.amplitude_mm + ref.offset_mm) * 1e-3
     if level == 0.0:
@@ -187,7 +187,7 @@ def ieap_hold_s(material: "Material", cfg: "ExperimentConfig") -> float | None:
     from ..models import actuation_tf
 
     g0 = abs(float(np.real(ct.dcgain(actuation_tf(material, reduced=True)))))
-    eps = 2.0 * math.pi * cfg.estimator.leak_hz
+    eps = 2.0 * math.pi * forgets(cfg.estimator.section)
     return max(0.0, (cfg.u_max_v * g0 / level - 1.0) / eps)
 
 
@@ -204,7 +204,9 @@ def hold_note(material: "Material", cfg: "ExperimentConfig") -> str | None:
     if hold == 0.0:
         return (f"holding {level} needs more than {cfg.u_max_v:g} V even at rest (G(0) of the model); "
                 "the saturation watchdog will stop the run")
-    return (f"IEAP feedback forgets a static deflection (estimator leak {cfg.estimator.leak_hz:g} Hz): holding "
+    forgets = estimator_kind(cfg.estimator.kind_name).forgets_level
+    leak_hz = forgets(cfg.estimator.section) if forgets is not None else 0.0
+    return (f"IEAP feedback forgets a static deflection (estimator leak {leak_hz:g} Hz): holding "
             f"{level} needs |u| to ramp and reaches {cfg.u_max_v:g} V about "
             f"{hold:.1f} s after the reference is set, before the run's end; the saturation watchdog will stop it "
             "(use laser feedback to hold a level)")

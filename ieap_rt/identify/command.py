@@ -166,7 +166,7 @@ def relax_command(path: str, *, material: str | None = None) -> int:
               f"record's length; b = {r.fraction:.3g}); hold the step longer than a few tau, or leave "
               "estimator.back_relaxation_fraction at 0")
         return 1
-    from ..experiment_config import BACK_RELAXATION_MAX, BACK_RELAXATION_TAU_MAX_S
+    from ..design.estimators.observer import BACK_RELAXATION_MAX, BACK_RELAXATION_TAU_MAX_S
 
     if not (0.0 <= r.fraction <= BACK_RELAXATION_MAX) or r.tau_s > BACK_RELAXATION_TAU_MAX_S:
         print(f"  no back-relaxation the observer can take: b = {r.fraction:.3g}, tau = {r.tau_s:.3g} s (it takes "

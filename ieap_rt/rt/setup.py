@@ -133,8 +133,8 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
     if not open_loop:  # after the stability check: an unstable loop is refused for that first
         notes = check_estimator(estimator, cfg, bound) + notes
     if estimator.model_noise_chosen:  # the run file's config is the resolved one: with the value chosen
-        cfg = cfg.with_changes(estimator=dataclasses.replace(
-            cfg.estimator, model_noise_v_per_sqrt_hz=estimator.model_noise_v_per_sqrt_hz))
+        cfg = cfg.with_changes(estimator=cfg.estimator.with_values(
+            model_noise_v_per_sqrt_hz=estimator.model_noise_v_per_sqrt_hz))
     hold = None if open_loop else hold_note(material, cfg)
     if hold:
         notes.append(hold)

@@ -21,7 +21,7 @@ import loop_truth
 
 from ieap_rt.design import interconnect as ic
 from ieap_rt.design.discretize import DiscreteSS
-from ieap_rt.design.estimators import inverse_estimator
+from ieap_rt.design.estimators.inverse import inverse_estimator
 from ieap_rt.materials import load as load_material
 from ieap_rt.metrics import settling_times, step_metrics
 from ieap_rt.models import Perturbation, perturbed_actuation_tf

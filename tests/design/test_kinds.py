@@ -58,7 +58,7 @@ def pi2dof():
     kinds.register(kinds.ControllerKind(name="pi2dof", title="PI with a prefilter", design=design_2dof,
                                         schema=Opts))
     yield
-    kinds._LOADED.pop("pi2dof", None)
+    kinds.KINDS.unregister("pi2dof")
 
 
 def test_a_registered_kind_with_a_prefilter_designs_evaluates_and_round_trips(tmp_path, pi2dof):

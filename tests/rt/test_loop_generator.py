@@ -140,10 +140,9 @@ def test_the_loop_runs_the_observer_without_its_decoupled_fast_state():
     import re
 
     from ieap_rt import materials
-    from ieap_rt.design.estimators import observer_estimator
-    from ieap_rt.experiment_config import EstimatorConfig
+    from ieap_rt.design.estimators.observer import ObserverConfig, observer_estimator
 
-    est = observer_estimator(materials.load("ipmc2"), 1e-4, EstimatorConfig(kind="observer"))
+    est = observer_estimator(materials.load("ipmc2"), 1e-4, ObserverConfig())
     assert est.A.shape[0] == 8
     _, _, plan = make_plan("ipmc2", feedback="ieap", est=est.abcd, est_inputs=est.inputs)
     _, src = L.build_loop(plan)

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 
 from ieap_rt import materials
-from ieap_rt.design.estimators import kalman_gain, observer_estimator, observer_model
+from ieap_rt.design.estimators.observer import ObserverConfig, kalman_gain, observer_estimator, observer_model
 from ieap_rt.errors import ConfigError, DesignError
-from ieap_rt.experiment_config import EstimatorConfig, load_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.references import ReferenceConfig
 from ieap_rt.rt.loop import END_ESTIMATE, END_FINISH, END_SATURATION, build_loop, run_plan
 from ieap_rt.shm.ring import CH, FLAG_WATCHDOG, Ring
 
 from ._plans import DT, IDEAL, make_plan, make_sim, observer_loop_dlsim
 
-OBS = EstimatorConfig(kind="observer")
+OBS = ObserverConfig()
 
 
 def observer_plan(material, **kw):
@@ -217,7 +217,7 @@ def _laser_loop_slowest_s(material, art):
 @pytest.mark.parametrize("material", ["cpc1", "ipmc2", "ipmc3"])
 def test_observer_error_is_tuned_faster_than_the_control_loop(material, tmp_path, monkeypatch):
     """model_noise null: the largest grid value whose error dynamics beat the loop's slowest mode."""
-    from ieap_rt.design.estimators import MODEL_NOISE_GRID
+    from ieap_rt.design.estimators.observer import MODEL_NOISE_GRID
     from ieap_rt.rt.setup import prepare
 
     monkeypatch.chdir(tmp_path)
@@ -230,7 +230,7 @@ def test_observer_error_is_tuned_faster_than_the_control_loop(material, tmp_path
     assert len(chosen) == 1
     q = float(chosen[0].split("model_noise_v_per_sqrt_hz ")[1].split()[0])
     for g in (g for g in MODEL_NOISE_GRID if g > q * 1.01):  # every value up (more weight on the sensor) is too slow
-        est = observer_estimator(materials.load(material), DT, EstimatorConfig(kind="observer", model_noise_v_per_sqrt_hz=g))
+        est = observer_estimator(materials.load(material), DT, ObserverConfig(model_noise_v_per_sqrt_hz=g))
         assert _slowest_s(est.error_poles) >= tau_c, g
     # the run file's config is the resolved one: the chosen value, and the same filter from it
     assert prep.cfg.estimator.model_noise_v_per_sqrt_hz == pytest.approx(q, rel=1e-2)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from ieap_rt import materials
-from ieap_rt.design.estimators import observer_estimator
+from ieap_rt.design.estimators.observer import ObserverConfig, observer_estimator
 from ieap_rt.errors import ConfigError
-from ieap_rt.experiment_config import EstimatorConfig, load_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.references import ReferenceConfig
 from ieap_rt.rt.loop import END_FINISH, build_loop, run_plan
 from ieap_rt.shm.ring import CH, Ring
@@ -38,8 +38,8 @@ def _run(plan, be, n):
 
 def test_relaxation_adds_a_known_state_not_an_error_mode():
     m = materials.load("ipmc2")
-    plain = observer_estimator(m, DT, EstimatorConfig(kind="observer"))
-    relax = observer_estimator(m, DT, EstimatorConfig(kind="observer", back_relaxation_fraction=B,
+    plain = observer_estimator(m, DT, ObserverConfig())
+    relax = observer_estimator(m, DT, ObserverConfig(back_relaxation_fraction=B,
                                                       back_relaxation_tau_s=TAU))
     assert relax.A.shape[0] == plain.A.shape[0] + 1
     np.testing.assert_array_equal(relax.error_poles, plain.error_poles)
@@ -61,7 +61,7 @@ def test_observer_with_the_plants_relaxation_equals_dlsim_of_the_interconnection
     plant -> observer(i, u) (with its relaxation filter) -> controller, to 1e-9."""
     n = 4000
     ref = ReferenceConfig(kind="sine", amplitude_mm=0.3, frequency_hz=2.0, start_s=0.0)
-    cfg = EstimatorConfig(kind="observer", back_relaxation_fraction=B, back_relaxation_tau_s=TAU)
+    cfg = ObserverConfig(back_relaxation_fraction=B, back_relaxation_tau_s=TAU)
     m, lab, plan, _ = _plan(cfg, feedback="ieap", n=n, ref=ref, laser_range_m=None)
     be = make_sim(m, lab, **RELAXING)
     rec = _run(plan, be, n)
@@ -82,7 +82,7 @@ def test_the_estimate_follows_the_relaxing_tip_under_laser_feedback():
     ref = ReferenceConfig(kind="step", amplitude_mm=0.5, start_s=0.01)
     errs = {}
     for label, b, tau in (("modelled", B, TAU), ("not modelled", 0.0, TAU), ("tau as 1/tau", B, 1.0 / TAU)):
-        cfg = EstimatorConfig(kind="observer", back_relaxation_fraction=b, back_relaxation_tau_s=tau)
+        cfg = ObserverConfig(back_relaxation_fraction=b, back_relaxation_tau_s=tau)
         m, lab, plan, _ = _plan(cfg, feedback="laser", n=n, ref=ref, ctrl=pi_controller(), laser_range_m=None)
         rec = _run(plan, make_sim(m, lab, **RELAXING), n)
         errs[label] = float(np.max(np.abs(rec[:, CH["est_m"]] - rec[:, CH["laser_m"]])))
@@ -100,8 +100,8 @@ def test_a_relaxing_strip_is_held_only_by_an_observer_that_models_the_relaxation
     ref = ReferenceConfig(kind="step", amplitude_mm=0.5, start_s=0.01)
     tail = slice(50_000, 59_000)
     tips = {}
-    for label, cfg in (("modelled", EstimatorConfig(kind="observer", back_relaxation_fraction=B, back_relaxation_tau_s=TAU)),
-                       ("not modelled", EstimatorConfig(kind="observer"))):
+    for label, cfg in (("modelled", ObserverConfig(back_relaxation_fraction=B, back_relaxation_tau_s=TAU)),
+                       ("not modelled", ObserverConfig())):
         m, lab, plan, _ = _plan(cfg, feedback="ieap", n=n, ref=ref, ctrl=pi_controller(), laser_range_m=None)
         rec = _run(plan, make_sim(m, lab, **RELAXING), n)
         tips[label] = float(np.mean(rec[tail, CH["laser_m"]]))
@@ -179,7 +179,7 @@ def test_the_loop_with_a_relaxing_model_has_the_laser_loops_modes_the_error_and_
 
     m = materials.load("ipmc2")
     b, tau = 0.2, 10.0
-    est = observer_estimator(m, DT, EstimatorConfig(kind="observer", back_relaxation_fraction=b,
+    est = observer_estimator(m, DT, ObserverConfig(back_relaxation_fraction=b,
                                                     back_relaxation_tau_s=tau))
     ctrl = pi_controller()
     plant = full_plant(m, DT, (b, tau))

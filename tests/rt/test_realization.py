@@ -74,10 +74,9 @@ def test_the_observer_loses_its_decoupled_fast_state_but_not_its_response():
     estimate (the electrical model's fast pole): pruned; the estimate's response from both inputs
     (python-control's frequency response of the unpruned filter) is unchanged."""
     from ieap_rt import materials
-    from ieap_rt.design.estimators import observer_estimator
-    from ieap_rt.experiment_config import EstimatorConfig
+    from ieap_rt.design.estimators.observer import ObserverConfig, observer_estimator
 
-    est = observer_estimator(materials.load("ipmc2"), DT, EstimatorConfig(kind="observer"))
+    est = observer_estimator(materials.load("ipmc2"), DT, ObserverConfig())
     A, B, C, D = est.abcd
     A2, B2, C2, D2, _ = sparse_realization(A, B, C, D, prune=True)
     assert A2.shape[0] == A.shape[0] - 1
@@ -133,10 +132,9 @@ def test_pruning_keeps_the_response_of_every_observer(material, extra):
     """Against the unpruned filter's frequency response (both inputs, each to 1e-9 of its peak, up
     to Nyquist): what is pruned carries nothing; the bias and back-relaxation modes stay."""
     from ieap_rt import materials
-    from ieap_rt.design.estimators import observer_estimator
-    from ieap_rt.experiment_config import EstimatorConfig
+    from ieap_rt.design.estimators.observer import ObserverConfig, observer_estimator
 
-    est = observer_estimator(materials.load(material), DT, EstimatorConfig(kind="observer", **extra))
+    est = observer_estimator(materials.load(material), DT, ObserverConfig(**extra))
     A, B, C, D = est.abcd
     n = _pruned_matches(A, B, C, D)
     assert n < A.shape[0]

@@ -1,125 +1,93 @@
-"""Position estimators for IEAP feedback, by kind: sensor current (and applied voltage) -> tip position.
+"""The ``observer`` estimator kind: a steady-state Kalman filter on the joint plant [G; H G].
 
-Two kinds (:data:`ESTIMATOR_KINDS`; the config picks one with ``estimator.kind``):
+Driven by the applied voltage (:func:`ieap_rt.models.sensor_actuation_ss`, ZOH at the loop rate),
+with a random-walk bias state b of the sensor current, measuring i = (H G) u + b + v
+(docs/domain.md §9). It never inverts H: the improper sensing model and its right-half-plane zero
+need no special treatment. Below the crossover the position comes from the actuation model driven
+by the known voltage, above it from the current; a constant bias is estimated by b and rejected
+entirely. The price: the model's own low-frequency error (gain mismatch, back-relaxation) shows up
+in the estimate as it is. The default with IEAP feedback.
 
-``inverse``
-    The inverse sensing model F(s) (:func:`ieap_rt.models.inverse_sensing_ss`, a leaky integrator
-    with the right-half-plane zero mirrored), discretized at the loop rate. Input: the sensor current.
-    It forgets a static deflection (the leak) and its bias error is bounded only by the leak.
+Noise model (:class:`ObserverConfig`): ``model_noise_v_per_sqrt_hz`` — the model's error as a
+white voltage disturbance at the actuator's input (one-sided ASD, per-sample variance S / (2 dt));
+``bias_drift_a_per_sqrt_s`` — the bias's random walk (per-sample variance q^2 dt);
+``sensor_noise_a`` — white measurement noise, rms per sample. The gain is the steady-state solution
+of the discrete Riccati equation (``scipy.linalg.solve_discrete_are``) at the loop rate.
 
-``observer``
-    A steady-state Kalman filter on the joint plant [G; H G] (:func:`ieap_rt.models.sensor_actuation_ss`,
-    ZOH at the loop rate) driven by the applied voltage, with a random-walk bias state b of the sensor
-    current, measuring i = (H G) u + b + v (docs/domain.md §9). It never inverts H: the improper
-    sensing model and its right-half-plane zero need no special treatment. Below the crossover the
-    position comes from the actuation model driven by the known voltage, above it from the current;
-    a constant bias is estimated by b and rejected entirely. The price: the model's own low-frequency
-    error (gain mismatch, back-relaxation) shows up in the estimate as it is.
+No actuator zero-drift state: a constant offset of the voltage moves the tip by G(0) u_0 but puts
+no current in the sensor (H(0) = 0), so such a state is unobservable from the current, and the
+Riccati equation has no stabilizing solution with it (checked in the tests).
 
-    Noise model (config ``estimator``): ``model_noise_v_per_sqrt_hz`` — the model's error as a
-    white voltage disturbance at the actuator's input (one-sided ASD, per-sample variance
-    S / (2 dt)); ``bias_drift_a_per_sqrt_s`` — the bias's random walk (per-sample variance q^2 dt);
-    ``sensor_noise_a`` — white measurement noise, rms per sample. The gain is the steady-state
-    solution of the discrete Riccati equation (``scipy.linalg.solve_discrete_are``) at the loop rate.
+The loop form (:class:`~ieap_rt.design.estimators.DiscreteEstimator`) is the "current estimate"
+filter: with the predicted state x_k^- and the innovation gain M,
 
-    No actuator zero-drift state: a constant offset of the voltage moves the tip by G(0) u_0 but
-    puts no current in the sensor (H(0) = 0), so such a state is unobservable from the current, and
-    the Riccati equation has no stabilizing solution with it (checked in the tests).
+    est_k = Cx (x_k^- + M (i_k - Ci x_k^-))            (output: the measured i_k only)
+    x_{k+1}^- = A (I - M Ci) x_k^- + A M i_k + B u_k   (update: after the write, u_k applied)
 
-    The loop form (:class:`DiscreteEstimator`) is the "current estimate" filter: with the predicted
-    state x_k^- and the innovation gain M,
-
-        est_k = Cx (x_k^- + M (i_k - Ci x_k^-))            (output: the measured i_k only)
-        x_{k+1}^- = A (I - M Ci) x_k^- + A M i_k + B u_k   (update: after the write, u_k applied)
-
-    i.e. a linear system with inputs [i, u], no feedthrough of u; the loop generates it as any other.
-
-Every builder returns a :class:`DiscreteEstimator`; setup (:mod:`ieap_rt.rt.setup`) checks its
-stability and the closed loop with it on the full model.
+i.e. a linear system with inputs [i, u], no feedthrough of u; the loop generates it as any other.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from ..errors import DesignError
-from ..materials import Material
-from ..models import inverse_sensing_ss, sensor_actuation_ss
-from .discretize import discretize
+from ...config import FieldError, param, written
+from ...errors import DesignError
+from ...materials import Material
+from ...models import sensor_actuation_ss
+from ..discretize import discretize
+from . import DiscreteEstimator, EstimatorKind, time_constant_s
 
-if TYPE_CHECKING:  # imported where used (python-control, scipy: ~1 s to import)
-    pass
+#: the largest back-relaxation fraction and time constant the observer's model takes
+BACK_RELAXATION_MAX = 0.9
+BACK_RELAXATION_TAU_MAX_S = 600.0
 
 __all__ = [
-    "DiscreteEstimator",
-    "ESTIMATOR_KINDS",
-    "EstimatorKind",
-    "estimator_kind",
-    "build_estimator",
-    "inverse_estimator",
+    "ObserverConfig",
     "observer_estimator",
-    "time_constant_s",
     "MODEL_NOISE_GRID",
     "ObserverModel",
     "observer_model",
+    "kalman_gain",
+    "with_back_relaxation",
+    "KIND",
 ]
 
 
-@dataclass(frozen=True)
-class DiscreteEstimator:
-    """A discrete position estimator at the loop rate.
+@dataclass(frozen=True, kw_only=True)
+class ObserverConfig:
+    """The observer's keys of the ``estimator`` section."""
 
-    ``A, B, C, D``: state space from ``inputs`` (roles of the loop: ``"sensor"`` the sensor current
-    [A], ``"u_applied"`` the voltage at the actuator [V]) to the position estimate [m]; the column of
-    D of ``u_applied`` is 0 (the voltage is known only after the write). ``error_poles``: eigenvalues
-    (z) of the estimation error dynamics. The observer's own figures are typed fields:
-    ``model_noise_v_per_sqrt_hz`` (its model noise q; None for the inverse), ``model_noise_chosen``
-    (q was chosen at setup, the config gave null) and ``back_relaxation`` ((fraction, tau_s) of the
-    back-relaxation in its model, or None).
-    """
+    model_noise_v_per_sqrt_hz: float | None = param(
+        None, gt=0, le=100.0, unit="V/sqrt(Hz)",
+        doc="observer: the actuation model's error as white voltage noise at its input (one-sided ASD); larger "
+            "trusts the sensor more (lower crossover from model to sensor). null: chosen at setup, the largest of "
+            "1e-5, 3e-5, ..., 1 whose error dynamics are faster than the control loop (else the fastest)",
+    )
+    bias_drift_a_per_sqrt_s: float = param(
+        1e-13, gt=0, le=1e-3, unit="A/sqrt(s)",
+        doc="observer: random walk of the sensor current's bias; 1e-13 lies within the simulated plant's "
+            "per-material guesses (2e-14 to 2e-13, unverified; the paper's abort times bound it to fA-pA)",
+    )
+    sensor_noise_a: float = param(
+        5e-14, gt=0, le=1e-3, unit="A", doc="observer: white noise of the sensor current, rms per sample (the sim's default)"
+    )
+    back_relaxation_fraction: float = param(
+        0.0, ge=0, le=BACK_RELAXATION_MAX,
+        doc="observer: the actuator's back-relaxation in the observer's model, 1 - b/(tau s + 1) before G (a "
+            "fraction b of a held deflection relaxes back over tau), as `ieap-rt identify relax` measures it on "
+            "the rig; 0: none (the paper's model has none). A known input filter driven by the applied voltage: "
+            "it assumes the strip relaxed at the start (after an earlier hold wait 5 tau, else the estimate is off "
+            "for about tau)",
+    )
+    back_relaxation_tau_s: float = param(
+        10.0, gt=0, le=BACK_RELAXATION_TAU_MAX_S, unit="s", doc="observer: time constant tau of that back-relaxation",
+    )
 
-    kind: str
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    inputs: tuple[str, ...]
-    error_poles: np.ndarray
-    model_noise_v_per_sqrt_hz: float | None = None
-    model_noise_chosen: bool = False
-    back_relaxation: tuple[float, float] | None = None
-
-    @property
-    def abcd(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.A, self.B, self.C, self.D
-
-
-def inverse_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: float | None = None) -> DiscreteEstimator:
-    """The inverse sensing model F(s), discretized (``cfg.discretization``, ZOH by default);
-    ``limit_s`` is not used (nothing to tune).
-
-    ZOH: F's far poles (up to ~1e6 rad/s, e.g. ipmc3) would land near z = -1 with Tustin and ring at
-    the Nyquist frequency; ZOH maps them to z ~ 0.
-    """
-
-    F = inverse_sensing_ss(material, leak_hz=cfg.leak_hz)
-    try:
-        Fd = discretize(F, dt_s, cfg.discretization)
-    except DesignError as exc:  # a method without a state-space form, or an unstable mapping
-        raise DesignError(f"estimator.discretization: {exc}") from None
-    A, B, C, D = Fd.A, Fd.B, Fd.C, Fd.D
-    poles = np.linalg.eigvals(A)
-    if np.max(np.abs(poles)) >= 1.0:
-        raise DesignError("estimator: the discretized inverse sensing model is not stable")
-    return DiscreteEstimator("inverse", A, B, C, D, ("sensor",), poles)
 
 
 @dataclass(frozen=True)
@@ -223,15 +191,7 @@ MODEL_NOISE_GRID: tuple[float, ...] = tuple(float(f"{10.0 ** (k / 2.0):.3g}") fo
 MODEL_NOISE_OFFLINE = 0.01
 
 
-def time_constant_s(z: np.ndarray, dt_s: float) -> float:
-    """Slowest time constant [s] of discrete eigenvalues z (inf if any |z| >= 1)."""
-    r = float(np.max(np.abs(z)))
-    if r >= 1.0:
-        return math.inf
-    return 0.0 if r == 0.0 else -dt_s / math.log(r)
-
-
-def _observer(material: Material, dt_s: float, cfg: Any, q: float) -> DiscreteEstimator:
+def _observer(material: Material, dt_s: float, cfg: ObserverConfig, q: float) -> DiscreteEstimator:
     """The steady-state Kalman filter of the module doc with model noise q, in the loop's form."""
     model = observer_model(material, dt_s, q, cfg.bias_drift_a_per_sqrt_s, cfg.sensor_noise_a)
     _Pp, M = kalman_gain(model)
@@ -245,7 +205,7 @@ def _observer(material: Material, dt_s: float, cfg: Any, q: float) -> DiscreteEs
     if np.max(np.abs(poles)) >= 1.0:
         raise DesignError(f"observer: the estimation error dynamics are not stable (max |z| = {np.max(np.abs(poles)):.9f})")
     relaxation = None
-    b = float(getattr(cfg, "back_relaxation_fraction", 0.0))
+    b = float(cfg.back_relaxation_fraction)
     if b > 0.0:
         A, B, C, D = with_back_relaxation(A, B, C, D, b, float(cfg.back_relaxation_tau_s), dt_s)
         relaxation = (b, float(cfg.back_relaxation_tau_s))
@@ -276,7 +236,7 @@ def with_back_relaxation(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndar
     return A2, B2, C2, D.copy()
 
 
-def observer_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: float | None = None) -> DiscreteEstimator:
+def observer_estimator(material: Material, dt_s: float, cfg: ObserverConfig, *, limit_s: float | None = None) -> DiscreteEstimator:
     """The observer (module doc). ``cfg.model_noise_v_per_sqrt_hz`` null: with ``limit_s`` (the
     time constant the error dynamics must beat, from the control loop) the largest value of
     :data:`MODEL_NOISE_GRID` whose slowest error mode is faster than ``limit_s`` (the most weight on
@@ -311,35 +271,12 @@ def observer_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: fl
     return dataclasses.replace(est, model_noise_chosen=True)
 
 
-@dataclass(frozen=True)
-class EstimatorKind:
-    """One estimator kind: its builder and the flags the rest of the code asks instead of its name."""
-
-    name: str
-    #: builder(material, dt_s, estimator config, *, limit_s) -> DiscreteEstimator
-    build: Callable[..., DiscreteEstimator]
-    #: its error dynamics are chosen against the control loop's and checked at setup (limit_s)
-    bounded_by_loop: bool = False
-    #: its model may hold the actuator's back-relaxation (estimator.back_relaxation_*)
-    models_back_relaxation: bool = False
-    #: it forgets a held level (a leaky integrator): IEAP feedback holds a constant only for a while
-    forgets_level: bool = False
+def _check(cfg: ObserverConfig) -> None:
+    """A back-relaxation time constant without its fraction has no effect: refused."""
+    if cfg.back_relaxation_fraction == 0 and written(cfg, "back_relaxation_tau_s"):
+        raise FieldError("back_relaxation_tau_s", "back_relaxation_fraction is 0 (no back-relaxation in the model): "
+                                                  "its time constant has no effect (set the fraction, or remove it)")
 
 
-#: estimator kind name -> its kind (estimator.kind picks one)
-ESTIMATOR_KINDS: dict[str, EstimatorKind] = {
-    "inverse": EstimatorKind("inverse", inverse_estimator, forgets_level=True),
-    "observer": EstimatorKind("observer", observer_estimator, bounded_by_loop=True, models_back_relaxation=True),
-}
-
-
-def estimator_kind(name: str) -> EstimatorKind:
-    """The estimator kind registered as ``name`` (the config has validated it)."""
-    return ESTIMATOR_KINDS[name]
-
-
-def build_estimator(material: Material, dt_s: float, cfg: Any, *, limit_s: float | None = None) -> DiscreteEstimator:
-    """The estimator of kind ``cfg.kind`` (the config has validated the kind against the registry);
-    ``limit_s``: the time constant its error dynamics must beat (the control loop's), for a builder
-    that tunes itself to it (the observer)."""
-    return ESTIMATOR_KINDS[cfg.kind].build(material, dt_s, cfg, limit_s=limit_s)
+KIND = EstimatorKind("observer", ObserverConfig, observer_estimator, default_for="ieap", bounded_by_loop=True,
+                     check=_check)
