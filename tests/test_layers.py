@@ -41,6 +41,7 @@ BASE = (
     "ieap_rt.config",
     "ieap_rt.registry",  # the kinds' registries (controller, estimator, reference)
     "ieap_rt.materials",
+    "ieap_rt.inputcurve",  # the material's optional static input curve (materials.py reads it)
     "ieap_rt.models",
     "ieap_rt.uncertainty",  # the model-uncertainty set (beside models)
     "ieap_rt.experiment_config",
