@@ -41,3 +41,17 @@ matrix:
     feedbacks: [ieap]
     references:
       long_30min:    {duration_s: 1800, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}
+  # the H-inf laser sines again, learning the feedforward across periods (feedforward: {learning: true},
+  # docs/tracking.md): what removes the error the model's gain leaves (on the rig profile's plant 20 % off,
+  # |S| x 0.2 of the amplitude, e.g. 2.6 % RMS at 0.5 Hz on ipmc2 besides the laser's 1.5 % floor); the
+  # RMS error over the whole 30 s counts the periods before the table is learned
+  - materials: [ipmc2, ipmc3]
+    controllers: [hinf]
+    feedbacks: [laser]
+    references:
+      sine_0.5hz:    {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 0.5, start_s: 0.0}}
+      sine_1hz:      {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}
+      sine_2hz:      {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 2.0, start_s: 0.0}}
+      sine_3hz:      {duration_s: 30, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 3.0, start_s: 0.0}}
+    axes:
+      feedforward.learning: [true]

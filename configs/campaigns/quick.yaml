@@ -31,3 +31,15 @@ matrix:
     feedbacks: [laser, ieap]
     references:
       long:          {duration_s: 60, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}
+  # the H-inf laser sines learning the feedforward across periods (paper.yaml's last block), 12 periods
+  # each (learning needs periods: a 4 s run at 0.5 Hz has two, and the first learned table plays in the third)
+  - materials: [ipmc2, ipmc3]
+    controllers: [hinf]
+    feedbacks: [laser]
+    references:
+      sine_0.5hz:    {duration_s: 24, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 0.5, start_s: 0.0}}
+      sine_1hz:      {duration_s: 12, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}}
+      sine_2hz:      {duration_s: 6, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 2.0, start_s: 0.0}}
+      sine_3hz:      {duration_s: 4, reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 3.0, start_s: 0.0}}
+    axes:
+      feedforward.learning: [true]

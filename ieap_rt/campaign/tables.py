@@ -248,14 +248,24 @@ def _slot_lines(items: Sequence[tuple[Outcome, RunAnalysis | None]]) -> list[str
     return out
 
 
+def plant_profiles(items: Sequence[tuple[Outcome, RunAnalysis | None]]) -> list[str]:
+    """The simulated plants the runs had; with more than one (a profile's mismatch is per material), each
+    says which sample sets ran on it."""
+    by_plant: dict[str, set[str]] = {}
+    for o, a in items:
+        if a is not None:
+            by_plant.setdefault(a.plant_profile, set()).add(Path(o.run.material).stem)
+    return [p if len(by_plant) == 1 else f"{p} for {', '.join(sorted(ms))}" for p, ms in sorted(by_plant.items())]
+
+
 def report_markdown(camp: CampaignConfig, items: Sequence[tuple[Outcome, RunAnalysis | None]], *, sim: bool,
                     profile: str | None, figures: Sequence[Path], out: Path, started: str, wall_s: float) -> str:
     """The text of ``report.md``."""
     mats = _materials(items)
-    profiles = sorted({a.plant_profile for _, a in items if a is not None})
+    profiles = plant_profiles(items)
     n_done = sum(o.status == "done" for o, _ in items)
     n_completed = sum(a is not None and a.end_reason == "completed" for _, a in items)
-    plant = ("simulated plant, profile " + ", ".join(profiles or [profile or "default"])) if sim else "the rig"
+    plant = ("simulated plant, profile " + "; ".join(profiles or [profile or "default"])) if sim else "the rig"
     L = [f"# Campaign `{camp.name}`", "",
          f"- campaign file: `{camp.source}`; base config `{camp.base}`",
          f"- runs on: **{plant}**" + ("" if sim else f"; {camp.pause_s:g} s pause between runs"),

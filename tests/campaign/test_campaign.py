@@ -247,3 +247,17 @@ def test_resume_runs_again_what_was_interrupted(ran, tmp_path) -> None:
         with h5py.File(f, "r+") as h:
             h.attrs["end_reason"] = reason
         assert (finished_file(tmp_path, label) == f) is kept, reason
+
+
+def test_the_report_says_which_sample_sets_ran_on_which_plant() -> None:
+    from types import SimpleNamespace as NS
+
+    from ieap_rt.campaign.tables import plant_profiles
+
+    def item(material, plant):
+        return NS(run=NS(material=material)), (None if plant is None else NS(plant_profile=plant))
+
+    rig1, rig2 = "rig (mismatch freq 0.9 gain 0.8)", "rig (mismatch freq 0.9 gain 1.2)"
+    items = [item("cpc1", rig1), item("ipmc3", rig2), item("configs/ipmc2.yaml", rig2), item("ipmc2", None)]
+    assert plant_profiles(items) == [f"{rig1} for cpc1", f"{rig2} for ipmc2, ipmc3"]
+    assert plant_profiles(items[1:]) == [rig2]  # one plant: nothing to tell apart
