@@ -49,3 +49,29 @@ def test_accepting_saturation_lets_it_run(tmp_path):
     assert ieap("check", str(cfg), cwd=tmp_path).returncode == 0
     p = ieap("run", str(cfg), "--sim", "--no-record", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
+
+
+def test_the_input_curve_counts(tmp_path):
+    """With the material's input curve N the model asks for N(V): a 1 mm sine at 3 Hz on ipmc3 needs
+    1.93 V linearly (within 3.5 V) but N^-1(1.93 V) through a strong knee (beyond 3.5 V): refused,
+    naming that voltage (the closed form of this piecewise-linear N's inverse)."""
+    from ieap_rt.materials import path_of
+
+    knots, values = (0.5, 1.0, 2.0, 3.5), (0.5, 0.9, 1.4, 1.8)
+    mat = tmp_path / "ipmc3_knee.yaml"
+    mat.write_text(path_of("ipmc3").read_text() + f"input_curve_v: {list(knots)}\ninput_curve_n_v: {list(values)}\n")
+    cfg = tmp_path / "knee.yaml"
+    body = ("controller: {type: pi}\nduration_s: 1\n"
+            "reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 3.0, start_s: 0.0}\n")
+    cfg.write_text(f"material: {mat}\n" + body)
+    p = ieap("check", str(cfg), cwd=tmp_path)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    need = float(re.search(r"needs ([0-9.]+) V", p.stderr).group(1))
+    G = actuation_tf(materials.load("ipmc3"), reduced=True)
+    v = 1e-3 / abs(complex(G(2j * np.pi * 3.0)))  # what the linear model needs
+    assert v < 3.5
+    want = knots[-1] + (v - values[-1]) * (knots[-1] - knots[-2]) / (values[-1] - values[-2])
+    assert need == pytest.approx(want, rel=0.01)
+    # the same reference on the linear material: reachable
+    cfg.write_text("material: ipmc3\n" + body)
+    assert ieap("check", str(cfg), cwd=tmp_path).returncode == 0

@@ -14,6 +14,9 @@ commands' own code:
    fit (``identify freeosc``). This is how the mismatch in the resonance (``freq``, ``damping``) is
    recovered: the paper measures f0 and xi directly, the fitted Table-1 parameters cannot express them.
 2. **sweep**: open-loop sines (``identify sweep``; ``--quick``: 8 frequencies, 10 s each).
+   With ``--curve`` also an amplitude sweep (``sweep: {amplitudes_v: ...}``, 0.25-3.5 V at 0.5 and
+   2 Hz): the actuator's input curve (:mod:`ieap_rt.identify.curve`), compared with the plant's own,
+   and the sweep of step 2 corrected by its describing gain before the fit (``identify fit --curve``).
 3. **fit** (``identify fit``): from a *perturbed start* (every fitted Table-1 parameter multiplied by
    e^N(0, ln 2), seeded) with f0 and xi from step 1. The mismatch in gain and slow pole is expressible
    by the fitted parameters (alpha0_a, d, ...) and is recovered here.
@@ -65,6 +68,10 @@ from ieap_rt.runner import prepare_run, run_config, run_experiment  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TOL_DB, TOL_DEG = 0.5, 3.0
+#: the amplitude sweep of ``--curve``: two low frequencies away from the resonance, 0.25 V (the
+#: linear reference) to u_max
+CURVE_FREQS_HZ = (0.5, 2.0)
+CURVE_AMPS_V = (0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5)
 
 
 def _cfg(data: dict, name: str) -> ExperimentConfig:
@@ -130,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=11, help="seed of the runs' noise")
     ap.add_argument("--out", default="runs/roundtrip")
     ap.add_argument("--quick", action="store_true", help="8 frequencies of 10 s (a check, not the criterion)")
+    ap.add_argument("--curve", action="store_true",
+                    help="also an amplitude sweep (0.25-3.5 V at 0.5 and 2 Hz): the actuator's input curve, fitted "
+                         "first (identify fit --curve); writes NAME_table1_curve.yaml too (Table 1 plus that curve)")
     ap.add_argument("--stimulus", choices=("step", "burst"), default="step",
                     help="free oscillation after a 2 V step, or after 1 s of a 2 V sine at Table 1's f0 "
                          "(a burst: for an actuator slower than its resonance, cpc1)")
@@ -178,6 +188,29 @@ def main(argv: list[str] | None = None) -> int:
     write_new(sweep_path, dump_sweep(sw), force=True, what="sweep file")
     print(f"   {len(sw.points)} frequencies, {len(paths)} runs, {time.monotonic() - t0:.0f} s wall; {sweep_path}")
 
+    cfit = None
+    if args.curve:  # 2b. the amplitude sweep and the input curve, as identify fit --curve does
+        from ieap_rt.identify.curve import fit_curve, format_curve, linearize_sweep
+
+        asweep = {"frequencies_hz": list(CURVE_FREQS_HZ), "amplitudes_v": list(CURVE_AMPS_V),
+                  "min_duration_s": 10.0 if args.quick else 30.0}
+        acfg = _cfg({**base, "controller": {"type": "open_loop"}, "sweep": asweep}, f"{name}_amplitudes")
+        t0 = time.monotonic()
+        asw, apaths = run_sweep(acfg, sim=True, out_dir=out, seed=args.seed + 100)
+        asweep_path = out / f"{name}_amplitudes_sweep.yaml"
+        write_new(asweep_path, dump_sweep(asw), force=True, what="sweep file")
+        cfit = fit_curve(asw, where=str(asweep_path))
+        print(f"\n2b. amplitude sweep: {len(apaths)} runs, {time.monotonic() - t0:.0f} s wall; {asweep_path}")
+        print("   " + format_curve(cfit, str(asweep_path)).replace("\n", "\n   "))
+        knee = getattr(getattr(be, "effects", None), "gain_knee_v", 0.0)
+        v = np.linspace(0.05, 3.5, 200)
+        true_n = knee * np.tanh(v / knee) if knee > 0 else v
+        true_n = true_n / (describing_gain(knee, CURVE_AMPS_V[0]) if knee > 0 else 1.0)
+        err = np.max(np.abs(cfit.curve.n(v) - true_n) / true_n)
+        print(f"   against the plant's own curve ({'%g tanh(V/%g)' % (knee, knee) if knee > 0 else 'linear'}, scaled "
+              f"to its gain at {CURVE_AMPS_V[0]:g} V): worst {100 * err:.2f} % over 0.05-3.5 V")
+        sw = linearize_sweep(sw, cfit.curve)
+
     # 3. fit from a perturbed start, f0 and xi from the free oscillation
     rng = np.random.default_rng(args.start_seed)
     start = shipped.replace(**{n: getattr(shipped, n) * math.exp(rng.normal(0.0, math.log(2.0))) for n in FITTED})
@@ -191,8 +224,19 @@ def main(argv: list[str] | None = None) -> int:
     fitted_path = out / f"{name}_fitted.yaml"
     write_new(fitted_path, fitted_material_text(fit, name=f"{name}_fitted", sweep_path=str(sweep_path),
                                                 start_where=f"start values from {start_path}",
-                                                freeosc=(str(res.path), fo), misfit=misfit),
+                                                freeosc=(str(res.path), fo), misfit=misfit,
+                                                curve=None if cfit is None else (str(asweep_path), cfit)),
               force=True, what="material file")
+    if cfit is not None:  # Table 1's linear model with the identified curve: what learning may start from
+        t1c = out / f"{name}_table1_curve.yaml"
+        c = cfit.curve
+        write_new(t1c, material_yaml(dataclasses.replace(shipped, name=f"{name}_table1_curve",
+                                                         input_curve_v=c.knots_v, input_curve_n_v=c.values_v),
+                                     [(f"Table 1's {name} (the shipped file, unchanged) plus the input curve fitted "
+                                       f"from the amplitude sweep {asweep_path} (tools/identify_roundtrip.py --curve).")],
+                                     {"input_curve_v": "FITTED: the amplitude sweep", "input_curve_n_v": "FITTED"}),
+                  force=True, what="material file")
+        print(f"   wrote {t1c} (Table 1 plus the identified curve)")
     plot_fit(sw, [("start", start), ("fitted", fit.material), ("Table 1", shipped)], out / f"{name}_fitted.png")
     print("\n3. " + format_fit(fit, sw, str(sweep_path), misfit_figures(start, sw), misfit))
     print(f"   wrote {fitted_path} and {out / f'{name}_fitted.png'}")
@@ -202,7 +246,13 @@ def main(argv: list[str] | None = None) -> int:
     f = np.logspace(math.log10(sw.freqs_hz[0]), math.log10(sw.freqs_hz[-1]), 200)
     Gt, Ht = true_responses(shipped, sim, f, scfg.rate_hz, sw.amplitude_v)
     w = 2 * math.pi * f
-    rows = [(label, worst(actuation_response(m, w), Gt), worst(sensing_response(m, w), Ht))
+    from ieap_rt.inputcurve import curve_of
+
+    def df(m) -> float:  # a model with an input curve: its fundamental at the sweep's amplitude
+        c = curve_of(m)
+        return 1.0 if c is None else c.describing_gain(sw.amplitude_v)
+
+    rows = [(label, worst(actuation_response(m, w) * df(m), Gt), worst(sensing_response(m, w), Ht))
             for label, m in (("fitted", fitted), ("start", start), ("Table 1", shipped))]
     print(f"\n4. responses against the true plant, {f[0]:.3g}-{f[-1]:.3g} Hz (200 frequencies): worst |error|")
     for label, (ga, gp), (ha, hp) in rows:

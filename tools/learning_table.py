@@ -15,6 +15,9 @@ table (worst over the seeds) and writes the figures as JSON::
         --duration 7200 --trend 600 --out /tmp/learn2h
 
 ``--trend S`` adds the per-period RMS averaged over windows of S seconds (a 2 h run's drift, if any).
+``--material-file NAME=PATH`` designs, feeds forward and learns with that material file (Table 1's
+model plus an identified input curve, tools/identify_roundtrip.py's ``NAME_table1_curve.yaml``); the
+simulated plant stays the shipped material's (the sim's ``plant_material``).
 """
 
 from __future__ import annotations
@@ -56,14 +59,17 @@ def periods_h5(path: Path, from_period: int) -> dict:
 
 
 def run_one(out: Path, material: str, freq_hz: float, feedback: str, seed: int, profile: str, duration_s: float,
-            from_period: int) -> dict:
+            from_period: int, material_file: str | None = None) -> dict:
     name = f"hinf_{material}" + ("_observer" if feedback.startswith("ieap") else "")
     base = yaml.safe_load((ROOT / "configs" / f"{name}.yaml").read_text())
-    label = f"{material}_{feedback}_{freq_hz:g}hz_learn"
+    label = f"{material}_{feedback}_{freq_hz:g}hz_learn" + ("_mf" if material_file else "")
     base["name"] = label
     base["reference"] = {"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": freq_hz, "start_s": 0.0}
     base["duration_s"] = duration_s
     base["sim"] = dict(base.get("sim") or {}, profile=profile)
+    if material_file:  # the design's (and feedforward's, learning's) model; the plant stays the shipped strip
+        base["material"] = str(Path(material_file).resolve())
+        base["sim"]["plant_material"] = material
     base["feedforward"] = {"learning": True, "learn_from": "laser" if feedback == "ieap_laser" else "feedback"}
     cfg_path = out / f"{label}.yaml"
     cfg_path.write_text(yaml.safe_dump(base))
@@ -100,14 +106,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--from-period", type=int, default=10, help="the first period measured (1-based)")
     ap.add_argument("--trend", type=float, default=0.0, help="also the mean per-period RMS over windows of S s")
+    ap.add_argument("--material-file", action="append", default=[],
+                    help="NAME=PATH: design, feed forward and learn with this model (e.g. Table 1 plus an identified "
+                         "input curve); the plant stays NAME's")
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
+    files = dict(x.split("=", 1) for x in a.material_file)
     rows = []
     for material in a.materials:
         for freq in a.freqs:
             for fb in a.feedback:
-                res = [run_one(a.out, material, freq, fb, s, a.profile, a.duration, a.from_period) for s in a.seeds]
+                res = [run_one(a.out, material, freq, fb, s, a.profile, a.duration, a.from_period, files.get(material))
+                       for s in a.seeds]
                 for r in res:
                     if a.trend and "per_period_rms_m" in r:
                         r["trend_mm"] = [x * 1e3 for x in trend(r["per_period_rms_m"], 1.0 / freq, a.trend)]

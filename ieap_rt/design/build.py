@@ -49,18 +49,22 @@ def evaluate(art: ControllerArtifact, m: Material, u_max_v: float, uset: Uncerta
     DesignError
         The discrete closed loop is unstable.
     """
+    from ..inputcurve import linear_limit
+
     plant = discretize(_plant(m), art.dt_s, "zoh")
     ctrl = DiscreteSS(art.A, art.B, art.C, art.D, art.dt_s)
     F = art.prefilter_ss()
     lin = step_linear(plant, ctrl, STEP_M, pre=F)
     figs = loop_figures(plant, ctrl)
     base = min(4.0, max(0.5, 3 * lin.metrics.ts_s if lin.metrics.settled else 2.0))
-    lim = step_limited(plant, ctrl, art.L, u_max_v, STEP_M, horizon_s=base, pre=F)
+    # with the material's input curve N the loop is linear in N's output, limited to N(u_max)
+    v_max = linear_limit(m, u_max_v)
+    lim = step_limited(plant, ctrl, art.L, v_max, STEP_M, horizon_s=base, pre=F)
     rob = None
     if uset is not None:
         # long enough for perturbed plants to settle a few times slower than the model
         horizon = min(6.0, max(2.0, 4 * lim.metrics.ts_s if lim.metrics.settled else 4.0))
-        rob = evaluate_robust(ctrl, art.L, m, uset, u_max_v, height_m=STEP_M, horizon_s=horizon, prefilter=F)
+        rob = evaluate_robust(ctrl, art.L, m, uset, v_max, height_m=STEP_M, horizon_s=horizon, prefilter=F)
     return Evaluation(plant, figs, lin, lim, u_max_v, rob)
 
 
@@ -71,8 +75,11 @@ def with_tracking(cfg: ExperimentConfig, art: ControllerArtifact, ev: Evaluation
 
     if ev.robust is None:
         return ev
+    from ..inputcurve import linear_limit
+
     ctrl = DiscreteSS(art.A, art.B, art.C, art.D, art.dt_s)
-    rep = evaluate_tracking(ctrl, art.L, load_material(cfg.material), ev.robust.uset, ev.u_max_v,
+    m = load_material(cfg.material)
+    rep = evaluate_tracking(ctrl, art.L, m, ev.robust.uset, linear_limit(m, ev.u_max_v),
                             ff=cfg.feedforward, prefilter=art.prefilter_ss())
     return dataclasses.replace(ev, tracking=rep)
 

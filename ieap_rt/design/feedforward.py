@@ -354,6 +354,7 @@ def _tables(ref: "Reference", wmodes, dt_s: float, delay_s: float):
 def design_table(G: "ct.TransferFunction", ref: "Reference", dt_s: float, cfg: FeedforwardConfig,
                  u_max_v: float) -> FFDesign:
     """The feedforward tables of ``ref`` for the design model ``G`` (see the module doc; setup).
+    ``u_max_v``: the limit of the command, in G's input (with an input curve N: N(u_max)).
 
     Raises
     ------
@@ -461,8 +462,11 @@ def unreachable(cfg: Any, material: Any, ref: "Reference | None" = None) -> str:
     accepts saturation, or the run is open loop), else the one-line reason (setup, check).
 
     With feedforward the table asks for that voltage; without it the feedback must find it. Either
-    way a steady state beyond the limit saturates the run for as long as it lasts.
+    way a steady state beyond the limit saturates the run for as long as it lasts. With the
+    material's input curve N (:mod:`ieap_rt.inputcurve`) the model asks for N(V): the voltage is
+    N^-1 of what the linear model needs.
     """
+    from ..inputcurve import curve_of
     from ..models import actuation_polynomials
     from ..references import build_reference
 
@@ -471,6 +475,9 @@ def unreachable(cfg: Any, material: Any, ref: "Reference | None" = None) -> str:
     if ref is None:
         ref = build_reference(cfg.reference, cfg.rate_hz, int(round(cfg.duration_s * cfg.rate_hz)))
     need = reachability(actuation_polynomials(material, reduced=True), ref, cfg.dt_s, cfg.feedforward)
+    curve = curve_of(material)
+    if curve is not None:  # the model's input is N(V): the voltage it needs is N^-1 of it
+        need = float(curve.inverse(need))
     if need <= cfg.u_max_v:
         return ""
     return (f"reference: the {describe_reference(cfg.reference)} needs {need:.3g} V by the model of {material.name}, "

@@ -188,7 +188,9 @@ def ieap_hold_s(material: "Material", cfg: "ExperimentConfig") -> float | None:
 
     g0 = abs(float(np.real(ct.dcgain(actuation_tf(material, reduced=True)))))
     eps = 2.0 * math.pi * forgets(cfg.estimator.section)
-    return max(0.0, (cfg.u_max_v * g0 / level - 1.0) / eps)
+    from ..inputcurve import linear_limit
+
+    return max(0.0, (linear_limit(material, cfg.u_max_v) * g0 / level - 1.0) / eps)  # in G's input: N(u_max)
 
 
 def hold_note(material: "Material", cfg: "ExperimentConfig") -> str | None:

@@ -5,6 +5,11 @@ Per sample, in this order (docs/style.md's one-way data flow), one generator sta
     pacing -> read/scale to SI -> estimate -> reference -> control (+ feedforward) -> limit to +-u_max
     -> watchdogs -> write -> state updates (estimator, controller with anti-windup) -> ring record
 
+With the actuator's input curve N (``plan.input_curve``, :mod:`ieap_rt.inputcurve`) the command
+is in N's output domain (the linear model's input v): the limiter clips it to +-N(u_max), the
+write stage writes N^-1(v), and the anti-windup and the estimator see v, so the loop is the linear
+one wherever N is the plant's; ``u_v`` records the voltage.
+
 With a feedforward table (``plan.ff``, :mod:`ieap_rt.shm.fftable`) the reference stage also picks
 u_ff[k] (its head once, then the cycle of the bank in use, switched only where the cycle index
 wraps) and the shaped reference r_s[k] the table was built for: the error is r_s - y, and u_ff is
@@ -54,6 +59,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import DesignError
+from ..inputcurve import InputCurve
 from ..shm import fftable as FF
 from ..shm.ring import (
     CHANNELS, FLAG_ENDING, FLAG_LASER_RANGE, FLAG_LATE, FLAG_NONFINITE, FLAG_STOPPING, FLAG_WATCHDOG,
@@ -174,8 +180,13 @@ class LoopPlan:
     #: free pacing with ``ff``: how long the loop waits at a period boundary for a learner that holds it
     #: in step before it trips (``error:learner-stalled``); the learner answers within one poll (5 ms)
     hold_s: float = 10.0
+    #: the actuator's static input curve N (knots, N there; :mod:`ieap_rt.inputcurve`), or None: linear.
+    #: With it the command is in N's output domain v: limited to +-N(u_max), written as N^-1(v)
+    input_curve: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
+        if self.input_curve is not None and self.controller_stage == "open_loop":
+            raise DesignError("loop plan: an open-loop command is a voltage: it takes no input curve")
         if self.ff is None:
             return
         if self.shaped_head is None or self.shaped_cycle is None:
@@ -489,9 +500,19 @@ def stage_control(g: LoopGen) -> None:
 
 # ---- limit (never silently: flagged, counted, watched) ---------------------------------------------
 
+def _curve(g: LoopGen) -> InputCurve | None:
+
+    c = g.plan.input_curve
+    return None if c is None else InputCurve(tuple(c[0]), tuple(c[1]))
+
+
 def stage_limit(g: LoopGen) -> None:
-    umax = g.lit(g.plan.u_max_v, "u_max_v")
-    mumax = g.lit(-float(g.plan.u_max_v), "u_max_v")
+    """|u| <= u_max; with an input curve the command is v (the linear model's input) and the limit
+    N(u_max): the voltage N^-1(v) is then within u_max (the write stage)."""
+    c = _curve(g)
+    lim = float(g.plan.u_max_v) if c is None else c.linear_limit(g.plan.u_max_v)
+    umax = g.lit(lim, "u_max_v")
+    mumax = g.lit(-lim, "u_max_v")
     g.init.append("satrun = 0")
     g.add_line("flags = late")
     g.add_line(f"if u > {umax}:")
@@ -574,7 +595,28 @@ def _end_ramp(g: LoopGen) -> int:
 # ---- write, as early as possible -------------------------------------------------------------------
 
 def stage_write(g: LoopGen) -> None:
-    g.add_line(f"write(us * {g.lit(1.0 / g.plan.amp_v_per_v, '1/amp_v_per_v')})")
+    """The voltage out: ``us``, or with an input curve N^-1(us) (piecewise linear: one comparison
+    per segment, no table look-up, nothing allocated; ``u_v`` records the voltage, the estimator and
+    the anti-windup keep ``us``, the linear model's input)."""
+    c = _curve(g)
+    out = "us"
+    if c is not None:
+        v, n = c.points
+        slope = c.slopes
+        g.add_line("ua = us if us >= 0.0 else -us")
+        for i in range(1, v.size):
+            kw = "if" if i == 1 else "elif"
+            g.add_line(f"{kw} ua < {g.lit(n[i], 'input curve')}:")
+            g.add_line(f"uv = {g.lit(v[i - 1], 'input curve')} + (ua - {g.lit(n[i - 1], 'input curve')}) * "
+                       f"{g.lit(1.0 / slope[i - 1], 'input curve')}", 3)
+        g.add_line("else:")
+        g.add_line(f"uv = {g.lit(v[-1], 'input curve')} + (ua - {g.lit(n[-1], 'input curve')}) * "
+                   f"{g.lit(1.0 / slope[-1], 'input curve')}", 3)
+        g.add_line("if us < 0.0:")
+        g.add_line("uv = -uv", 3)
+        out = "uv"
+    g.var["u_volts"] = out
+    g.add_line(f"write({out} * {g.lit(1.0 / g.plan.amp_v_per_v, '1/amp_v_per_v')})")
 
 
 # ---- heartbeat, for the guardian ---------------------------------------------------------------------
@@ -599,7 +641,7 @@ def stage_record(g: LoopGen) -> None:
     v = g.var
     default = {
         "t_s": f"k * {g.lit(g.plan.dt_s, 'dt_s')}", "ref_m": v["ref"], "ref_raw_m": v["ref_raw"], "laser_m": v["laser"],
-        "sensor_a": v["sensor"], "est_m": v["est"], "fb_m": v["fb"], "u_v": v["u_applied"], "u_ff_v": v["ff"],
+        "sensor_a": v["sensor"], "est_m": v["est"], "fb_m": v["fb"], "u_v": v.get("u_volts", v["u_applied"]), "u_ff_v": v["ff"],
         "i_act_a": v["i_act"],
         "flags": "flags", "compute_ns": "t_end - t_start", "lateness_ns": "lat",
     }

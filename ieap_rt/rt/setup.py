@@ -26,6 +26,7 @@ from ..models import load_material
 from ..design.estimators import DiscreteEstimator, build_estimator
 from ..design.loopchecks import check_estimator, hold_note, loop_stability_notes, observer_bound
 from ..design.feedforward import FFDesign, design_table, unreachable
+from ..inputcurve import curve_of, linear_limit
 from ..shm.fftable import FFTable
 from ..models import actuation_tf
 from .backend import Backend, BackendSetup, load_backend
@@ -148,6 +149,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         n_samples=n_samples,
         feedback=cfg.feedback,
         u_max_v=cfg.u_max_v,
+        input_curve=None if open_loop else _input_curve(material),
         ctrl=ctrl,
         ctrl_L=np.asarray(art.L, float).reshape(-1, 1),
         est=est,
@@ -187,9 +189,22 @@ def _feedforward(cfg: ExperimentConfig, material: Material, art: Any, ref: Refer
         raise ConfigError(f"{cfg.source or 'config'}: feedforward.enabled: the {art.kind} controller has its own "
                           "reference prefilter; set feedforward: {enabled: false}, or design it without one")
     try:
-        return design_table(actuation_tf(material, reduced=True), ref, cfg.dt_s, cfg.feedforward, cfg.u_max_v)
+        ffd = design_table(actuation_tf(material, reduced=True), ref, cfg.dt_s, cfg.feedforward,
+                           linear_limit(material, cfg.u_max_v))
     except DesignError as exc:
         raise DesignError(f"{cfg.source or 'config'}: {exc}") from None
+    c = curve_of(material)
+    if c is not None:  # the tables are in the linear model's input domain: the loop writes N^-1 of u_ff + u_fb
+        ffd.attrs["input_curve"] = {"knots_v": list(c.knots_v), "values_v": list(c.values_v),
+                                    "linear_limit_v": c.linear_limit(cfg.u_max_v),
+                                    "note": "u_ff, need_v and peak_v are N(V), the linear model's input"}
+    return ffd
+
+
+def _input_curve(material: Material) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The material's input curve as the loop plan takes it (knots, N there), None: linear."""
+    c = curve_of(material)
+    return None if c is None else (c.knots_v, c.values_v)
 
 
 def get_kind(name: str) -> Any:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import sys
 import tracemalloc
 
+import pytest
+
 from ieap_rt.references import ReferenceConfig
 from ieap_rt.rt.kernel import compile_source
 from ieap_rt.rt.loop import END_FINISH, STAGES, LoopGen, build_loop, generate, run_plan
@@ -36,9 +38,9 @@ def _peak_over_run(fn, plan, be, ring) -> int:
     return peak - start
 
 
-def _setup():
+def _setup(curve=None):
     ref = ReferenceConfig(kind="sine", amplitude_mm=0.3, frequency_hz=2.0, start_s=0.0)
-    m, lab, plan = make_plan("ipmc2", feedback="ieap", n=N, ref=ref, laser_range_m=None)
+    m, lab, plan = make_plan("ipmc2", feedback="ieap", n=N, ref=ref, laser_range_m=None, input_curve=curve)
     return m, lab, plan
 
 
@@ -47,8 +49,14 @@ def _run_args_bytes(plan) -> int:
     return sys.getsizeof(list(plan.ref_head)) + sys.getsizeof(list(plan.ref_cycle))
 
 
-def test_the_generated_loop_allocates_nothing_per_sample():
-    m, lab, plan = _setup()
+#: an input curve (docs/tracking.md): the loop then writes N^-1 of its command, segment by segment
+CURVE = ((0.05, 0.1, 0.2, 0.4), (0.05, 0.095, 0.17, 0.3))
+
+
+@pytest.mark.parametrize("curve", [None, CURVE])
+def test_the_generated_loop_allocates_nothing_per_sample(curve):
+    m, lab, plan = _setup(curve)
+    assert ("uv =" in generate(plan)) == (curve is not None)
     fn, _ = build_loop(plan)
     run_plan(fn, plan, make_sim(m, lab, **IDEAL), Ring(N + 256))  # warm-up: free lists and caches filled
     peak = _peak_over_run(fn, plan, make_sim(m, lab, **IDEAL), Ring(N + 256))
