@@ -7,6 +7,8 @@ shipped YAML files and the models against these numbers, never against the YAML 
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 # name: (2h um, Y MPa, r0 Ohm, Wa mm, Ws mm, L mm, Le mm, Ixx kg m2, rho kg/m2, f0 Hz, xi, t degC,
@@ -111,3 +113,16 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _design_cache(tmp_path_factory):
+    """The design cache (ieap_rt.design.cache) of this test session, never the user's: set in the
+    environment, so the commands the tests start share it too."""
+    old = os.environ.get("IEAP_RT_CACHE_DIR")
+    os.environ["IEAP_RT_CACHE_DIR"] = str(tmp_path_factory.mktemp("design_cache"))
+    yield
+    if old is None:
+        os.environ.pop("IEAP_RT_CACHE_DIR", None)
+    else:
+        os.environ["IEAP_RT_CACHE_DIR"] = old

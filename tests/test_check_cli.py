@@ -128,3 +128,28 @@ def test_check_and_help_import_no_heavy_library(args, also, allowed):
     loaded = set(out.stdout.rsplit("MODULES ", 1)[1].split())
     heavy = [m for m in (*HEAVY, *also) if m in loaded and m not in allowed]
     assert not heavy, heavy
+
+
+@pytest.mark.parametrize("name, also", [("hinf_ipmc2", ("scipy",)), ("pi_cpc1", ("scipy",)),
+                                         ("hinf_ipmc2_ieap", ("scipy",)), ("hinf_ipmc3_observer", ("scipy.signal",))])
+def test_a_cached_experiment_check_imports_no_design_library(tmp_path, name, also):
+    """The second check of an experiment takes its controller from the design cache
+    (ieap_rt.design.cache) and imports none of python-control, slycot, matplotlib or h5py: the setup
+    that remains (estimator, loop checks, feedforward tables) is numpy, and scipy.linalg for the
+    observer's Riccati equation only."""
+    import os
+
+    code = ("import sys\nfrom ieap_rt import cli\nrc = cli.main(sys.argv[1:])\n"
+            "print('MODULES', ' '.join(sorted(sys.modules)))\nsys.exit(rc or 0)\n")
+    env = {**os.environ, "IEAP_RT_CACHE_DIR": str(tmp_path / "cache")}
+    config = REPO / "configs" / f"{name}.yaml"
+    if name == "hinf_ipmc2_ieap":  # IEAP feedback through the inverse estimator: the hold-time note's path
+        config = tmp_path / f"{name}.yaml"
+        config.write_text((REPO / "configs" / "hinf_ipmc2.yaml").read_text().replace(
+            "feedback: laser", "feedback: ieap\nestimator: {kind: inverse}"))
+    args = [sys.executable, "-c", code, "check", str(config)]
+    for _ in range(2):
+        out = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+        assert out.returncode == 0, out.stderr
+    loaded = set(out.stdout.rsplit("MODULES ", 1)[1].split())
+    assert not [m for m in (*HEAVY, *also) if m in loaded]

@@ -21,7 +21,7 @@ _WHERE = {
     "build_controller": "build",
     "design": "build",
     "obtain_controller": "build",
-    "design_key": "build",
+    "design_key": "cache",
     "save_artifact": "artifact",
     "load_artifact": "artifact",
     "ControllerArtifact": "artifact",

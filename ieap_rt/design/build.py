@@ -10,10 +10,9 @@ kind's discrete controller the same way (the model's step, margins, the robustne
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from ..errors import ArtifactError, ConfigError, DesignError
@@ -23,6 +22,7 @@ from ..models import load_material
 from ..models import actuation_tf
 from ..uncertainty import UncertaintySet
 from .artifact import ControllerArtifact, load_artifact
+from .cache import cache_key, cached, design_key, store
 from .discretize import DiscreteSS, discretize
 from .kinds import get_kind
 from .report import report_text
@@ -30,13 +30,18 @@ from .result import DesignResult, Evaluation
 from .robust import evaluate_robust
 from .simulate import loop_figures, step_limited, step_linear
 
+if TYPE_CHECKING:
+    import control as ct
+
 __all__ = ["DesignResult", "design", "with_tracking", "build_controller", "obtain_controller", "design_key", "evaluate", "Evaluation",
            "STEP_M"]
 
 STEP_M = 1e-3  # the paper's 1 mm step
 
 
-def _plant(m: Material) -> ct.StateSpace:
+def _plant(m: Material) -> "ct.StateSpace":
+    import control as ct
+
     return ct.ss(actuation_tf(m, reduced=True))
 
 
@@ -161,32 +166,15 @@ def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
     return design(cfg).artifact
 
 
-def design_key(cfg: ExperimentConfig) -> str:
-    """A hash of everything a design depends on: the material's parameters, the controller section,
-    the loop rate and voltage limit, and the source of the design code itself (so that a changed
-    default weight or tuner never reuses a stale artifact)."""
-    from .. import __version__
-    from ..config import dump_yaml
-
-    h = hashlib.sha256()
-    for part in (__version__, dump_yaml(load_material(cfg.material)), dump_yaml(cfg.controller),
-                 repr((float(cfg.rate_hz), float(cfg.u_max_v)))):
-        h.update(part.encode())
-        h.update(b"\0")
-    here = Path(__file__).parent
-    for src in sorted(here.glob("*.py")) + [here.parent / "models.py"]:
-        h.update(src.read_bytes())
-    return h.hexdigest()
-
-
 def obtain_controller(cfg: ExperimentConfig, *, save: bool = True) -> tuple[ControllerArtifact, str]:
     """The controller ``ieap-rt run`` uses, and where it came from (one line).
 
     ``controller.path``: that file. A kind that is not designed: what it builds. Otherwise the
     artifact ``ieap-rt design`` wrote at :func:`default_artifact_path` when its design key matches
-    this config and this code; else the controller is designed now and saved there (a failure to
-    save is not an error: the run goes on; ``save`` False: not saved, for ``ieap-rt check``, which
-    writes nothing).
+    this config and this code; else the design cache's entry for it (:mod:`.cache`); else the
+    controller is designed now and kept in the cache. Then it is saved at the default path (a failure
+    to save is not an error: the run goes on; ``save`` False: not saved there, for ``ieap-rt check``,
+    which writes nothing but the cache).
     """
     if cfg.controller.path:
         return build_controller(cfg), f"loaded from {cfg.controller.path}"
@@ -204,14 +192,20 @@ def obtain_controller(cfg: ExperimentConfig, *, save: bool = True) -> tuple[Cont
             return art, f"loaded from {path} (written by ieap-rt design for this config)"
     from .artifact import save_artifact
 
-    art = design(cfg, artifact_path=path).artifact
+    ckey = cache_key(cfg, key)
+    hit = cached(cfg, key, ckey)
+    if hit is not None:
+        art, origin = hit, "loaded from the design cache"
+    else:
+        art, origin = design(cfg, artifact_path=path).artifact, "designed now"
+        store(art, ckey)
     if not save:
-        return art, "designed now (not saved)"
+        return art, f"{origin} (not saved)"
     try:
         save_artifact(art, path)
-        where = f"designed now, saved to {path}"
+        where = f"{origin}, saved to {path}"
     except ArtifactError:
-        where = "designed now (not saved: the artifact directory is not writable)"
+        where = f"{origin} (not saved: the artifact directory is not writable)"
     return art, where
 
 

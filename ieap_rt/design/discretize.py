@@ -1,7 +1,7 @@
 """Discretization of controllers and plants in state-space form, and its frequency-domain check.
 
-Always state space (``control.sample_system`` on a ``StateSpace``): going through transfer
-functions loses many digits at 10 kHz, where every pole maps close to z = 1 (docs/domain.md §4).
+Always state space (``control.sample_system``'s operations on the arrays, :func:`sample`): going
+through transfer functions loses many digits at 10 kHz, where every pole maps close to z = 1 (docs/domain.md §4).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from ..errors import DesignError
 if TYPE_CHECKING:  # imported where used (python-control, scipy: ~1 s to import)
     import control as ct
 
-__all__ = ["DiscreteSS", "discretize", "bilinear", "zoh_batch", "freqresp", "dfreqresp", "FreqDeviation", "compare_discretization"]
+__all__ = ["DiscreteSS", "discretize", "sample", "expm", "bilinear", "zoh_batch", "freqresp", "dfreqresp", "FreqDeviation", "compare_discretization"]
 
 _METHODS = {"tustin": "tustin", "zoh": "zoh", "foh": "foh"}
 
@@ -48,13 +48,14 @@ class DiscreteSS:
         return ct.ss(self.A, self.B, self.C, self.D, self.dt_s)
 
 
-def discretize(sys: ct.StateSpace, dt_s: float, method: str = "tustin") -> DiscreteSS:
+def discretize(sys: "ct.StateSpace | ct.TransferFunction | tuple", dt_s: float, method: str = "tustin") -> DiscreteSS:
     """Sample a continuous SISO state-space system.
 
     Parameters
     ----------
     sys
-        Continuous-time system.
+        Continuous-time system: a python-control system, or its arrays ``(A, B, C, D)`` (then
+        python-control is not imported).
     dt_s
         Sample period [s].
     method
@@ -65,17 +66,20 @@ def discretize(sys: ct.StateSpace, dt_s: float, method: str = "tustin") -> Discr
     DesignError
         Unknown method, or a stable continuous pole mapped outside the unit circle.
     """
-    import control as ct
-
     if method not in _METHODS:
         raise DesignError(f"discretization {method!r} is not available in state-space form; use tustin, zoh or foh")
-    sys = ct.ss(sys)
-    d = ct.sample_system(sys, dt_s, method=_METHODS[method])
-    A, B, C, D = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (d.A, d.B, d.C, d.D))
+    if isinstance(sys, tuple):
+        Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(x, dtype=float)) for x in sys)
+    else:
+        import control as ct
+
+        s = ct.ss(sys)
+        Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (s.A, s.B, s.C, s.D))
+    A, B, C, D = (np.atleast_2d(x) for x in sample(Ac, Bc, Cc, Dc, dt_s, _METHODS[method]))
     if A.size == 0:
         A, B, C = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0))
     else:
-        pc = np.linalg.eigvals(np.asarray(sys.A, float))
+        pc = np.linalg.eigvals(Ac)
         pd = np.abs(np.linalg.eigvals(A))
         n_marginal_c = int(np.sum(pc.real >= -1e-12 * max(1.0, np.max(np.abs(pc)))))
         if int(np.sum(pd >= 1.0)) > n_marginal_c or not np.all(np.isfinite(A)):
@@ -83,6 +87,109 @@ def discretize(sys: ct.StateSpace, dt_s: float, method: str = "tustin") -> Discr
                 f"{method} discretization at {1 / dt_s:g} Hz is unstable (max |z| = {pd.max():.6g})"
             )
     return DiscreteSS(A, B, C, D, float(dt_s))
+
+
+def sample(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float, method: str
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C, D) sampled at ``dt_s`` by ``method`` ("zoh", "foh" or "tustin"): the formulas of
+    ``scipy.signal.cont2discrete``, which ``control.sample_system`` calls, in numpy alone (python-control
+    and scipy cost ~1 s of imports per command); tested against ``control.sample_system``."""
+    n, m = A.shape[0], B.shape[1]
+    if n == 0:
+        return A, B, C, D
+    if method == "zoh":
+        em = np.vstack((np.hstack((A, B)), np.zeros((m, n + m))))
+        ms = expm(dt_s * em)[:n, :]
+        return ms[:, :n], ms[:, n:], C, D
+    if method == "foh":
+        em = np.zeros((n + 2 * m, n + 2 * m))
+        em[:n, :n], em[:n, n:n + m], em[n:n + m, n + m:] = A * dt_s, B * dt_s, np.eye(m)
+        ms = expm(em)
+        ms11, ms12, ms13 = ms[:n, 0:n], ms[:n, n:n + m], ms[:n, n + m:]
+        return ms11, ms12 - ms13 + ms11 @ ms13, C, D + C @ ms13
+    if method == "tustin":
+        ima = np.eye(n) - 0.5 * dt_s * A
+        bd = np.linalg.solve(ima, dt_s * B)
+        return (np.linalg.solve(ima, np.eye(n) + 0.5 * dt_s * A), bd,
+                np.linalg.solve(ima.T, C.T).T, D + 0.5 * (C @ bd))
+    raise DesignError(f"discretization {method!r} is not available in state-space form; use tustin, zoh or foh")
+
+
+# Pade coefficients b_k of r_m = V^-1 U (Higham 2005, "The scaling and squaring method for the matrix
+# exponential revisited", SIAM J. Matrix Anal. Appl. 26(4)) and the bounds theta_m on eta of
+# Al-Mohy & Higham 2009 ("A new scaling and squaring algorithm for the matrix exponential", SIAM J.
+# Matrix Anal. Appl. 31(3), Algorithm 3.1), the algorithm scipy.linalg.expm implements
+_PADE = {
+    3: (120.0, 60.0, 12.0, 1.0),
+    5: (30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0),
+    7: (17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0),
+    9: (17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0, 2162160.0, 110880.0,
+        3960.0, 90.0, 1.0),
+    13: (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+         129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+         40840800.0, 960960.0, 16380.0, 182.0, 1.0),
+}
+_THETA = {3: 1.495585217958292e-2, 5: 2.539398330063230e-1, 7: 9.504178996162932e-1, 9: 2.097847961257068e0}
+_THETA13 = 4.25
+
+
+def _norm1(A: np.ndarray) -> float:
+    return float(np.max(np.sum(np.abs(A), axis=0))) if A.size else 0.0
+
+
+def _ell(A: np.ndarray, m: int) -> int:
+    """The extra squarings the backward-error bound of r_m asks for (Al-Mohy & Higham 2009, eq. 3.13)."""
+    na = _norm1(A)
+    if na == 0.0:
+        return 0
+    c_recip = math.factorial(2 * m) * math.factorial(2 * m + 1) / math.factorial(m) ** 2
+    alpha = _norm1(np.linalg.matrix_power(np.abs(A), 2 * m + 1)) / (na * c_recip)
+    return 0 if alpha == 0.0 else max(0, int(math.ceil(math.log2(alpha / 2.0**-53) / (2 * m))))
+
+
+def _pade(A: np.ndarray, m: int, powers: dict[int, np.ndarray]) -> np.ndarray:
+    b = _PADE[m]
+    eye = np.eye(A.shape[0])
+    U = b[1] * eye
+    V = b[0] * eye
+    for k in range(1, m // 2 + 1):
+        U = U + b[2 * k + 1] * powers[2 * k]
+        V = V + b[2 * k] * powers[2 * k]
+    U = A @ U
+    return np.linalg.solve(V - U, V + U)
+
+
+def expm(A: np.ndarray) -> np.ndarray:
+    """The matrix exponential by scaling and squaring with a diagonal Pade approximant, the order and
+    the scaling chosen from ||A^k||^(1/k) (Al-Mohy & Higham 2009, Algorithm 3.1: fewer squarings
+    than ||A|| would ask for a non-normal A such as a stiff plant's), in numpy alone; agrees with
+    ``scipy.linalg.expm`` to rounding (``tests/design/test_discretize_numpy.py``)."""
+    A = np.asarray(A, float)
+    if A.size == 0:
+        return A.copy()
+    pw = {2: A @ A}
+    for k in (4, 6, 8, 10):
+        pw[k] = pw[k - 2] @ pw[2]
+    d = {k: _norm1(pw[k]) ** (1.0 / k) for k in (4, 6, 8, 10)}
+    eta3 = max(d[4], d[6])
+    for m, eta in ((3, eta3), (5, eta3), (7, max(d[6], d[8])), (9, max(d[6], d[8]))):
+        if eta < _THETA[m] and _ell(A, m) == 0:
+            return _pade(A, m, pw)
+    eta5 = min(max(d[6], d[8]), max(d[8], d[10]))
+    s = 0 if eta5 == 0.0 else max(0, int(math.ceil(math.log2(eta5 / _THETA13))))
+    s += _ell(A / 2.0**s, 13)
+    As = A / 2.0**s
+    B2 = As @ As
+    B4 = B2 @ B2
+    B6 = B2 @ B4
+    b = _PADE[13]
+    eye = np.eye(A.shape[0])
+    U = As @ (B6 @ (b[13] * B6 + b[11] * B4 + b[9] * B2) + b[7] * B6 + b[5] * B4 + b[3] * B2 + b[1] * eye)
+    V = B6 @ (b[12] * B6 + b[10] * B4 + b[8] * B2) + b[6] * B6 + b[4] * B4 + b[2] * B2 + b[0] * eye
+    R = np.linalg.solve(V - U, V + U)
+    for _ in range(s):
+        R = R @ R
+    return R
 
 
 def bilinear(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float

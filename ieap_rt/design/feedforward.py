@@ -224,17 +224,15 @@ def _land_on_cycle(modes: tuple[np.ndarray, np.ndarray, float], u_head: np.ndarr
     the head's end state sum_j lam_i^(K-1-j) u_j; the correction solves the difference for the
     modes' real and imaginary parts, spread over the head.
     """
-    from scipy.signal import lfilter
-
     K, n = u_head.size, u_cyc.size
     if K == 0:
         return u_head
     lam = modes[0]
     rows, rhs = [], []
     for li in lam:
-        end = lfilter([0.0, 1.0], [1.0, -li], np.concatenate([u_head.astype(complex), [0.0]]))[-1]
-        per = lfilter([0.0, 1.0], [1.0, -li], np.concatenate([u_cyc.astype(complex), [0.0]]))[-1] / (1.0 - li**n)
         g = li ** np.arange(K - 1, -1, -1, dtype=float)
+        end = g @ u_head.astype(complex)  # the state after the head (numpy: no scipy.signal at check)
+        per = (li ** np.arange(n - 1, -1, -1, dtype=float)) @ u_cyc.astype(complex) / (1.0 - li**n)
         rows += [g.real, g.imag]
         rhs += [(per - end).real, (per - end).imag]
     du = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=1e-12)[0]
@@ -296,10 +294,16 @@ def _tf2ss(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     return A, B, C, D
 
 
-def _plant_modes(G: "ct.TransferFunction", dt_s: float):
-    import control as ct
+def _plant_modes(G: "ct.TransferFunction | tuple[np.ndarray, np.ndarray]", dt_s: float):
+    """G's ZOH modes; G as (num, den) is realized by :func:`_tf2ss` (numpy: no python-control), the
+    modes are the realization's invariants (its poles and residues)."""
+    if isinstance(G, tuple):
+        num, den = (np.asarray(x, float) for x in G)
+        P = discretize(_tf2ss(num / den[0], den / den[0]), dt_s, "zoh")
+    else:
+        import control as ct
 
-    P = discretize(ct.ss(G), dt_s, "zoh")
+        P = discretize(ct.ss(G), dt_s, "zoh")
     return _modal(P.A, P.B, P.C, P.D)
 
 
@@ -351,7 +355,7 @@ def _tables(ref: "Reference", wmodes, dt_s: float, delay_s: float):
     return ext, u_head, u_cyc, d
 
 
-def design_table(G: "ct.TransferFunction", ref: "Reference", dt_s: float, cfg: FeedforwardConfig,
+def design_table(G: "ct.TransferFunction | tuple[np.ndarray, np.ndarray]", ref: "Reference", dt_s: float, cfg: FeedforwardConfig,
                  u_max_v: float) -> FFDesign:
     """The feedforward tables of ``ref`` for the design model ``G`` (see the module doc; setup).
     ``u_max_v``: the limit of the command, in G's input (with an input curve N: N(u_max)).

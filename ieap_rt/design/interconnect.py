@@ -545,15 +545,17 @@ def relaxation_filter(b: float, tau_s: float) -> "ct.StateSpace":
 def full_plant(m: "Material", dt_s: float, relaxation: tuple[float, float] | None = None) -> DiscreteSS:
     """The sensor + actuation model (:func:`~ieap_rt.models.sensor_actuation_ss`), ZOH at ``dt_s``:
     V -> [position [m], sensor current [A]]; ``relaxation`` (b, tau_s): behind
-    :func:`relaxation_filter`."""
-    import control as ct
+    :func:`relaxation_filter` (the filter's state first, as ``control.series`` orders them)."""
+    from ..models import sensor_actuation_abcd
 
-    from ..models import sensor_actuation_ss
-
-    P = sensor_actuation_ss(m)
+    A, B, C, D = sensor_actuation_abcd(m)
     if relaxation is not None:
-        P = ct.series(relaxation_filter(*relaxation), P)
-    return discretize(P, dt_s, "zoh")
+        b, tau_s = relaxation
+        Ar, Br, Cr, Dr = np.array([[-1.0 / tau_s]]), np.array([[1.0 / tau_s]]), np.array([[-b]]), np.array([[1.0]])
+        n = A.shape[0]
+        A = np.block([[Ar, np.zeros((1, n))], [B @ Cr, A]])
+        B, C, D = np.vstack((Br, B @ Dr)), np.hstack((D @ Cr, C)), D @ Dr
+    return discretize((A, B, C, D), dt_s, "zoh")
 
 
 def perturbed_plants(m: "Material", perts: "list[Perturbation]", dt_s: float) -> Plants:

@@ -88,15 +88,12 @@ def laser_loop_time_constant_s(material: "Material", ctrl: tuple, dt_s: float) -
     """Slowest time constant [s] of the loop closed with the laser: the actuation model's motion
     states (ZOH) and the controller. The sensing model's own states are left out: with the laser they
     are driven by the loop and never act on it, so their modes are not the control loop's."""
-    import control as ct
-
-    from ..models import sensor_actuation_ss
+    from ..models import sensor_actuation_abcd
     from .discretize import discretize
 
-    P = sensor_actuation_ss(material)
-    A, B, C = (np.asarray(x, float) for x in (P.A, P.B, P.C))
+    A, B, C, _ = sensor_actuation_abcd(material)  # the arrays of sensor_actuation_ss
     n = motion_states(A, C[0])
-    plant = discretize(ct.ss(A[:n, :n], B[:n], C[0:1, :n], np.zeros((1, 1))), dt_s, "zoh")
+    plant = discretize((A[:n, :n], B[:n], C[0:1, :n], np.zeros((1, 1))), dt_s, "zoh")
     return time_constant_s(interconnect(plant, ctrl).poles()[0], dt_s)
 
 
@@ -182,11 +179,10 @@ def ieap_hold_s(material: "Material", cfg: "ExperimentConfig") -> float | None:
     level = abs(ref.amplitude_mm + ref.offset_mm) * 1e-3
     if level == 0.0:
         return None
-    import control as ct
+    from ..models import actuation_polynomials
 
-    from ..models import actuation_tf
-
-    g0 = abs(float(np.real(ct.dcgain(actuation_tf(material, reduced=True)))))
+    num, den = actuation_polynomials(material, reduced=True)
+    g0 = abs(float(num[-1] / den[-1]))  # G(0)
     eps = 2.0 * math.pi * forgets(cfg.estimator.section)
     from ..inputcurve import linear_limit
 

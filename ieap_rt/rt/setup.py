@@ -28,7 +28,7 @@ from ..design.loopchecks import check_estimator, hold_note, loop_stability_notes
 from ..design.feedforward import FFDesign, design_table, unreachable
 from ..inputcurve import curve_of, linear_limit
 from ..shm.fftable import FFTable
-from ..models import actuation_tf
+from ..models import actuation_polynomials
 from .backend import Backend, BackendSetup, load_backend
 from .loop import LoopPlan
 
@@ -189,7 +189,7 @@ def _feedforward(cfg: ExperimentConfig, material: Material, art: Any, ref: Refer
         raise ConfigError(f"{cfg.source or 'config'}: feedforward.enabled: the {art.kind} controller has its own "
                           "reference prefilter; set feedforward: {enabled: false}, or design it without one")
     try:
-        ffd = design_table(actuation_tf(material, reduced=True), ref, cfg.dt_s, cfg.feedforward,
+        ffd = design_table(actuation_polynomials(material, reduced=True), ref, cfg.dt_s, cfg.feedforward,
                            linear_limit(material, cfg.u_max_v))
     except DesignError as exc:
         raise DesignError(f"{cfg.source or 'config'}: {exc}") from None

@@ -16,7 +16,7 @@ import numpy as np
 from ...config import param
 from ...errors import DesignError
 from ...materials import Material
-from ...models import inverse_sensing_ss
+from ...models import inverse_sensing_abcd
 from ..discretize import discretize
 from . import DiscreteEstimator, EstimatorKind
 
@@ -42,7 +42,7 @@ def inverse_estimator(material: Material, dt_s: float, cfg: InverseConfig, *,
     the Nyquist frequency; ZOH maps them to z ~ 0.
     """
 
-    F = inverse_sensing_ss(material, leak_hz=cfg.leak_hz)
+    F = inverse_sensing_abcd(material, leak_hz=cfg.leak_hz)  # the arrays of inverse_sensing_ss
     try:
         Fd = discretize(F, dt_s, cfg.discretization)
     except DesignError as exc:  # a method without a state-space form, or an unstable mapping

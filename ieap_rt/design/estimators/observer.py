@@ -38,7 +38,7 @@ import numpy as np
 from ...config import FieldError, param, written
 from ...errors import DesignError
 from ...materials import Material
-from ...models import sensor_actuation_ss
+from ...models import sensor_actuation_abcd
 from ..discretize import discretize
 from . import DiscreteEstimator, EstimatorKind, time_constant_s
 
@@ -114,12 +114,12 @@ def observer_model(material: Material, dt_s: float, model_noise_v_per_sqrt_hz: f
     voltage); it is unobservable from the current (H(0) = 0) — kept only to show that.
     """
 
-    P = sensor_actuation_ss(material)
+    P = sensor_actuation_abcd(material)  # the arrays of sensor_actuation_ss
     Pd = discretize(P, dt_s, "zoh")
     A, B, C = (np.asarray(x, float) for x in (Pd.A, Pd.B, Pd.C))
     n = A.shape[0]
     w = 2.0 * math.pi
-    scale = np.abs(np.linalg.solve(1j * w * np.eye(n) - np.asarray(P.A, float), np.asarray(P.B, float))).ravel()
+    scale = np.abs(np.linalg.solve(1j * w * np.eye(n) - P[0], P[1])).ravel()
     if not np.all(scale > 0):
         raise DesignError("observer: a state of the plant model does not respond to the voltage at 1 Hz")
     A = np.diag(1.0 / scale) @ np.asarray(Pd.A, float) @ np.diag(scale)
