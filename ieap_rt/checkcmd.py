@@ -45,14 +45,7 @@ def describe(path: str | Path) -> str:
         # refuses before its loop (reachability included), `check` refuses with the same line
         prepare(cfg, sim=True, pacing="free", seed=0, preflight=False, save_controller=False)
         ctl = cfg.controller.type + (f" from {cfg.controller.path}" if cfg.controller.path else "")
-        ref = cfg.reference
-        if ref.kind == "random":
-            level = f"rms {ref.rms_mm:g} mm" if ref.rms_mm is not None else f"peak {ref.peak_mm:g} mm"
-            ref_text = f"random {ref.band_hz[0]:g}-{ref.band_hz[1]:g} Hz, {level}, seed {ref.seed}"
-        else:
-            ref_text = f"{ref.kind} {ref.amplitude_mm:g} mm" + (
-                f" at {ref.frequency_hz:g} Hz" if ref.frequency_hz else ""
-            )
+        ref_text = cfg.reference.of_kind.summary(cfg.reference)
         applied = kind.describe(cfg) if kind.describe is not None else None
         if applied is not None:  # a kind without feedback applies its own signal, not the reference
             ref_text = applied

@@ -40,7 +40,7 @@ from .design.config import ControllerConfig
 from .design.estimators import EstimatorConfig, default_estimator
 from .design.feedforward import FeedforwardConfig
 from .errors import ConfigError
-from .references import REFERENCE_KINDS, ReferenceConfig, check_in_run
+from .references import ReferenceConfig, check_in_run
 from .rig import LabConfig, load_lab
 from .shm.ring import CHANNELS
 
@@ -236,7 +236,7 @@ class ExperimentConfig:
             if key.startswith("learn") and not ff.learning:
                 raise FieldError(f"feedforward.{key}", "feedforward.learning is false: only the learner uses it "
                                                        "(remove it, or set learning: true)")
-            if key == "transition_delay_s" and not REFERENCE_KINDS[self.reference.kind].holds_level:
+            if key == "transition_delay_s" and not self.reference.of_kind.holds_level:
                 raise FieldError(f"feedforward.{key}", f"only a step's or a constant's transition is shaped with it, "
                                                        f"not a {self.reference.kind} reference's (remove it)")
         if closed and self.sweep:
@@ -281,7 +281,8 @@ def _check_learning(cfg: ExperimentConfig) -> None:
         raise FieldError(key, "needs the feedforward: set feedforward.enabled true")
     period = cfg.reference.period()
     if period is None:
-        what = f"a {cfg.reference.kind} reference" + (" without period_s" if cfg.reference.kind == "random" else "")
+        key_name = cfg.reference.of_kind.period_key
+        what = f"a {cfg.reference.kind} reference" + (f" without {key_name}" if key_name else "")
         raise FieldError(key, f"needs a periodic reference (a sine, or a random reference with period_s), not {what}")
     if ff.learning and 2.0 * period > cfg.record.ring_s:
         raise FieldError(key, f"a period of {period:g} s must fit twice in record.ring_s ({cfg.record.ring_s:g} s): "
@@ -387,7 +388,7 @@ def unreachable_reference(cfg: ExperimentConfig, material: Any) -> str:
     from .models import actuation_response
 
     ref = cfg.reference
-    rk = REFERENCE_KINDS[ref.kind]
+    rk = ref.of_kind
     if not cfg.controller.kind.closed_loop or not (rk.holds_level or rk.periodic_sine):
         return ""
     peak_m = (abs(ref.offset_mm) + abs(ref.amplitude_mm)) * 1e-3

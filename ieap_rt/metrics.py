@@ -331,12 +331,16 @@ def _jsonable(v: Any) -> Any:
 
 
 def run_kind(definition: Mapping[str, Any], planned_s: float) -> str:
-    """``step``, ``sine``, ``random``, ``long`` (a sine planned at least :data:`LONG_RUN_S`) or
-    ``constant``."""
-    kind = str(definition.get("kind"))
-    if kind == "sine" and planned_s >= LONG_RUN_S:
-        return "long"
-    return kind
+    """The analysis of a run (:data:`JSON_KEYS`): its reference kind's ``analysis`` (``step``,
+    ``sine``, ``random``, ``constant``), ``long`` for a sine analysis planned at least
+    :data:`LONG_RUN_S`; a kind this version does not know keeps its name (no figures)."""
+    from .references import reference_kind, reference_kind_names
+
+    name = str(definition.get("kind"))
+    if name not in reference_kind_names():
+        return name
+    analysis = reference_kind(name).analysis
+    return "long" if analysis == "sine" and planned_s >= LONG_RUN_S else analysis
 
 
 def _plant_profile(meta: Mapping[str, Any]) -> str:

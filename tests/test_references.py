@@ -13,12 +13,13 @@ from scipy import signal
 from ieap_rt.config import parse
 from ieap_rt.errors import ConfigError
 from ieap_rt.references import (
-    REFERENCE_KINDS,
     ReferenceConfig,
-    bessel_bandpass_sos,
     build_reference,
     rebuild_reference,
+    reference_kind,
+    reference_kind_names,
 )
+from ieap_rt.references.random import bessel_bandpass_sos
 
 RATE = 10_000.0
 
@@ -120,6 +121,43 @@ def test_reference_config_errors_are_one_line(section: dict, message: str) -> No
 
 
 def test_every_kind_is_registered_with_its_keys() -> None:
-    assert set(REFERENCE_KINDS) >= {"step", "sine", "random", "constant"}
-    for kind in REFERENCE_KINDS.values():
+    assert set(reference_kind_names()) >= {"step", "sine", "random", "constant"}
+    for kind in map(reference_kind, reference_kind_names()):
         assert set(kind.keys) <= {f for f in ReferenceConfig.__dataclass_fields__}
+
+
+@pytest.fixture
+def ramp():
+    """A kind registered at run time: the ramp of docs/kinds.md."""
+    from ieap_rt import references
+    from ieap_rt.references import Reference, ReferenceKind, definition
+    from ieap_rt.references.constant import level_summary, level_words
+
+    def build(cfg, rate_hz, n_samples):
+        k = max(1, int(round(cfg.start_s * rate_hz)))
+        off, amp = cfg.offset_mm * 1e-3, cfg.amplitude_mm * 1e-3
+        return Reference([off + amp * i / k for i in range(k)], [off + amp], None, definition(cfg, ramp_samples=k))
+
+    references.register(ReferenceKind("ramp", build, ("amplitude_mm", "start_s", "offset_mm"), level_words,
+                                      level_summary, holds_level=True, analysis="step"))
+    yield
+    references.KINDS.unregister("ramp")
+
+
+def test_a_registered_kind_loads_builds_and_is_rebuilt_from_its_definition(tmp_path, ramp) -> None:
+    from ieap_rt.experiment_config import load_experiment
+    from ieap_rt.metrics import run_kind
+
+    f = tmp_path / "x.yaml"
+    f.write_text("material: ipmc2\ncontroller: {type: pi, pi: {kp_v_per_m: 600, ki_v_per_m_s: 9000}}\n"
+                 "reference: {kind: ramp, amplitude_mm: 0.5, start_s: 0.002}\n")
+    cfg = load_experiment(f)
+    r = build_reference(cfg.reference, RATE, 100)
+    np.testing.assert_allclose(r.samples(25), [0.5e-3 * min(i, 20) / 20 for i in range(25)], rtol=0, atol=1e-18)
+    assert cfg.reference.of_kind.summary(cfg.reference) == "ramp 0.5 mm"
+    assert run_kind(r.definition, 15.0) == "step"
+    back = rebuild_reference(json.dumps(r.definition))
+    assert back.head == r.head and back.cycle == r.cycle
+    with pytest.raises(ConfigError, match=r"x.yaml: reference.frequency_hz: not used by a 'ramp' reference"):
+        f.write_text(f.read_text().replace("start_s: 0.002", "frequency_hz: 1"))
+        load_experiment(f)

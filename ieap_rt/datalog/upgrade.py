@@ -111,4 +111,4 @@ def _rebuilt_reference(cfg: Mapping[str, Any], rate_hz: float, planned_n: int) -
     section = cfg.get("reference") or {}
     rc = parse(ReferenceConfig, {k: v for k, v in section.items() if v is not None}, source="run file config_yaml",
                path="reference")
-    return dict(build_reference(rc, rate_hz, planned_n if rc.kind == "random" else 0).definition)
+    return dict(build_reference(rc, rate_hz, planned_n if rc.of_kind.run_length else 0).definition)

@@ -49,7 +49,7 @@ if TYPE_CHECKING:
 
     from ..references import Reference
 
-__all__ = ["FeedforwardConfig", "FFDesign", "design_table", "reachability", "unreachable", "describe_reference",
+__all__ = ["FeedforwardConfig", "FFDesign", "design_table", "reachability", "unreachable",
            "SETTLE_DELAYS", "LADDER_RATIO",
            "FADE_DELAYS"]
 
@@ -450,17 +450,6 @@ def _need(ref: "Reference", u_head: np.ndarray, u_cyc: np.ndarray, d: int) -> fl
     return float(np.max(np.abs(u_cyc)))
 
 
-def describe_reference(ref: Any) -> str:
-    """A reference config in a few words (for one-line messages)."""
-    if ref.kind == "random":
-        level = f"rms {ref.rms_mm:g} mm" if ref.rms_mm is not None else f"peak {ref.peak_mm:g} mm"
-        return f"random {ref.band_hz[0]:g}-{ref.band_hz[1]:g} Hz reference ({level})"
-    if ref.kind == "sine":
-        return f"{ref.amplitude_mm:g} mm sine at {ref.frequency_hz:g} Hz" + (
-            f" (offset {ref.offset_mm:g} mm)" if ref.offset_mm else "")
-    return f"{ref.amplitude_mm + ref.offset_mm:g} mm {ref.kind}"
-
-
 def unreachable(cfg: Any, material: Any, ref: "Reference | None" = None) -> str:
     """'' when the reference's steady state is within ``u_max_v`` by the design model (or the config
     accepts saturation, or the run is open loop), else the one-line reason (setup, check).
@@ -484,5 +473,7 @@ def unreachable(cfg: Any, material: Any, ref: "Reference | None" = None) -> str:
         need = float(curve.inverse(need))
     if need <= cfg.u_max_v:
         return ""
+    from ..references import describe_reference
+
     return (f"reference: the {describe_reference(cfg.reference)} needs {need:.3g} V by the model of {material.name}, "
             f"beyond u_max_v ({cfg.u_max_v:g} V); set feedforward: {{accept_saturation: true}} to run it saturated")

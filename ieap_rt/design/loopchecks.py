@@ -172,9 +172,7 @@ def ieap_hold_s(material: "Material", cfg: "ExperimentConfig") -> float | None:
     """
     ref = cfg.reference
     forgets = estimator_kind(cfg.estimator.kind_name).forgets_level
-    from ..references import REFERENCE_KINDS
-
-    if cfg.feedback != "ieap" or not REFERENCE_KINDS[ref.kind].holds_level or forgets is None:
+    if cfg.feedback != "ieap" or not ref.of_kind.holds_level or forgets is None:
         return None  # the observer takes DC from the model: it does not forget a held level
     level = abs(ref.amplitude_mm + ref.offset_mm) * 1e-3
     if level == 0.0:
@@ -194,7 +192,7 @@ def hold_note(material: "Material", cfg: "ExperimentConfig") -> str | None:
     hold = ieap_hold_s(material, cfg)
     if hold is None:
         return None
-    start = cfg.reference.start_s if cfg.reference.kind == "step" else 0.0
+    start = cfg.reference.of_kind.start_s(cfg.reference)
     if start + hold >= cfg.duration_s:
         return None
     ref = cfg.reference

@@ -3,8 +3,10 @@ kinds, and the tables the loop indexes.
 
 A reference is built at setup into float tables the loop indexes: ``head`` is played once, then
 ``cycle`` repeats (``r = head[k]`` for k < len(head), then ``cycle[j]``, j wrapping). Nothing is
-computed or allocated per sample. Every kind is one function registered in :data:`REFERENCE_KINDS`
-(adding a kind is one function and one :func:`register` line; an unknown kind is a config error)::
+computed or allocated per sample. Each kind is one module of this package (``constant``, ``step``,
+``sine``, ``random``) that owns its builder, the keys of the section it uses, its checks and its
+flags, and defines a :class:`ReferenceKind` named ``KIND``; registering it is one line in
+:data:`REGISTRY` (an unknown kind is a config error)::
 
     reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}
     reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0}              # 30 s, 30 min or 2 h alike
@@ -24,27 +26,32 @@ A periodic reference's table is one period, whatever the run's length (a 2 h sin
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
-from .config import FieldError, param, parse, to_dict, written
-from .errors import ConfigError
+from ..config import FieldError, param, parse, to_dict, written
+from ..errors import ConfigError
+from ..registry import Registry
 
 __all__ = [
     "ReferenceConfig",
     "Reference",
     "ReferenceKind",
-    "REFERENCE_KINDS",
+    "REGISTRY",
+    "KINDS",
     "register",
+    "reference_kind",
+    "reference_kind_names",
+    "describe_reference",
+    "definition",
     "build_reference",
     "rebuild_reference",
-    "bessel_bandpass_sos",
     "check_in_run",
     "check_table",
+    "check_starts",
     "check_playable_sine",
     "MAX_TABLE_SAMPLES",
     "SINE_FREQ_TOL",
@@ -62,9 +69,9 @@ SINE_FREQ_TOL = 0.01
 
 @dataclass(frozen=True, kw_only=True)
 class ReferenceConfig:
-    """The reference the tip should follow (which keys a kind uses: :data:`REFERENCE_KINDS`)."""
+    """The reference the tip should follow (which keys a kind uses: its :class:`ReferenceKind`'s ``keys``)."""
 
-    kind: str = param("step", doc="one of REFERENCE_KINDS: step, sine, random, constant")
+    kind: str = param("step", doc="a registered reference kind (ieap_rt.references.REGISTRY): step, sine, random, constant")
     amplitude_mm: float = param(1.0, doc="step height, sine amplitude or constant value [mm]")
     start_s: float = param(0.5, ge=0, unit="s", doc="step time, or when the sine starts")
     frequency_hz: float | None = param(None, gt=0, unit="Hz", doc="sine frequency")
@@ -79,22 +86,24 @@ class ReferenceConfig:
     )
 
     def validate(self) -> None:
-        kind = REFERENCE_KINDS.get(self.kind)
-        if kind is None:
-            raise FieldError("kind", f"unknown reference kind {self.kind!r}; known: {', '.join(REFERENCE_KINDS)}")
+        names = reference_kind_names()
+        if self.kind not in names:
+            raise FieldError("kind", f"unknown reference kind {self.kind!r}; known: {', '.join(names)}")
+        kind = reference_kind(self.kind)
         for name in (f.name for f in fields(self)):
             if name != "kind" and name not in kind.keys and written(self, name):
                 raise FieldError(name, f"not used by a {self.kind!r} reference (it uses {', '.join(kind.keys)})")
         if kind.check is not None:
             kind.check(self)
 
+    @property
+    def of_kind(self) -> "ReferenceKind":
+        """The :class:`ReferenceKind` named by ``kind``."""
+        return reference_kind(self.kind)
+
     def period(self) -> float | None:
         """Nominal period [s] of a periodic reference, None otherwise."""
-        if self.kind == "sine" and self.frequency_hz:
-            return 1.0 / self.frequency_hz
-        if self.kind == "random":
-            return self.period_s
-        return None
+        return self.of_kind.period(self)
 
 
 @dataclass(frozen=True)
@@ -129,45 +138,72 @@ BuildFn = Callable[[ReferenceConfig, float, int], Reference]
 FitsFn = Callable[[ReferenceConfig, float, float], None]
 
 
+def _none(cfg: ReferenceConfig) -> None:
+    return None
+
+
+def _at_once(cfg: ReferenceConfig) -> float:
+    return 0.0
+
+
 @dataclass(frozen=True)
 class ReferenceKind:
-    """A registered reference kind: its builder, the config keys it uses, an optional extra check,
-    and the check that it fits a run (:data:`FitsFn`)."""
+    """A registered reference kind: its builder, the config keys it uses, its checks, and the flags
+    the rest of the code asks instead of its name."""
 
     name: str
     build: BuildFn
+    #: the keys of the reference section it uses, in the order its definition records them
     keys: tuple[str, ...]
+    #: the words of one-line messages ("random 0.1-2 Hz reference (peak 5 mm)"), and of ``ieap-rt check``
+    describe: Callable[[ReferenceConfig], str]
+    summary: Callable[[ReferenceConfig], str]
     check: Callable[[ReferenceConfig], None] | None = None
-    doc: str = ""
     fits: FitsFn | None = None
     #: its steady state is a held level (offset + amplitude): what a setup check of holding asks
     holds_level: bool = False
     #: its steady state is a sine of amplitude_mm at frequency_hz about offset_mm
     periodic_sine: bool = False
+    #: its nominal period [s], None: it does not repeat
+    period: Callable[[ReferenceConfig], float | None] = _none
+    #: the key that makes it repeat, where one does (a learning run needs a period)
+    period_key: str | None = None
+    #: when the signal leaves its initial value [s]
+    start_s: Callable[[ReferenceConfig], float] = _at_once
+    #: its table is as long as the run (built for the run's samples, not a fixed table)
+    run_length: bool = False
+    #: the analysis of its runs (:mod:`ieap_rt.metrics`: the paper's table it is compared with)
+    analysis: str = ""
 
 
-#: name -> ReferenceKind; filled by :func:`register` below
-REFERENCE_KINDS: dict[str, ReferenceKind] = {}
+#: reference kind name -> "module:attribute" of its ReferenceKind (imported on first use)
+REGISTRY: dict[str, str] = {
+    "constant": "ieap_rt.references.constant:KIND",
+    "step": "ieap_rt.references.step:KIND",
+    "sine": "ieap_rt.references.sine:KIND",
+    "random": "ieap_rt.references.random:KIND",
+}
+KINDS: "Registry[ReferenceKind]" = Registry(
+    "reference", ReferenceKind, REGISTRY,
+    lambda name, known: f"reference.kind: unknown reference kind {name!r}; known: {', '.join(known)}")
+#: register(kind, *, replace=False): a reference kind at run time (tests, plugins)
+register = KINDS.register
+#: the kind registered as ``name`` (an unknown name: a ConfigError naming the known ones)
+reference_kind = KINDS.get
+#: the registered kinds' names, in registration order (no module is imported)
+reference_kind_names = KINDS.names
 
 
-def register(name: str, keys: tuple[str, ...], check: Callable[[ReferenceConfig], None] | None = None,
-             fits: FitsFn | None = None, *, holds_level: bool = False, periodic_sine: bool = False):
-    """Decorator: register ``fn(cfg, rate_hz, n_samples) -> Reference`` as reference kind ``name``
-    (``holds_level``, ``periodic_sine``: the flags of :class:`ReferenceKind`)."""
-
-    def deco(fn: BuildFn) -> BuildFn:
-        REFERENCE_KINDS[name] = ReferenceKind(name, fn, keys, check, (fn.__doc__ or "").strip().split("\n")[0], fits,
-                                              holds_level, periodic_sine)
-        return fn
-
-    return deco
+def describe_reference(cfg: ReferenceConfig) -> str:
+    """A reference config in a few words (for one-line messages)."""
+    return cfg.of_kind.describe(cfg)
 
 
 def check_in_run(cfg: ReferenceConfig, rate_hz: float, duration_s: float) -> None:
     """The reference can be played in a run of ``duration_s`` at ``rate_hz`` (raises FieldError
     naming the key of the ``reference`` section). Called when the experiment config loads, so
     ``check`` and every override (``--duration``) refuse what the run could not play."""
-    kind = REFERENCE_KINDS[cfg.kind]  # validated at load
+    kind = cfg.of_kind
     if kind.fits is not None:
         kind.fits(cfg, float(rate_hz), float(duration_s))
 
@@ -207,130 +243,13 @@ def check_playable_sine(f_hz: float, key: str, rate_hz: float, duration_s: float
                               "duration_s")
 
 
-def _definition(cfg: ReferenceConfig, **derived: Any) -> dict[str, Any]:
-    kind = REFERENCE_KINDS[cfg.kind]
+def definition(cfg: ReferenceConfig, **derived: Any) -> dict[str, Any]:
+    """What the run file records of a reference built from ``cfg``: its kind, its keys and what was
+    derived from them (a kind's builder adds the derived values)."""
     d = {"kind": cfg.kind}
-    d.update({k: to_dict(getattr(cfg, k)) for k in kind.keys})
+    d.update({k: to_dict(getattr(cfg, k)) for k in cfg.of_kind.keys})
     d.update(derived)
     return d
-
-
-@register("constant", ("amplitude_mm", "offset_mm"), holds_level=True)
-def _constant(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Reference:
-    """A constant level amplitude_mm + offset_mm from the first sample."""
-    return Reference([], [(cfg.amplitude_mm + cfg.offset_mm) * 1e-3], None, _definition(cfg))
-
-
-def _fits_step(cfg: ReferenceConfig, rate_hz: float, duration_s: float) -> None:
-    check_starts(cfg.start_s, "start_s", duration_s)
-    check_table(cfg.start_s * rate_hz, "start_s", f"a step at {cfg.start_s:g} s", rate_hz)
-
-
-@register("step", ("amplitude_mm", "start_s", "offset_mm"), fits=_fits_step, holds_level=True)
-def _step(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Reference:
-    """offset_mm until start_s, then offset_mm + amplitude_mm (paper: 1 mm at 0.5 s, 15 s runs)."""
-    k0 = int(round(cfg.start_s * rate_hz))
-    off = cfg.offset_mm * 1e-3
-    return Reference([off] * k0, [off + cfg.amplitude_mm * 1e-3], None, _definition(cfg, start_sample=k0))
-
-
-def _check_sine(cfg: ReferenceConfig) -> None:
-    if cfg.frequency_hz is None:
-        raise FieldError("frequency_hz", "missing: a sine reference needs its frequency (a number > 0, Hz)")
-
-
-def _fits_sine(cfg: ReferenceConfig, rate_hz: float, duration_s: float) -> None:
-    assert cfg.frequency_hz is not None  # _check_sine
-    check_starts(cfg.start_s, "start_s", duration_s)
-    check_table(cfg.start_s * rate_hz, "start_s", f"a sine from {cfg.start_s:g} s", rate_hz)
-    check_playable_sine(cfg.frequency_hz, "frequency_hz", rate_hz, duration_s, cfg.start_s)
-
-
-@register("sine", ("amplitude_mm", "frequency_hz", "start_s", "offset_mm"), _check_sine, _fits_sine,
-          periodic_sine=True)
-def _sine(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Reference:
-    """offset_mm until start_s, then offset + amplitude sin(2 pi f (t - start_s)); one period's table."""
-    assert cfg.frequency_hz is not None
-    k0 = int(round(cfg.start_s * rate_hz))
-    n = int(round(rate_hz / cfg.frequency_hz))
-    if n < 2:
-        raise ConfigError(f"reference.frequency_hz: {cfg.frequency_hz:g} Hz is at or above the loop's Nyquist rate")
-    off, amp = cfg.offset_mm * 1e-3, cfg.amplitude_mm * 1e-3
-    cycle = (off + amp * np.sin(2.0 * math.pi * np.arange(n) / n)).tolist()
-    return Reference([off] * k0, cycle, n / rate_hz,
-                     _definition(cfg, start_sample=k0, period_samples=n, frequency_hz_played=rate_hz / n))
-
-
-def bessel_bandpass_sos(band_hz: tuple[float, float], rate_hz: float, order: int = 4) -> np.ndarray:
-    """The random reference's filter: a digital Bessel band-pass in second-order sections.
-
-    ``scipy.signal.bessel(order, band_hz, "bandpass", fs=rate_hz, norm="mag", output="sos")``: the
-    low-pass prototype of ``order`` (the paper's "fourth-order", as MATLAB's and scipy's ``n`` count
-    it) moved to the band, so the band-pass has ``2 order`` poles; ``norm="mag"`` puts the -3 dB
-    points exactly at the band's corners (bilinear transform, prewarped). Second-order sections
-    because the polynomial form of a 0.1-2 Hz band at 10 kHz is numerically unusable (docs/domain.md §4):
-    its poles sit within 1e-4 of z = 1.
-    """
-    from scipy.signal import bessel
-
-    lo, hi = band_hz
-    if not 0 < lo < hi < rate_hz / 2:
-        raise ConfigError(f"reference.band_hz: need 0 < low < high < {rate_hz / 2:g} Hz (Nyquist), got {lo:g}, {hi:g}")
-    return bessel(order, [lo, hi], btype="bandpass", fs=rate_hz, norm="mag", output="sos")
-
-
-def _check_random(cfg: ReferenceConfig) -> None:
-    if (cfg.rms_mm is None) == (cfg.peak_mm is None):
-        raise FieldError("rms_mm", "a random reference needs exactly one of rms_mm and peak_mm")
-    if not cfg.band_hz[0] < cfg.band_hz[1]:
-        raise FieldError("band_hz", f"low corner must be below the high one, got {list(cfg.band_hz)}")
-
-
-def _fits_random(cfg: ReferenceConfig, rate_hz: float, duration_s: float) -> None:
-    if cfg.band_hz[1] >= rate_hz / 2:
-        raise FieldError("band_hz", f"the high corner {cfg.band_hz[1]:g} Hz is at or above the Nyquist frequency of the "
-                                    f"{rate_hz:g} Hz loop ({rate_hz / 2:g} Hz)")
-    if cfg.period_s is not None:
-        if cfg.period_s > duration_s:  # the scale is computed over the table: the played part would not have it
-            raise FieldError("period_s", f"{cfg.period_s:g} s is longer than the run (duration_s {duration_s:g} s): the "
-                                         "table would not be played to its end (leave period_s out for one table "
-                                         "of the run's length)")
-        check_table(cfg.period_s * rate_hz, "period_s", f"a random period of {cfg.period_s:g} s", rate_hz)
-    else:
-        check_table(duration_s * rate_hz, "period_s", f"a random signal of the run's {duration_s:g} s (no period_s)",
-                    rate_hz)
-
-
-@register("random", ("band_hz", "order", "rms_mm", "peak_mm", "seed", "period_s", "offset_mm"), _check_random,
-          _fits_random)
-def _random(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Reference:
-    """Gaussian random numbers through a Bessel band-pass (from rest), scaled to rms_mm or peak_mm.
-
-    ``numpy.random.default_rng(seed).standard_normal(n)`` filtered by :func:`bessel_bandpass_sos`
-    with zero initial state, so the signal starts at 0 and builds up smoothly (no jump at t = 0).
-    The scale is computed over the table (the run's duration, or ``period_s``), so one config gives
-    the same signal, sample for sample, to every material, controller and feedback.
-    """
-    from scipy.signal import sosfilt
-
-    n = int(round(cfg.period_s * rate_hz)) if cfg.period_s is not None else max(1, n_samples)
-    if n > MAX_TABLE_SAMPLES:
-        raise ConfigError(
-            f"reference: a random table of {n / rate_hz:g} s is longer than {MAX_TABLE_SAMPLES / rate_hz:g} s; "
-            "set reference.period_s to repeat a shorter one"
-        )
-    sos = bessel_bandpass_sos(cfg.band_hz, rate_hz, cfg.order)
-    y = sosfilt(sos, np.random.default_rng(cfg.seed).standard_normal(n))
-    if cfg.rms_mm is not None:
-        norm, target_m = float(np.sqrt(np.mean(y * y))), cfg.rms_mm * 1e-3
-    else:
-        assert cfg.peak_mm is not None  # validated: exactly one of the two
-        norm, target_m = float(np.max(np.abs(y))), cfg.peak_mm * 1e-3
-    scale = target_m / norm if norm > 0 else 0.0
-    table = (cfg.offset_mm * 1e-3 + scale * y).tolist()
-    if cfg.period_s is not None:
-        return Reference([], table, n / rate_hz, _definition(cfg, table_samples=n, scale=scale))
-    return Reference(table, [table[-1]], None, _definition(cfg, table_samples=n, scale=scale))
 
 
 def build_reference(cfg: ReferenceConfig, rate_hz: float, n_samples: int = 0) -> Reference:
@@ -341,8 +260,7 @@ def build_reference(cfg: ReferenceConfig, rate_hz: float, n_samples: int = 0) ->
     ConfigError
         The reference cannot be built at this rate or length (one line).
     """
-    kind = REFERENCE_KINDS[cfg.kind]  # validated at load
-    ref = kind.build(cfg, float(rate_hz), int(n_samples))
+    ref = cfg.of_kind.build(cfg, float(rate_hz), int(n_samples))
     ref.definition.update(rate_hz=float(rate_hz), n_samples=int(n_samples))
     return ref
 
@@ -357,9 +275,10 @@ def rebuild_reference(definition: str | Mapping[str, Any]) -> Reference:
     """
     d = dict(json.loads(definition) if isinstance(definition, str) else definition)
     rate_hz, n = float(d.pop("rate_hz")), int(d.pop("n_samples"))
-    kind = REFERENCE_KINDS.get(d.get("kind", ""))
-    if kind is None:
+    name = d.get("kind", "")
+    if name not in reference_kind_names():
         raise ConfigError(f"reference definition: unknown kind {d.get('kind')!r}")
+    kind = reference_kind(name)
     cfg = parse(ReferenceConfig, {k: v for k, v in d.items() if k == "kind" or k in kind.keys},
                 source="reference definition")
     return build_reference(cfg, rate_hz, n)
