@@ -45,7 +45,9 @@ What each effect stands for (magnitudes in ``RIG``; all *unverified* guesses unl
   -b x and creeps back to zero (the moving "zero").
 - **gain nonlinearity** (``gain_knee_v`` k): N(V) = k tanh(V / k), unit small-signal gain, a
   deflection that grows less than linearly at large voltage (the paper's "strong nonlinear relation
-  between input voltage and output position" of the stiff #3). ``0``: linear.
+  between input voltage and output position" of the stiff #3). ``0``: linear. ``gain_knee_shape:
+  algebraic``: N(V) = V / sqrt(1 + (V/k)^2) instead, a soft clip of another shape (for checking that
+  an identification of the curve does not rely on the tanh family).
 - **bending mode** (``bending_mode_residue`` e, ``bending_mode_hz`` f2, ``bending_mode_damping`` z2):
   the carbon-fibre rod is not rigid; the laser sees tip = x (1 - e (s/w2)^2 / ((s/w2)^2 + 2 z2 s/w2
   + 1)), w2 = 2 pi f2: the joint's deflection at DC, (1 - e) of it far above w2, a lightly damped
@@ -146,6 +148,10 @@ class SimOptions:
     gain_knee_v: float | None = param(
         None, ge=0, unit="V", doc="N(V) = k tanh(V/k) at the actuator (0: linear; unverified)"
     )
+    gain_knee_shape: Literal["tanh", "algebraic"] | None = param(
+        None, doc="the knee's shape: tanh: k tanh(V/k); algebraic: V / sqrt(1 + (V/k)^2), another soft clip (a "
+                  "plant whose curve is not the tanh family, for checking an identification)"
+    )
     bending_mode_residue: float | None = param(
         None, ge=0, lt=1, doc="fraction e of the tip motion in the rod's bending mode (0: rigid; unverified)"
     )
@@ -189,6 +195,7 @@ class Effects:
     back_relaxation_fraction: float
     back_relaxation_tau_s: float
     gain_knee_v: float
+    gain_knee_shape: str
     bending_mode_residue: float
     bending_mode_hz: float
     bending_mode_damping: float
@@ -197,7 +204,7 @@ class Effects:
 _OFF: dict[str, Any] = dict(
     laser_noise_m=0.0, laser_quantize=False, sensor_noise_a=0.0, sensor_drift_a_per_sqrt_s=0.0,
     adc_quantize=False, dac_quantize=False, amplifier_saturation=False, mismatch=MismatchConfig(),
-    back_relaxation_fraction=0.0, back_relaxation_tau_s=10.0, gain_knee_v=0.0,
+    back_relaxation_fraction=0.0, back_relaxation_tau_s=10.0, gain_knee_v=0.0, gain_knee_shape="tanh",
     bending_mode_residue=0.0, bending_mode_hz=120.0, bending_mode_damping=0.02,
 )
 _INSTRUMENTS: dict[str, Any] = dict(
@@ -431,7 +438,9 @@ class SimBackend(Backend):
             lim = lab.amplifier_limit_v
             a(f"        if V > {lim!r}: V = {lim!r}")
             a(f"        elif V < {-lim!r}: V = {-lim!r}")
-        if knee > 0:
+        if knee > 0 and o.gain_knee_shape == "algebraic":
+            a(f"        Vn = V / (1.0 + V * V * {1.0 / knee**2!r}) ** 0.5")
+        elif knee > 0:
             a(f"        Vn = {knee!r} * tanh(V * {1.0 / knee!r})")
         for line in update_lines(xs, [f"n{i}" for i in range(n)], Ad, np.asarray(Bd).reshape(n, len(ins)), ins):
             a(f"        {line}")
@@ -516,6 +525,8 @@ class SimBackend(Backend):
         for name in ("back_relaxation_fraction", "back_relaxation_tau_s", "gain_knee_v", "bending_mode_residue",
                      "bending_mode_hz", "bending_mode_damping"):
             out[f"sim_{name}"] = float(getattr(o, name))
+        if o.gain_knee_v > 0 and o.gain_knee_shape != "tanh":
+            out["sim_gain_knee_shape"] = o.gain_knee_shape
         return out
 
     def describe(self) -> str:

@@ -43,7 +43,6 @@ BASE = (
     "ieap_rt.materials",
     "ieap_rt.inputcurve",  # the material's optional static input curve (materials.py reads it)
     "ieap_rt.models",
-    "ieap_rt.inputcurve",  # the actuator's static input curve (beside models)
     "ieap_rt.uncertainty",  # the model-uncertainty set (beside models)
     "ieap_rt.experiment_config",
     "ieap_rt.rig",  # the rig file schema (experiment_config.py loads it)

@@ -79,13 +79,22 @@ def _cfg(data: dict, name: str) -> ExperimentConfig:
     return dataclasses.replace(cfg, name=name, source=f"<roundtrip {name}>")
 
 
-def describing_gain(knee_v: float, amplitude_v: float) -> float:
-    """The fundamental's gain of N(V) = k tanh(V / k) for a sine of ``amplitude_v`` (1 when linear)."""
+def knee_map(knee_v: float, shape: str = "tanh"):
+    """The sim's N (drivers/sim.py): k tanh(V/k), or V / sqrt(1 + (V/k)^2) (``algebraic``)."""
+    if knee_v <= 0:
+        return lambda v: np.asarray(v, float)
+    if shape == "algebraic":
+        return lambda v: np.asarray(v, float) / np.sqrt(1.0 + (np.asarray(v, float) / knee_v) ** 2)
+    return lambda v: knee_v * np.tanh(np.asarray(v, float) / knee_v)
+
+
+def describing_gain(knee_v: float, amplitude_v: float, shape: str = "tanh") -> float:
+    """The fundamental's gain of the sim's N for a sine of ``amplitude_v`` (1 when linear)."""
     if knee_v <= 0:
         return 1.0
     th = np.linspace(0.0, 2.0 * math.pi, 4001)[:-1]
     v = amplitude_v * np.sin(th)
-    return float(2.0 * np.mean(knee_v * np.tanh(v / knee_v) * np.sin(th)) / amplitude_v)
+    return float(2.0 * np.mean(knee_map(knee_v, shape)(v) * np.sin(th)) / amplitude_v)
 
 
 def true_responses(material, sim: dict, freqs_hz: np.ndarray, rate_hz: float,
@@ -101,7 +110,7 @@ def true_responses(material, sim: dict, freqs_hz: np.ndarray, rate_hz: float,
     be = cls(BackendSetup(rate_hz=rate_hz, lab=LabConfig(), material=material, seed=0, source="<roundtrip>"),
              parse(cls.options_schema, sim, source="<roundtrip>", path="sim"))
     A, B2, C, D2 = be.discrete_plant_2()  # inputs [N(V), V]
-    n_gain = describing_gain(be.effects.gain_knee_v, amplitude_v)
+    n_gain = describing_gain(be.effects.gain_knee_v, amplitude_v, be.effects.gain_knee_shape)
     B = B2[:, :1] * n_gain + B2[:, 1:]
     D = D2[:, :1] * n_gain + D2[:, 1:]
     z = np.exp(2j * math.pi * freqs_hz / rate_hz)
@@ -202,13 +211,14 @@ def main(argv: list[str] | None = None) -> int:
         cfit = fit_curve(asw, where=str(asweep_path))
         print(f"\n2b. amplitude sweep: {len(apaths)} runs, {time.monotonic() - t0:.0f} s wall; {asweep_path}")
         print("   " + format_curve(cfit, str(asweep_path)).replace("\n", "\n   "))
-        knee = getattr(getattr(be, "effects", None), "gain_knee_v", 0.0)
+        knee, shape = be.effects.gain_knee_v, be.effects.gain_knee_shape
         v = np.linspace(0.05, 3.5, 200)
-        true_n = knee * np.tanh(v / knee) if knee > 0 else v
-        true_n = true_n / (describing_gain(knee, CURVE_AMPS_V[0]) if knee > 0 else 1.0)
+        true_n = knee_map(knee, shape)(v) / describing_gain(knee, CURVE_AMPS_V[0], shape)
         err = np.max(np.abs(cfit.curve.n(v) - true_n) / true_n)
-        print(f"   against the plant's own curve ({'%g tanh(V/%g)' % (knee, knee) if knee > 0 else 'linear'}, scaled "
-              f"to its gain at {CURVE_AMPS_V[0]:g} V): worst {100 * err:.2f} % over 0.05-3.5 V")
+        what = "linear" if knee <= 0 else (f"{knee:g} tanh(V/{knee:g})" if shape == "tanh" else
+                                           f"V/sqrt(1 + (V/{knee:g})^2)")
+        print(f"   against the plant's own curve ({what}, scaled to its gain at {CURVE_AMPS_V[0]:g} V): worst "
+              f"{100 * err:.2f} % over 0.05-3.5 V")
         sw = linearize_sweep(sw, cfit.curve)
 
     # 3. fit from a perturbed start, f0 and xi from the free oscillation

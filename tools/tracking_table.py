@@ -61,13 +61,13 @@ def _rms_h5(path: Path) -> dict:
 
 
 def run_one(out: Path, material: str, rname: str, seed: int, profile: str, feedforward: bool,
-            material_file: str | None, duration_s: float) -> dict:
+            material_file: str | None, duration_s: float, sim_extra: dict | None = None) -> dict:
     base = yaml.safe_load((ROOT / "configs" / f"hinf_{material}.yaml").read_text())
     label = f"{material}_{rname}_{'ff' if feedforward else 'fb'}{'_id' if material_file else ''}"
     base["name"] = label
     base["reference"] = REFS[rname]
     base["duration_s"] = 15.0 if rname == "step" else duration_s
-    base["sim"] = dict(base.get("sim") or {}, profile=profile)
+    base["sim"] = dict(base.get("sim") or {}, profile=profile, **(sim_extra or {}))
     base["feedforward"] = {"enabled": feedforward, "accept_saturation": True}
     if material_file:
         base["material"] = str(Path(material_file).resolve())
@@ -98,15 +98,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--no-feedforward", action="store_true")
     ap.add_argument("--material-file", action="append", default=[], help="NAME=PATH: design with this model")
+    ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to the plant's sim section "
+                                                    "(e.g. 'gain_knee_shape: algebraic')")
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     files = dict(x.split("=", 1) for x in a.material_file)
+    extra = yaml.safe_load("{" + a.sim_extra + "}") if a.sim_extra else None
     results = []
     for mat in a.materials:
         for rname in a.references:
             for seed in a.seeds:
-                r = run_one(a.out, mat, rname, seed, a.profile, not a.no_feedforward, files.get(mat), a.duration)
+                r = run_one(a.out, mat, rname, seed, a.profile, not a.no_feedforward, files.get(mat), a.duration,
+                            extra)
                 results.append(r)
                 print(json.dumps({k: r.get(k) for k in ("label", "seed", "error")} | _figure(r)), flush=True)
     (a.out / "tracking.json").write_text(json.dumps(results, indent=1))

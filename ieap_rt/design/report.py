@@ -89,11 +89,15 @@ def _feedforward_line(cfg: "ExperimentConfig") -> str:
     from ..models import actuation_tf
     from .feedforward import transition_delay_s
 
-    den = actuation_tf(load_material(cfg.material), reduced=True).den[0][0]
+    from ..inputcurve import curve_of
+
+    m = load_material(cfg.material)
+    den = actuation_tf(m, reduced=True).den[0][0]
+    limit = f"{cfg.u_max_v:g} V" if curve_of(m) is None else f"N({cfg.u_max_v:g} V)"
     return (f"  feedforward   u_ff = advance(Q/G r) added before the limiter, r_s = G u_ff the error's reference; Q a "
             f"Bessel of order {ff.order}, delay {ff.delay_s * 1e3:g} ms (steps from "
             f"{transition_delay_s(ff, den) * 1e3:.0f} ms), slower while the table needs more than "
-            f"{ff.peak_fraction:g} x {cfg.u_max_v:g} V")
+            f"{ff.peak_fraction:g} x {limit}")
 
 
 def robust_lines(ev: "Evaluation") -> list[str]:
@@ -147,6 +151,15 @@ def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str
         )
     if res.deviation is not None:
         lines.append(f"  discretized   {res.deviation.text()}")
+    from ..inputcurve import curve_of
+    from ..models import load_material
+
+    curve = curve_of(load_material(cfg.material))
+    if curve is not None:
+        lines.append(
+            f"  input curve   {len(curve.knots_v)} knots to {curve.knots_v[-1]:g} V: the loop commands N's output v and "
+            f"writes N^-1(v); every limited figure below is in v, |v| <= N({cfg.u_max_v:g} V) = "
+            f"{curve.linear_limit(cfg.u_max_v):.3g} V")
     lines.append(_feedforward_line(cfg))
     if ev is None:
         lines.append("  open loop     no feedback on the position: no closed-loop figures")

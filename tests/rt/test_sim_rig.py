@@ -78,6 +78,15 @@ def test_gain_nonlinearity_is_k_tanh_v_over_k():
     assert x[-1] == pytest.approx(g_of("ipmc3", 0).real * 0.01, rel=1e-4)
 
 
+def test_gain_nonlinearity_of_the_algebraic_shape():
+    """gain_knee_shape: algebraic: N(V) = V / sqrt(1 + (V/k)^2), another soft clip."""
+    k = 1.5
+    for ao in (0.2, 1.0, -1.5):
+        x = drive(sim("ipmc3", profile="ideal", gain_knee_v=k, gain_knee_shape="algebraic"), ao, 30_000)
+        V = ao * LAB.amplifier_gain_v_per_v
+        assert x[-1] == pytest.approx(g_of("ipmc3", 0).real * V / math.sqrt(1 + (V / k) ** 2), rel=1e-6)
+
+
 def test_bending_mode_is_its_closed_form_relative_to_the_rigid_rod():
     """Tip/joint = 1 - e (jw/w2)^2 / ((jw/w2)^2 + 2 z jw/w2 + 1): DC unchanged, 1 - j e/(2z) at w2."""
     e, f2, z = 0.03, 120.0, 0.02
