@@ -353,6 +353,10 @@ def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypat
                 return _convert(arg, value, meta, where, source, keypath)
             except ConfigError as exc:
                 errors.append(exc)
+        # a value of the right kind for one of the types but out of its bounds: say which bound
+        specific = [e for e in errors if not str(e).startswith(f"{where}: expected ")]
+        if specific:
+            raise specific[0]
         raise ConfigError(f"{where}: expected {_describe(tp)}, got {_show(value)}")
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -105,8 +105,15 @@ class RealtimeConfig:
         doc="sleep until this long before a deadline, then spin (with 1 us timer slack the sleep overshoots by "
             "~5-10 us here; spinning less leaves the CPU to others, and fewer samples late on a shared machine)",
     )
-    priority: int | None = param(None, ge=1, le=99, doc="SCHED_FIFO priority; null: normal scheduling")
-    cpu: int | None = param(None, ge=0, doc="pin the loop process to this CPU")
+    priority: int | None = param(
+        80, ge=1, le=99,
+        doc="SCHED_FIFO priority of a paced run's loop (needs root, CAP_SYS_NICE or `ulimit -r`; where not "
+            "permitted: a warning, normal scheduling); null: normal scheduling")
+    cpu: int | Literal["auto"] | None = param(
+        "auto", ge=0,
+        doc="pin the loop process to this CPU, and the run's other processes (supervisor, writer, guardian, "
+            "live page) to the other CPUs; auto: the last CPU, in a paced run on a machine of 2 or more CPUs; "
+            "null: no pinning")
     mlockall: bool = param(False, doc="lock the loop's memory (needs CAP_IPC_LOCK or root)")
 
 

@@ -83,7 +83,7 @@ def loop_main(prep: Prepared, ring: Ring, parent_pid: int) -> int:
         rt = prep.cfg.realtime
         paced = prep.plan.pacing != "free"
         # real-time mode before arm(): once arm() starts a hardware clock, every period counts
-        enter_realtime(rt.priority if paced else None, rt.cpu, rt.mlockall and paced, paced)
+        enter_realtime(rt.priority if paced else None, prep.loop_cpu, rt.mlockall and paced, paced)
         tables = loop_tables(prep.plan)
         try:
             backend.arm()

@@ -13,10 +13,12 @@ import gc
 import os
 import sys
 
-__all__ = ["enter_realtime", "leave_realtime"]
+__all__ = ["enter_realtime", "leave_realtime", "keep_off_cpu", "loop_cpu"]
 
 _PR_SET_TIMERSLACK = 29
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: the CPUs this process could use before :func:`enter_realtime` pinned it (restored by :func:`leave_realtime`)
+_before: set[int] | None = None
 
 
 def _libc() -> ctypes.CDLL | None:
@@ -38,8 +40,10 @@ def enter_realtime(priority: int | None, cpu: int | None, mlockall: bool, paced:
     libc = _libc()
     if paced and libc is not None:
         libc.prctl(_PR_SET_TIMERSLACK, 1000, 0, 0, 0)  # 1 us: time.sleep then wakes within a few us
+    global _before
     if cpu is not None:
         try:
+            _before = os.sched_getaffinity(0)
             os.sched_setaffinity(0, {cpu})
         except (OSError, ValueError) as exc:
             _warn(f"cannot pin the loop to CPU {cpu}: {exc}; going on unpinned")
@@ -55,10 +59,57 @@ def enter_realtime(priority: int | None, cpu: int | None, mlockall: bool, paced:
 
 
 def leave_realtime() -> None:
-    """Teardown: normal scheduling and GC again."""
+    """Teardown: normal scheduling, the CPUs of before and GC again."""
+    global _before
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except OSError:
         pass
+    if _before is not None:
+        try:
+            os.sched_setaffinity(0, _before)
+        except OSError:
+            pass
+        _before = None
     gc.enable()
     gc.unfreeze()
+
+
+def loop_cpu(cpu: int | str | None, paced: bool, allowed: set[int] | None = None) -> int | None:
+    """Setup: the CPU the loop is pinned to. An integer is that CPU; ``"auto"``: in a paced run, the
+    last of the CPUs this process may use (``allowed``, default: its affinity) when there are 2 or more
+    (the kernel's housekeeping and interrupts favour CPU 0), else None: no pinning.
+    """
+    if cpu is None or isinstance(cpu, int):
+        return cpu
+    if not paced:
+        return None
+    if allowed is None:
+        try:
+            allowed = os.sched_getaffinity(0)
+        except OSError:
+            return None
+    return max(allowed) if len(allowed) >= 2 else None
+
+
+def keep_off_cpu(cpu: int | None) -> set[int] | None:
+    """Setup, in the supervisor before it forks the run's processes: with the loop to be pinned to ``cpu``,
+    move this process (and so the writer, the live page's server and the guardian it forks) to the other CPUs
+    it may use, so that none of them takes the loop's CPU (the loop pins itself in :func:`enter_realtime`).
+    Returns the CPUs to restore afterwards (None: nothing was changed: no ``cpu``, a single CPU, or
+    ``cpu`` not among the ones allowed, which :func:`enter_realtime` warns about).
+    """
+    if cpu is None:
+        return None
+    try:
+        allowed = os.sched_getaffinity(0)
+    except OSError:
+        return None
+    others = allowed - {cpu}
+    if cpu not in allowed or not others:
+        return None
+    try:
+        os.sched_setaffinity(0, others)
+    except OSError:
+        return None
+    return allowed

@@ -31,6 +31,7 @@ from ..shm.fftable import FFTable
 from ..models import actuation_polynomials
 from .backend import Backend, BackendSetup, load_backend
 from .loop import LoopPlan
+from .realtime import loop_cpu
 
 __all__ = ["Prepared", "prepare", "resolve_backend", "replace_plan"]
 
@@ -54,6 +55,8 @@ class Prepared:
     feedforward: dict = dataclasses.field(default_factory=dict)
     #: the learner's setup (:class:`ieap_rt.runner.learner.LearningSetup`), set by the runner; None: no learning
     learning: Any = None
+    #: the CPU the loop is pinned to (``realtime.cpu`` resolved at setup, :func:`ieap_rt.rt.realtime.loop_cpu`)
+    loop_cpu: int | None = None
 
 
 def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: int | None):
@@ -180,7 +183,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         notes.append(f"feedforward: even the slowest shaping ({ffd.delay_s:g} s) asks {ffd.peak_v:.3g} V in a "
                      f"transition, beyond {cfg.feedforward.peak_fraction:g} x u_max_v; the limiter will clip it")
     return Prepared(cfg, material, art, estimator, ref, cls, bsetup, bopts, plan, art_where, notes,
-                    {} if ffd is None else ffd.attrs)
+                    {} if ffd is None else ffd.attrs, loop_cpu=loop_cpu(cfg.realtime.cpu, paced=pacing != "free"))
 
 
 def _feedforward(cfg: ExperimentConfig, material: Material, art: Any, ref: Reference) -> FFDesign:

@@ -55,6 +55,7 @@ from ..experiment_config import ExperimentConfig
 from ..outputs import write_file
 from ..rt.loop import generate
 from ..rt.process import fork_child, loop_main
+from ..rt.realtime import keep_off_cpu
 from ..rt.setup import Prepared, prepare
 from ..shm.ring import (
     H_GUARDIAN, H_LATE, H_LOOP_STATE, H_READ, H_SAFE, H_STOP, H_WRITE, H_WRITER_ERROR, H_WRITER_STATE, Ring,
@@ -217,6 +218,8 @@ def run_experiment(
     stats = None
     learner = _start_learning(prep, ring)
     attached = None
+    # the loop's CPU (realtime.cpu) is the loop's alone: the supervisor and what it forks run on the others
+    restore_cpus = keep_off_cpu(prep.loop_cpu)
     # signals first: a Ctrl-C while the writer starts is a safe stop too (the loop sees the stop word)
     old_handlers = stop_on_signals(ring)
     try:
@@ -328,6 +331,8 @@ def run_experiment(
         if attached is not None:
             attached.close()
         restore(old_handlers)
+        if restore_cpus is not None:
+            os.sched_setaffinity(0, restore_cpus)
     if stats is not None:
         stats.update(ring.consume())
         rms, peak, rms_est = stats.rms_err_m, stats.peak_u_v, stats.rms_est_err_m

@@ -253,7 +253,7 @@ def _prep(plan, spy_factory):
     from ieap_rt.experiment_config import RealtimeConfig
 
     return SimpleNamespace(plan=plan, backend_cls=spy_factory, backend_setup=None, backend_options=None,
-                           cfg=SimpleNamespace(realtime=RealtimeConfig()))
+                           cfg=SimpleNamespace(realtime=RealtimeConfig()), loop_cpu=None)
 
 
 def _loop_main(plan, m, lab, ring=None, **spy_kw):
