@@ -55,6 +55,11 @@ def browser():
         b.close()
 
 
+#: what the browser does when the page's tab is hidden or shown again (%s: "true" or "false")
+HIDE = ("Object.defineProperty(document, 'hidden', {configurable: true, get: () => %s}); "
+        "document.dispatchEvent(new Event('visibilitychange'))")
+
+
 def _wait_js(page, expr: str, timeout_s: float = 60.0) -> None:
     """Wait until ``expr`` is true in the page. Polled from here with evaluate: Playwright's own
     wait_for_function evaluates a string with eval, which the page's Content-Security-Policy forbids."""
@@ -130,6 +135,26 @@ def test_watch_the_run_live_press_stop_and_see_it_end_at_0v(browser, tmp_path):
         page.reload()  # and a reload starts from the run as it is now
         _wait_js(page, f"window.ieapView.windowPoints > 100 && window.ieapView.lastT > {t2}")
         errors.clear()  # the offline spell's failed fetches were expected
+
+        # a hidden page (a background tab, a phone's dark screen) neither polls nor draws; shown, it goes on
+        page.evaluate(HIDE % "true")
+        _wait_js(page, "window.ieapView.paused")
+        n_hidden = page.evaluate("window.ieapView.updates")
+        page.wait_for_timeout(1000)
+        assert page.evaluate("window.ieapView.updates") == n_hidden
+        page.evaluate(HIDE % "false")
+        _wait_js(page, f"window.ieapView.updates > {n_hidden} && !window.ieapView.paused")
+        # the whole run's plots below the fold (a screen of 600 px): not drawn until scrolled into sight
+        page.set_viewport_size({"width": 1280, "height": 600})
+        page.evaluate("window.scrollTo(0, 0)")
+        assert page.evaluate("document.getElementById('o-pos').getBoundingClientRect().top > window.innerHeight")
+        _wait_js(page, "['opos', 'ou', 'oi'].every((k) => window.ieapView.outOfSight.includes(k))")
+        drawn = page.evaluate("window.ieapView.draws.overview")
+        page.wait_for_timeout(1500)
+        assert page.evaluate("window.ieapView.draws.overview") == drawn
+        page.locator("#o-i").scroll_into_view_if_needed()
+        _wait_js(page, f"window.ieapView.draws.overview > {drawn}")
+        page.set_viewport_size({"width": 1280, "height": 900})
 
         phone = browser.new_page(viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True)
         phone.goto(url)

@@ -1,6 +1,9 @@
 // The live page of an ieap-rt run: polls api/data (state + the new min/max buckets) and draws them
 // with uPlot. Every request carries the page's token; a lost connection is retried and the page
 // picks up where it was (the buckets are numbered, so nothing is drawn twice or lost).
+// What it costs the machine is bounded (docs/view.md, "The loop does not notice"): a plot is redrawn
+// only when it has new points, the whole run's plots at most once a second, and a hidden page (a
+// background tab, a phone's dark screen) neither polls nor draws until it is shown again.
 (() => {
   "use strict";
   const token = new URLSearchParams(location.search).get("token") || "";
@@ -12,13 +15,21 @@
 
   const mk = () => ({ t: [], s: {}, end: -1 });
   let win = mk(), ov = mk(), runId = null, info = null, windowS = 5, charts = null, curUnit = ["nA", 1];
-  let failures = 0, updates = 0, ended = false, stopSent = false;
+  let failures = 0, updates = 0, ended = false, stopSent = false, paused = false;
+  // the whole run's plots: a bucket there is 1/1000 of the run, so once a second shows all there is to see
+  const OVERVIEW_MS = 1000;
+  let lastOverview = -Infinity, winNew = false, ovNew = false;
+  const draws = { window: 0, overview: 0 };  // plots drawn (setData calls), for tests and the curious
+  const onScreen = {}, stale = {};  // per plot: whether it is in sight (IntersectionObserver); has undrawn points
   // what a test (or a curious user in the console) can read
   window.ieapView = { get updates() { return updates; }, get windowPoints() { return win.t.length; },
                       get overviewPoints() { return ov.t.length; }, get lastT() { return win.t[win.t.length - 1]; },
-                      lastState: null };
+                      get paused() { return paused; }, draws,
+                      get outOfSight() { return Object.keys(onScreen).filter((k) => !onScreen[k]); }, lastState: null };
 
+  // whether it brought points to draw
   function apply(store, part, keepS) {
+    const fresh = part.reset || part.t.length > 0;
     if (part.reset) {
       store.t = part.t.slice();
       store.s = {};
@@ -34,6 +45,7 @@
       while (i < store.t.length && store.t[i] < lim) i++;
       if (i) { store.t.splice(0, i); for (const k in store.s) store.s[k].splice(0, i); }
     }
+    return fresh;
   }
 
   function width(el) { return Math.max(240, el.clientWidth || 320); }
@@ -45,14 +57,16 @@
       scales: { x: { time: false, range: xRange } },
       axes: [{ label: "t [s]", size: 36 }, { label: yLabel, size: 60 }],
       series: [{ label: "t [s]", value: (u, v) => v == null ? "–" : v.toFixed(3) }].concat(series.map(
-        ([, label, stroke, dash]) => ({ label, stroke, width: 1.4, dash, spanGaps: false,
+        ([, label, stroke, dash, spanGaps]) => ({ label, stroke, width: 1.4, dash, spanGaps: !!spanGaps,
                                        value: (u, v) => v == null ? "–" : v.toPrecision(4) }))),
     };
     return new uPlot(opts, [[]].concat(series.map(() => [])), el);
   }
 
   function buildCharts() {
-    const uSeries = [["u_v", "voltage", "#2ca02c"], ["u_max", "+limit", "#c62828", [3, 3]], ["u_min", "−limit", "#c62828", [3, 3]]];
+    // the limits are lines of two points (first and last), not thousands of dashes to rasterize
+    const uSeries = [["u_v", "voltage", "#2ca02c"], ["u_max", "+limit", "#c62828", [3, 3], true],
+                     ["u_min", "−limit", "#c62828", [3, 3], true]];
     const iSeries = [["sensor", "sensor current", "#7b1fa2"]];
     const wRange = (u, lo, hi) => [Math.max(0, (hi || 0) - windowS), Math.max(windowS, hi || 0)];
     const oRange = () => [0, info.total_s];
@@ -65,6 +79,15 @@
     new ResizeObserver(() => {
       for (const k in c) c[k].setSize({ width: width(c[k].root.parentElement), height: height() });
     }).observe(document.body);
+    // a plot scrolled out of sight is not drawn; it catches up when it comes into sight
+    const watch = new IntersectionObserver((entries) => {
+      for (const e of entries) {
+        const k = e.target.dataset.chart;
+        onScreen[k] = e.isIntersecting;
+        if (e.isIntersecting && stale[k]) setChart(c, k);
+      }
+    });
+    for (const k in c) { c[k].root.parentElement.dataset.chart = k; watch.observe(c[k].root.parentElement); }
     return c;
   }
 
@@ -76,21 +99,43 @@
     return CUR_UNITS[CUR_UNITS.length - 1];
   }
 
-  function draw() {
+  function edges(n, v) {
+    const a = new Array(n).fill(null);
+    if (n && Number.isFinite(v)) { a[0] = v; a[n - 1] = v; }
+    return a;
+  }
+
+  // the points of plot ``k`` ("wpos": the window's position, "ou": the whole run's voltage, ...)
+  function dataOf(k) {
+    const st = k[0] === "w" ? win : ov, s = st.s, n = st.t.length, what = k.slice(1), lim = info.u_max_v;
+    if (what === "pos") return [st.t].concat(POS.map(([c]) => s[c] || []));
+    if (what === "u") return [st.t, s.u_v || [], edges(n, lim), edges(n, -lim)];
+    return [st.t, (s.sensor_na || []).map((v) => v == null ? null : v * curUnit[1])];
+  }
+
+  function setChart(c, k) {
+    c[k].setData(dataOf(k));
+    stale[k] = false;
+    draws[k[0] === "w" ? "window" : "overview"]++;
+  }
+
+  // marks the plots that have new points: the window's at every poll, the whole run's at most every
+  // OVERVIEW_MS (and once more when the run has ended); draws those on screen. ``now``: the page's clock [ms]
+  function draw(now) {
     if (!charts) charts = buildCharts();
     const unit = pickCurrentUnit();
     if (unit[0] !== curUnit[0]) {
       curUnit = unit;
-      for (const k of ["wi", "oi"]) { charts[k].axes[1].label = unit[0]; charts[k].redraw(false, true); }
+      winNew = ovNew = true;
+      for (const k of ["wi", "oi"]) charts[k].axes[1].label = unit[0];
     }
-    const lim = info.u_max_v;
-    for (const [p, st] of [["w", win], ["o", ov]]) {
-      const s = st.s, n = st.t.length;
-      charts[p + "pos"].setData([st.t].concat(POS.map(([k]) => s[k] || [])));
-      const cl = Number.isFinite(lim) ? n : 0;
-      charts[p + "u"].setData([st.t, s.u_v || [], new Array(cl).fill(lim), new Array(cl).fill(-lim)]);
-      charts[p + "i"].setData([st.t, (s.sensor_na || []).map((v) => v == null ? null : v * curUnit[1])]);
+    if (winNew) { for (const k of ["wpos", "wu", "wi"]) stale[k] = true; winNew = false; }
+    if (ovNew && (ended || now - lastOverview >= OVERVIEW_MS)) {
+      for (const k of ["opos", "ou", "oi"]) stale[k] = true;
+      ovNew = false;
+      lastOverview = now;
     }
+    for (const k in charts) if (stale[k] && onScreen[k] !== false) setChart(charts, k);
   }
 
   function fmt(v, d, unit) { return v == null ? "–" : v.toFixed(d) + (unit ? " " + unit : ""); }
@@ -149,6 +194,7 @@
   }
 
   async function tick() {
+    if (document.hidden) { paused = true; return; }  // polled again when shown (visibilitychange)
     let delay = 250;
     try {
       const r = await fetch(`api/data?${q}&w=${win.end}&o=${ov.end}`, { cache: "no-store" });
@@ -163,10 +209,10 @@
         if (d.run_id !== runId) { win = mk(); ov = mk(); runId = d.run_id; }
         info = d.info;
         windowS = d.window_s;
-        apply(win, d.window, windowS);
-        apply(ov, d.overview, 0);
+        winNew = apply(win, d.window, windowS) || winNew;
+        ovNew = apply(ov, d.overview, 0) || ovNew;
         show(d);
-        if (info) draw();
+        if (info) draw(performance.now());
         failures = 0;
         updates++;
         if (ended && !d.campaign) delay = 2000;
@@ -194,6 +240,10 @@
       stopSent = false;
       b.disabled = false;
     }
+  });
+
+  document.addEventListener("visibilitychange", () => {
+    if (!document.hidden && paused) { paused = false; tick(); }
   });
 
   tick();
