@@ -65,8 +65,6 @@ generator whose local variables hold the plant's states (no attribute look-ups, 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import math
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, fields
@@ -77,13 +75,10 @@ import numpy as np
 
 from ieap_rt.config import FieldError, param, parse, written
 from ieap_rt.errors import ConfigError, DriverError
-from ieap_rt.models import NOMINAL, Perturbation, sensor_actuation_ss
+from ieap_rt.models import NOMINAL, Perturbation, sensor_actuation_abcd
 from ieap_rt.rt.backend import Backend, BackendSetup
 from ieap_rt.rt.kernel import compile_source, linear_expr, sparse_realization, update_lines
 from ieap_rt.uncertainty import DEFAULT_SET, FACTOR_MAX, FACTOR_MIN, UncertaintySet
-
-if TYPE_CHECKING:  # imported where used (python-control, scipy: ~1 s to import)
-    import control as ct
 
 __all__ = ["SimBackend", "SimOptions", "MismatchConfig", "DEFAULT_DRIFT", "PROFILES", "RIG", "resolve"]
 
@@ -250,16 +245,14 @@ def resolve(opts: SimOptions, material_name: str, run_seed: int | None) -> Effec
     return Effects(profile=opts.profile, mismatch=mm.perturbation(run_seed), mismatch_drawn=mm.draw, **base)
 
 
-def _plant_ct(material, fx: Effects, opts: SimOptions) -> ct.StateSpace:
-    """Continuous LTI part of the plant, inputs [N(V), V] -> outputs [tip_m, i_sensor_a, i_act_a].
+def _plant_abcd(material, fx: Effects, opts: SimOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous LTI part of the plant (A, B, C, D), inputs [N(V), V] -> outputs [tip_m, i_sensor_a,
+    i_act_a].
 
     States: the joint plant [G'; H G'] (``sensor_actuation_ss``), the back-relaxation lag (when on,
     in series before it), the rod's bending mode (two states, when on) and the electrical model.
     """
-    import control as ct
-
-    P = sensor_actuation_ss(material, fx.mismatch)
-    A, B, C = np.asarray(P.A), np.asarray(P.B), np.asarray(P.C)
+    A, B, C, _ = sensor_actuation_abcd(material, fx.mismatch)  # the arrays of sensor_actuation_ss
     D = np.zeros((2, 1))
     if fx.back_relaxation_fraction > 0:
         # input filter 1 - b/(tau s + 1): w' = (v - w)/tau, out = v - b w
@@ -301,7 +294,7 @@ def _plant_ct(material, fx: Effects, opts: SimOptions) -> ct.StateSpace:
     D2 = np.zeros((3, 2))
     D2[:2, 0:1] = D
     D2[2, 1] = 1.0 / R
-    return ct.ss(A2, B2, C2, D2)
+    return A2, B2, C2, D2
 
 
 def _plant_material(name: str, source: str | None):
@@ -348,15 +341,11 @@ class SimBackend(Backend):
     # ------------------------------------------------------------------ setup
     def discrete_plant_2(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The ZOH-discretized LTI part, inputs [N(V), V] -> [tip_m, i_sensor_a, i_act_a] (setup)."""
-        from scipy.signal import cont2discrete
+        from scipy.linalg import expm  # the loop process imports scipy.linalg anyway (its Schur form)
 
-        sys = _plant_ct(self.material, self.effects, self.options)
-        Ad, Bd, Cd, Dd, _ = cont2discrete(
-            (np.asarray(sys.A), np.asarray(sys.B), np.asarray(sys.C), np.asarray(sys.D)),
-            1.0 / self.setup.rate_hz,
-            method="zoh",
-        )
-        return Ad, Bd, Cd, Dd
+        from ieap_rt.design.discretize import sample  # scipy.signal.cont2discrete's ZOH, without scipy.signal
+
+        return sample(*_plant_abcd(self.material, self.effects, self.options), 1.0 / self.setup.rate_hz, "zoh", exp=expm)
 
     def discrete_plant(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The ZOH-discretized plant (A, B, C, D): amplifier output [V] -> [x_m, i_sensor_a, i_act_a].

@@ -6,6 +6,7 @@ through transfer functions loses many digits at 10 kHz, where every pole maps cl
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import math
@@ -89,22 +90,27 @@ def discretize(sys: "ct.StateSpace | ct.TransferFunction | tuple", dt_s: float, 
     return DiscreteSS(A, B, C, D, float(dt_s))
 
 
-def sample(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float, method: str
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def sample(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float, method: str, *,
+           exp: Callable[[np.ndarray], np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C, D) sampled at ``dt_s`` by ``method`` ("zoh", "foh" or "tustin"): the formulas of
     ``scipy.signal.cont2discrete``, which ``control.sample_system`` calls, in numpy alone (python-control
-    and scipy cost ~1 s of imports per command); tested against ``control.sample_system``."""
+    and scipy cost ~1 s of imports per command); tested against ``control.sample_system``.
+
+    ``exp``: the matrix exponential, :func:`expm` by default; the simulated plant passes
+    ``scipy.linalg.expm`` (``cont2discrete``'s own: the same numbers to the last bit; for its stiff
+    [G; H G] it is ~1e-13 closer to the exact one than :func:`expm`)."""
+    expm_ = expm if exp is None else exp
     n, m = A.shape[0], B.shape[1]
     if n == 0:
         return A, B, C, D
     if method == "zoh":
         em = np.vstack((np.hstack((A, B)), np.zeros((m, n + m))))
-        ms = expm(dt_s * em)[:n, :]
+        ms = expm_(dt_s * em)[:n, :]
         return ms[:, :n], ms[:, n:], C, D
     if method == "foh":
         em = np.zeros((n + 2 * m, n + 2 * m))
         em[:n, :n], em[:n, n:n + m], em[n:n + m, n + m:] = A * dt_s, B * dt_s, np.eye(m)
-        ms = expm(em)
+        ms = expm_(em)
         ms11, ms12, ms13 = ms[:n, 0:n], ms[:n, n:n + m], ms[:n, n + m:]
         return ms11, ms12 - ms13 + ms11 @ ms13, C, D + C @ ms13
     if method == "tustin":

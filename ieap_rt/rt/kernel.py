@@ -64,9 +64,7 @@ def sparse_realization(
     if n <= 1:
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
     try:
-        from control import bdschur
-
-        Am, T, blocks = bdschur(A, condmax=condmax)
+        Am, T, blocks = bdschur(A, condmax)
     except Exception:  # slycot missing or the reduction failed: keep the dense form
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
     T = np.asarray(T, float)
@@ -98,6 +96,69 @@ def sparse_realization(
         return Ab, Bb, Cb, Db, T
     return (Ab[np.ix_(keep, keep)], Bb2[keep].reshape((keep.size,) + np.shape(Bb)[1:]),
             Cb2[:, keep].reshape(np.shape(Cb)[:-1] + (keep.size,)), Db, T[:, keep])
+
+
+_IM_ZERO_TOL = np.finfo(np.float64).eps ** 0.5  # python-control's, for a 2 x 2 block of a real pair
+_PMAX_SEARCH_TOL = 1.001
+
+
+def bdschur(a: np.ndarray, condmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``control.bdschur(a, condmax)`` (unsorted): the real Schur form (scipy.linalg.schur), then
+    slycot's mb03rd block diagonalization with the largest bound on its transform's condition number
+    that stays within ``condmax`` and gives no defective block; the same calls in the same order, so
+    the same result, without importing python-control (~1 s: the loop process builds its code with
+    this at every run; ``tests/rt/test_kernel_bdschur.py`` compares it with python-control's)."""
+    from scipy.linalg import schur
+    from slycot import mb03rd
+
+    aschur, tschur = schur(a)
+    n = aschur.shape[0]
+
+    def defective(blksizes: np.ndarray, eigvals: np.ndarray) -> bool:
+        if np.any(blksizes > 2):
+            return True
+        if np.all(blksizes == 1):
+            return False
+        first = np.cumsum(np.hstack([0, blksizes[:-1]]))[blksizes == 2]
+        return bool(np.any(np.abs(eigvals[first].imag) < _IM_ZERO_TOL * np.abs(eigvals[first].real)))
+
+    def run(pmax: float) -> tuple[tuple[Any, ...], float]:
+        res = mb03rd(n, aschur, tschur, pmax=pmax)
+        return res, float(np.linalg.cond(res[1]))
+
+    lower_p = condmax ** 0.5
+    res, cond = run(lower_p)
+    if cond <= condmax:
+        lower = res
+    else:
+        lower_p = 1.0
+        lower, cond = run(lower_p)
+        if cond > condmax:
+            raise RuntimeError(f"minimum cond={cond} > condmax={condmax}; try increasing condmax")
+    pmax = lower_p
+    for _ in range(50):  # an upper bound on pmax
+        res, cond = run(pmax)
+        if cond >= condmax:
+            upper_p = pmax
+            break
+        lower_p, lower = pmax, res
+        if not defective(res[2], res[3]):
+            return res[0], res[1], res[2]
+        pmax *= 2
+    else:
+        return lower[0], lower[1], lower[2]
+    for _ in range(50):  # bisection
+        pmax = (lower_p * upper_p) ** 0.5
+        res, cond = run(pmax)
+        if cond < condmax:
+            if not defective(res[2], res[3]):
+                return res[0], res[1], res[2]
+            lower_p, lower = pmax, res
+        else:
+            upper_p = pmax
+        if upper_p / lower_p < _PMAX_SEARCH_TOL:
+            return lower[0], lower[1], lower[2]
+    raise ValueError(f"bdschur: bisection failed to converge (pmax in [{lower_p}, {upper_p}])")
 
 
 def _block_bound(Ab: np.ndarray, Bb: np.ndarray, Cb: np.ndarray) -> np.ndarray:
