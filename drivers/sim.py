@@ -126,11 +126,11 @@ class SimOptions:
     profile: Literal["ideal", "instruments", "rig"] = param(
         "instruments", doc="documented set of effects (see the module doc); keys below override it"
     )
-    laser_noise_m: float | None = param(None, ge=0, unit="m", doc="white noise of the laser reading, rms")
+    laser_noise_m: float | None = param(None, ge=0, le=0.01, unit="m", doc="white noise of the laser reading, rms")
     laser_quantize: bool | None = param(None, doc="round the laser reading to lab.laser_resolution_m")
-    sensor_noise_a: float | None = param(None, ge=0, unit="A", doc="white noise of the sensor current, rms")
+    sensor_noise_a: float | None = param(None, ge=0, le=1e-3, unit="A", doc="white noise of the sensor current, rms")
     sensor_drift_a_per_sqrt_s: float | None = param(
-        None, ge=0, doc="random-walk bias of the sensor current; null: the profile's (material's) value"
+        None, ge=0, le=1e-3, doc="random-walk bias of the sensor current; null: the profile's (material's) value"
     )
     adc_quantize: bool | None = param(None, doc="16-bit ADC quantization and clipping")
     dac_quantize: bool | None = param(None, doc="16-bit DAC quantization and clipping")
@@ -139,9 +139,9 @@ class SimOptions:
     back_relaxation_fraction: float | None = param(
         None, ge=0, lt=1, doc="fraction b of a held deflection that relaxes back (0: off; unverified)"
     )
-    back_relaxation_tau_s: float | None = param(None, gt=0, unit="s", doc="time constant of the back-relaxation")
+    back_relaxation_tau_s: float | None = param(None, ge=1e-3, le=1e4, unit="s", doc="time constant of the back-relaxation")
     gain_knee_v: float | None = param(
-        None, ge=0, unit="V", doc="N(V) = k tanh(V/k) at the actuator (0: linear; unverified)"
+        None, ge=0, le=1e3, unit="V", doc="N(V) = k tanh(V/k) at the actuator (0: linear, else at least 1 mV; unverified)"
     )
     gain_knee_shape: Literal["tanh", "algebraic"] | None = param(
         None, doc="the knee's shape: tanh: k tanh(V/k); algebraic: V / sqrt(1 + (V/k)^2), another soft clip (a "
@@ -150,17 +150,19 @@ class SimOptions:
     bending_mode_residue: float | None = param(
         None, ge=0, lt=1, doc="fraction e of the tip motion in the rod's bending mode (0: rigid; unverified)"
     )
-    bending_mode_hz: float | None = param(None, gt=0, unit="Hz", doc="the rod's bending mode frequency")
+    bending_mode_hz: float | None = param(None, ge=0.1, le=1e5, unit="Hz", doc="the rod's bending mode frequency")
     bending_mode_damping: float | None = param(None, gt=0, lt=1, doc="the rod's bending mode damping ratio")
-    actuator_resistance_ohm: float = param(20.0, gt=0, doc="series resistance of the actuators (unverified)")
-    actuator_capacitance_f: float = param(5e-3, gt=0, doc="double-layer capacitance (unverified)")
-    initial_position_m: float = param(0.0, doc="tip offset at rest (the laser's zero)")
+    actuator_resistance_ohm: float = param(20.0, ge=1e-3, le=1e6, doc="series resistance of the actuators (unverified)")
+    actuator_capacitance_f: float = param(5e-3, ge=1e-9, le=100.0, doc="double-layer capacitance (unverified)")
+    initial_position_m: float = param(0.0, ge=-1.0, le=1.0, unit="m", doc="tip offset at rest (the laser's zero)")
     plant_material: str | None = param(
         None, doc="the simulated strip's material (a shipped name, or a file relative to the config); null: the run's. "
                   "For planning a run whose `material` is one identified on the rig: the plant stays the strip",
     )
 
     def validate(self) -> None:
+        if self.gain_knee_v is not None and 0 < self.gain_knee_v < 1e-3:
+            raise FieldError("gain_knee_v", f"{self.gain_knee_v:g} V: 0 (linear) or at least 1 mV")
         # an effect's parameters, where the effect is off (given 0, or the profile's 0: every material's
         # rig profile has both effects on, the other profiles neither)
         for switch, params in (("back_relaxation_fraction", ("back_relaxation_tau_s",)),
@@ -367,6 +369,9 @@ class SimBackend(Backend):
         else:
             Ad, Bd, Cd, Dd = self.discrete_plant()
         Ad, Bd, Cd, Dd, _ = sparse_realization(Ad, Bd, Cd, Dd)
+        if not all(np.all(np.isfinite(np.asarray(m, float))) for m in (Ad, Bd, Cd, Dd)):
+            raise DriverError("sim backend: the simulated plant's discretization is not finite (its sim keys at their "
+                              "extremes: electrical model, back-relaxation, bending mode)")
         ins = ["Vn", "V"] if knee > 0 else ["V"]
         n = Ad.shape[0]
         xs = [f"x{i}" for i in range(n)]
@@ -396,22 +401,24 @@ class SimBackend(Backend):
             a(f"        xm += {o.laser_noise_m!r} * mv[j]")
             a(f"        isen += drift + {o.sensor_noise_a!r} * mv[j + {_NOISE_BLOCK}]")
             a("        j += 1")
+        edge = lab.laser_range_m * 1.02  # the meter saturates just beyond its range (before rounding: never inf)
+        a(f"        if xm > {edge!r}: xm = {edge!r}")
+        a(f"        elif xm < {-edge!r}: xm = {-edge!r}")
         if o.laser_quantize:
             res = lab.laser_resolution_m
             a(f"        xm = floor(xm * {1.0 / res!r} + 0.5) * {res!r}")
-        edge = lab.laser_range_m * 1.02  # the meter saturates just beyond its range
-        a(f"        if xm > {edge!r}: xm = {edge!r}")
-        a(f"        elif xm < {-edge!r}: xm = {-edge!r}")
+            a(f"        if xm > {edge!r}: xm = {edge!r}")
+            a(f"        elif xm < {-edge!r}: xm = {-edge!r}")
         a(f"        v0 = {lab.laser_offset_v!r} + {lab.laser_v_per_m!r} * xm")
         a(f"        v1 = {lab.sensor_amp_gain_v_per_a!r} * isen")
         a(f"        v2 = {lab.current_monitor_v_per_a!r} * iact")
         if o.adc_quantize:
             top = (2 ** (lab.adc_bits - 1) - 1) * lsb_adc
             bot = -(2 ** (lab.adc_bits - 1)) * lsb_adc
-            for v in ("v0", "v1", "v2"):
-                a(f"        {v} = floor({v} * {1.0 / lsb_adc!r} + 0.5) * {lsb_adc!r}")
+            for v in ("v0", "v1", "v2"):  # clipped, then rounded (an infinite input is full scale)
                 a(f"        if {v} > {top!r}: {v} = {top!r}")
                 a(f"        elif {v} < {bot!r}: {v} = {bot!r}")
+                a(f"        {v} = floor({v} * {1.0 / lsb_adc!r} + 0.5) * {lsb_adc!r}")
         a("        raw[0] = v0")
         a("        raw[1] = v1")
         a("        raw[2] = v2")
@@ -419,9 +426,9 @@ class SimBackend(Backend):
         if o.dac_quantize:
             top = (2 ** (lab.dac_bits - 1) - 1) * lsb_dac
             bot = -(2 ** (lab.dac_bits - 1)) * lsb_dac
-            a(f"        ao = floor(ao * {1.0 / lsb_dac!r} + 0.5) * {lsb_dac!r}")
             a(f"        if ao > {top!r}: ao = {top!r}")
             a(f"        elif ao < {bot!r}: ao = {bot!r}")
+            a(f"        ao = floor(ao * {1.0 / lsb_dac!r} + 0.5) * {lsb_dac!r}")
         a(f"        V = {lab.amplifier_gain_v_per_v!r} * ao")
         if o.amplifier_saturation:
             lim = lab.amplifier_limit_v

@@ -43,7 +43,11 @@ def describe(path: str | Path) -> str:
 
         # the run's own setup, up to the loop (nothing is started, no hardware asked): what `run`
         # refuses before its loop (reachability included), `check` refuses with the same line
-        prepare(cfg, sim=True, pacing="free", seed=0, preflight=False, save_controller=False)
+        prep = prepare(cfg, sim=True, pacing="free", seed=0, preflight=False, save_controller=False)
+        if cfg.feedforward.learning or cfg.feedforward.initial_table:  # the learner's setup too: its table file
+            from .runner.learner import prepare_learning
+
+            prepare_learning(prep)
         ctl = cfg.controller.type + (f" from {cfg.controller.path}" if cfg.controller.path else "")
         ref_text = cfg.reference.of_kind.summary(cfg.reference)
         applied = kind.describe(cfg) if kind.describe is not None else None

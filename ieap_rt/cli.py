@@ -22,7 +22,7 @@ import traceback  # noqa: E402
 from typing import NoReturn  # noqa: E402
 
 from . import __version__  # noqa: E402
-from .errors import IeapError, RunAborted  # noqa: E402
+from .errors import IeapError, RunAborted, UsageError  # noqa: E402
 
 __all__ = ["main", "build_parser"]
 
@@ -146,11 +146,15 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: where a live page listens unless --view-host says otherwise (this machine only)
+VIEW_HOST = "127.0.0.1"
+
+
 def _view_args(p: argparse.ArgumentParser, *, flag: bool = True) -> None:
     """--view (a live page in the browser, docs/view.md) and where it listens."""
     if flag:
         p.add_argument("--view", action="store_true", help="serve a live page of the run (prints its URL, with a token)")
-    p.add_argument("--view-host", default="127.0.0.1", metavar="HOST",
+    p.add_argument("--view-host", default=None, metavar="HOST",
                    help="address of the page (default 127.0.0.1, this machine only; another one warns)")
     p.add_argument("--view-port", type=int, default=None, metavar="PORT",
                    help="port of the page (default 8750 or the next free one; 0: any)")
@@ -159,7 +163,12 @@ def _view_args(p: argparse.ArgumentParser, *, flag: bool = True) -> None:
 def _view(args: argparse.Namespace):
     from .view import ViewOptions
 
-    return ViewOptions(host=args.view_host, port=args.view_port) if args.view else None
+    if not args.view:  # where a page would listen, with no page: the flag has no effect
+        given = [f for f, v in (("--view-host", args.view_host), ("--view-port", args.view_port)) if v is not None]
+        if given:
+            raise UsageError(f"{' and '.join(given)} without --view: no page is served (add --view, or drop it)")
+        return None
+    return ViewOptions(host=args.view_host or VIEW_HOST, port=args.view_port)
 
 
 def _identify_parser(sub) -> None:
@@ -281,7 +290,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "watch":
         from .view.command import watch_command
 
-        return watch_command(args.target, host=args.view_host, port=args.view_port)
+        return watch_command(args.target, host=args.view_host or VIEW_HOST, port=args.view_port)
     if args.command == "stop":
         from .view.command import stop_command
 

@@ -101,7 +101,7 @@ class RealtimeConfig:
     """Pacing and OS real-time options (each warns and goes on where not permitted)."""
 
     spin_us: float = param(
-        20.0, ge=0, unit="us",
+        20.0, ge=0, le=1e6, unit="us",
         doc="sleep until this long before a deadline, then spin (with 1 us timer slack the sleep overshoots by "
             "~5-10 us here; spinning less leaves the CPU to others, and fewer samples late on a shared machine)",
     )
@@ -243,6 +243,9 @@ class ExperimentConfig:
             if key.startswith("learn") and not ff.learning:
                 raise FieldError(f"feedforward.{key}", "feedforward.learning is false: only the learner uses it "
                                                        "(remove it, or set learning: true)")
+            if key == "learn_from" and ff.learn_from == "laser" and self.feedback == "laser":
+                raise FieldError(f"feedforward.{key}", "with laser feedback the loop feeds the laser back already: "
+                                                       "learn_from: laser is what it does (remove it)")
             if key == "transition_delay_s" and not self.reference.of_kind.holds_level:
                 raise FieldError(f"feedforward.{key}", f"only a step's or a constant's transition is shaped with it, "
                                                        f"not a {self.reference.kind} reference's (remove it)")

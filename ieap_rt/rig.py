@@ -265,6 +265,14 @@ class LabConfig:
         if laser_top > self.ai_range_v(self.ai_laser) * (1.0 + 1e-12):  # a full-scale output fits (0-10 V on +-10)
             raise FieldError("laser_v_per_m", f"laser range does not fit the ADC range ({laser_top:g} V > "
                                               f"{self.ai_range_v(self.ai_laser):g} V)")
+        lsb = 2.0 * self.ai_range_v(self.ai_laser) / 2**self.adc_bits
+        if self.laser_v_per_m * self.laser_range_m < lsb:  # a unit error: the whole range within one ADC step
+            raise FieldError("laser_v_per_m", f"the laser's whole range (+-{self.laser_range_m * 1e3:g} mm) spans "
+                                              f"{self.laser_v_per_m * self.laser_range_m:.3g} V, less than one ADC step "
+                                              f"({lsb:.3g} V): it cannot be measured (a unit error?)")
+        if abs(self.amplifier_offset_v) >= self.amplifier_limit_v:
+            raise FieldError("amplifier_offset_v", f"{self.amplifier_offset_v:g} V at 0 V program is at or beyond the "
+                                                   f"amplifier's limit ({self.amplifier_limit_v:g} V)")
         if self.ao_range_v > self.dac_range_v:
             raise FieldError("ao.range_v", f"must be <= dac_range_v ({self.dac_range_v:g} V)")
         if self.kepco_interface.startswith("BIT") and written(self, "kepco_output_off_mode"):

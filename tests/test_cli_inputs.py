@@ -25,6 +25,9 @@ CFG = str(REPO / "configs" / "hinf_ipmc2.yaml")
     (["--duration", "1e400"], "argument --duration: must be a finite number"),
     (["--duration", "nan"], "argument --duration: must be a finite number"),
     (["--bogus"], "unrecognized arguments: --bogus"),
+    (["--view-port", "9999"], "--view-port without --view: no page is served"),  # a flag with no effect
+    (["--view-host", "0.0.0.0"], "--view-host without --view"),
+    (["--no-record", "--out", "x"], "--out with --no-record"),
 ])
 def test_bad_run_option_is_one_line_and_exit_2(args, key, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

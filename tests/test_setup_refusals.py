@@ -159,6 +159,20 @@ CORPUS = {
     "sim_mode_hz_with_residue_0": ({"sim": {"profile": "rig", "bending_mode_residue": 0, "bending_mode_hz": 80}},
                                    "sim.bending_mode_hz", "bending_mode_residue is 0"),
     "v_mon_scale_not_wired": ({"lab": {"ai_v_mon": None}}, "lab.voltage_monitor_v_per_v", "not wired"),
+    "learn_from_laser_with_laser_feedback": ({"reference": {"kind": "sine", "frequency_hz": 1}, "duration_s": 5,
+                                              "feedforward": {"learning": True, "learn_from": "laser"}},
+                                             "feedforward.learn_from", "feeds the laser back already"),
+    # huge or tiny numbers the schema let through, found where they overflowed or put nan into the sim's code
+    "spin_1e308": ({"realtime": {"spin_us": 1e308}}, "realtime.spin_us", "<= 1e+06"),
+    "laser_scale_tiny": ({"lab": {"laser_v_per_m": 1e-300}}, "lab.laser_v_per_m", "less than one ADC step"),
+    "amplifier_offset_huge": ({"lab": {"amplifier_offset_v": 1e308}}, "lab.amplifier_offset_v", "amplifier's limit"),
+    "sim_capacitance_tiny": ({"sim": {"actuator_capacitance_f": 1e-300}}, "sim.actuator_capacitance_f", ">= 1e-09"),
+    "sim_rest_position_huge": ({"sim": {"initial_position_m": 1e308}}, "sim.initial_position_m", "<= 1"),
+    "sim_laser_noise_huge": ({"sim": {"laser_noise_m": 1e308}}, "sim.laser_noise_m", "<= 0.01"),
+    "sim_bending_mode_huge": ({"sim": {"profile": "rig", "bending_mode_hz": 1e308}}, "sim.bending_mode_hz", "<= 100000"),
+    "sim_relax_tau_tiny": ({"sim": {"profile": "rig", "back_relaxation_tau_s": 1e-300}}, "sim.back_relaxation_tau_s",
+                           ">= 0.001"),
+    "sim_knee_tiny": ({"sim": {"gain_knee_v": 1e-320}}, "sim.gain_knee_v", "at least 1 mV"),
 }
 
 
@@ -234,6 +248,8 @@ def test_a_run_file_option_without_a_run_file_is_refused(tmp_path, capsys, monke
 
 
 @pytest.mark.parametrize("sweep, key", [
+    ({"min_duration_s": 1e308}, "sweep.min_duration_s"),  # (was an OverflowError: exit 3)
+    ({"settle_periods": 1e308}, "sweep.settle_periods"),
     ({"frequencies_hz": [1, 2, 3], "f_min_hz": 0.5}, "sweep.f_min_hz"),
     ({"frequencies_hz": [1, 2, 3], "n_frequencies": 16}, "sweep.n_frequencies"),  # at its default: still no effect
     ({"signal": "sine", "multisine_base_hz": 0.5}, "sweep.multisine_base_hz"),
@@ -241,7 +257,41 @@ def test_a_run_file_option_without_a_run_file_is_refused(tmp_path, capsys, monke
 def test_a_sweep_key_without_effect_is_refused(sweep, key, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     path = _config(tmp_path, controller={"type": "open_loop"}, sweep=sweep)
-    checked = _refused(capsys, ["check", path], path, key, "no effect" if "f_" in key or "n_" in key else "only a")
+    cause = "<= 1e+09" if key in ("sweep.min_duration_s", "sweep.settle_periods") else "no effect" if "f_" in key or "n_" in key else "only a"
+    checked = _refused(capsys, ["check", path], path, key, cause)
     swept = _refused(capsys, ["identify", "sweep", path, "--sim"], path, key)
     assert checked == swept
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("table", ["text", "fifo", "/dev/zero"])
+def test_check_reads_the_initial_table_as_run_does(table, tmp_path, capsys, monkeypatch):
+    """The learner's initial table is read by check too: a file run refuses, check refuses alike (a FIFO
+    is not waited on)."""
+    import os
+
+    monkeypatch.chdir(tmp_path)
+    if table == "text":
+        (tmp_path / "t.h5").write_text("not a run file")
+    elif table == "fifo":
+        os.mkfifo(tmp_path / "t.h5")
+    path = _config(tmp_path, reference={"kind": "sine", "frequency_hz": 1}, duration_s=3,
+                   feedforward={"initial_table": table if table.startswith("/") else "t.h5"})
+    checked = _refused(capsys, ["check", path], path, "feedforward.initial_table")
+    ran = _refused(capsys, ["run", path, "--sim", "--seed", "1"], path, "feedforward.initial_table")
+    assert checked == ran
+
+
+def test_a_saturation_window_longer_than_the_run_is_held_to_a_finite_count():
+    """watchdog.saturation_window_s beyond the run (1e308 s) never trips, as any window longer than the
+    run, and its sample count stays an integer (was an OverflowError)."""
+    import dataclasses
+
+    from ieap_rt.experiment_config import load_experiment
+    from ieap_rt.rt.setup import prepare
+
+    cfg = load_experiment(REPO / "configs" / "pi_ipmc2.yaml")
+    cfg = dataclasses.replace(cfg, duration_s=0.5,
+                              watchdog=dataclasses.replace(cfg.watchdog, saturation_window_s=1e308))
+    prep = prepare(cfg, sim=True, pacing="free", seed=0, preflight=False, save_controller=False)
+    assert prep.plan.sat_window == prep.plan.n_samples + 1

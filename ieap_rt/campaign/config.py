@@ -74,7 +74,7 @@ class CampaignConfig:
     name: str = param("", doc="default: the file's stem")
     base: str = param(doc="experiment config (relative to this file); may contain {material} and {controller}")
     plant_profile: str | None = param(None, doc="--sim: the simulated plant's profile (sim.profile); null: its default")
-    pause_s: float = param(60.0, ge=0, unit="s", doc="rig: pause between two runs (the materials relax)")
+    pause_s: float = param(60.0, ge=0, le=86_400, unit="s", doc="rig: pause between two runs (the materials relax; at most a day)")
     seed: int = param(1, ge=0, doc="--sim: base of the runs' noise seeds")
     matrix: tuple[BlockConfig, ...] = param(doc="blocks of runs")
     source: str = param("", doc="set by the loader")
@@ -131,6 +131,8 @@ def _axis_without_effect(key: str, block: BlockConfig) -> str:
         return "every run is named by its label: the axis has no effect (remove it)"
     if top == "record":
         return "a campaign writes every run file under its --out directory: the axis has no effect (remove it)"
+    if key == "feedforward" and any(isinstance(spec, dict) and "feedforward" in spec for spec in block.references.values()):
+        return "a reference entry's feedforward is set for its runs, and the axis would replace it (set it there)"
     own = {"duration_s": "references' duration_s", "reference": "references", "feedback": "feedbacks",
            "material": "materials", "controller.type": "controllers", "controller": "controllers"}
     if key in own and (key in ("duration_s", "reference") or getattr(block, own[key].split("'")[0]) is not None):
@@ -172,6 +174,10 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
         for key, values in block.axes.items():
             if not isinstance(values, list) or not values:
                 raise ConfigError(f"{where}.axes.{key}: expected a non-empty list of values, got {values!r}")
+            odd = next((v for v in values if v is not None and not isinstance(v, (str, int, float, bool))), False)
+            if odd is not False:  # a run's label and the report's tables are keyed by the values
+                raise ConfigError(f"{where}.axes.{key}: {odd!r} is not a single value (a number, a string, true, false or "
+                                  "null): give one dotted key per value, e.g. estimator.kind")
             bad = _axis_without_effect(str(key), block)
             if bad:
                 raise ConfigError(f"{where}.axes.{key}: {bad}")

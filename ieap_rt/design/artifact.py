@@ -164,7 +164,8 @@ def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
 
 def check_target(path: str | Path) -> None:
     """Refuse an output path that exists and is not a regular file (a device, a FIFO, a directory, a
-    link): writing the artifact replaces the path, and must never destroy such a node."""
+    link) or is a file that is not an artifact (an .npz: a zip): writing the artifact replaces the
+    path, and must never destroy such a node, nor the config or material it was designed from."""
     p = Path(path)
     if not str(p).strip() or "\0" in str(p):
         raise ArtifactError(f"{str(p)!r}: not a usable path for the controller artifact")
@@ -177,6 +178,11 @@ def check_target(path: str | Path) -> None:
     if not stat.S_ISREG(st.st_mode):
         raise ArtifactError(f"{p}: is {_node_kind(st.st_mode)}, not a regular file: refusing to replace it "
                             "(give a new path or an existing .npz)")
+    import zipfile
+
+    if st.st_size and not zipfile.is_zipfile(p):  # an .npz is a zip: never replace a config, a material, a CSV
+        raise ArtifactError(f"{p}: exists and is not a controller artifact (.npz): refusing to replace it (give a "
+                            "new path or an existing artifact)")
 
 
 def _node_kind(mode: int) -> str:

@@ -67,10 +67,10 @@ class SweepConfig:
     amplitude_v: float = param(2.0, gt=0, unit="V")
     amplitudes_v: tuple[float, ...] | None = param(
         None, gt=0, unit="V", doc="sine: every frequency at each of these amplitudes (an amplitude sweep)")
-    min_periods: float = param(2.0, ge=2, doc="measured periods at least")
-    min_duration_s: float = param(30.0, ge=0, unit="s", doc="measured time at least")
-    settle_s: float = param(5.0, ge=0, unit="s", doc="discarded at the start of each run")
-    settle_periods: float = param(1.0, ge=0, doc="discarded periods at least")
+    min_periods: float = param(2.0, ge=2, le=1e9, doc="measured periods at least")
+    min_duration_s: float = param(30.0, ge=0, le=1e9, unit="s", doc="measured time at least")
+    settle_s: float = param(5.0, ge=0, le=1e9, unit="s", doc="discarded at the start of each run")
+    settle_periods: float = param(1.0, ge=0, le=1e9, doc="discarded periods at least")
     max_blocks: int = param(10, ge=2, le=1000)
     multisine_base_hz: float | None = param(None, gt=0, unit="Hz")
 

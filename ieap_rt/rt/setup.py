@@ -168,7 +168,8 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
         sensor_v_per_a=lab.sensor_amp_gain_v_per_a,
         imon_v_per_a=lab.current_monitor_v_per_a,
         amp_v_per_v=lab.amplifier_gain_v_per_v,
-        sat_window=max(1, int(math.ceil(sat_window_s * cfg.rate_hz))),
+        # (a window longer than the run never trips: held at one sample more than the run, a finite count)
+        sat_window=max(1, int(math.ceil(min(sat_window_s * cfg.rate_hz, n_samples + 1.0)))),
         late_max=wd.late_max,
         ramp_n=max(1, int(round(wd.ramp_s * cfg.rate_hz))),
         end_ramp_n=max(1, int(round((wd.ramp_s if wd.end_ramp_s is None else wd.end_ramp_s) * cfg.rate_hz))),

@@ -103,7 +103,9 @@ def test_a_bogus_plant_profile_in_the_file_is_one_line(work, capsys) -> None:
     ("record.out_dir: [x]", ["axes.record.out_dir", "--out"]),
     ("duration_s: [2, 3]", ["axes.duration_s", "references' duration_s"]),
     ("feedback: [ieap]", ["axes.feedback", "feedbacks"]),  # the block has feedbacks
-    ("reference: [{kind: constant}]", ["axes.reference", "references"]),
+    ("reference: [constant]", ["axes.reference", "references"]),
+    ("estimator: [{kind: observer}]", ["axes.estimator", "not a single value"]),  # (was exit 3 after the runs)
+    ("estimator.leak_hz: [[0.1, 0.2]]", ["axes.estimator.leak_hz", "not a single value"]),
 ])
 def test_an_axis_without_effect_is_refused_at_load(work, capsys, axis, words) -> None:
     """A further axis the block's own axes (or the campaign) set after it changes no run."""
@@ -111,6 +113,18 @@ def test_an_axis_without_effect_is_refused_at_load(work, capsys, axis, words) ->
     code, _, err = _cli(work, capsys, "campaign", "ax.yaml", "--sim", "--out", "ax-out")
     assert code == 2 and err.count("\n") == 1 and "ax.yaml" in err and all(w in err for w in words), err
     assert not (work / "ax-out").exists()
+
+
+def test_a_feedforward_axis_over_an_entrys_feedforward_and_a_pause_beyond_a_day_are_refused(work, capsys) -> None:
+    text = _campaign("ff").replace("start_s: 0.1}}", "start_s: 0.1}, feedforward: {accept_saturation: true}}", 1)
+    assert "accept_saturation" in text
+    (work / "ff.yaml").write_text(text + "    axes:\n      feedforward: [false]\n")
+    code, _, err = _cli(work, capsys, "campaign", "ff.yaml", "--sim", "--out", "ff-out")
+    assert code == 2 and err.count("\n") == 1 and "axes.feedforward" in err and "reference entry" in err, err
+    (work / "pz.yaml").write_text(_campaign("pz").replace("seed: 1", "seed: 1\npause_s: 1.0e+308"))
+    code, _, err = _cli(work, capsys, "campaign", "pz.yaml", "--sim", "--out", "pz-out")
+    assert code == 2 and err.count("\n") == 1 and "pause_s" in err, err
+    assert not (work / "ff-out").exists() and not (work / "pz-out").exists()
 
 
 def test_a_base_without_run_files_is_refused(work, capsys) -> None:

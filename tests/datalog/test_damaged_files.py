@@ -83,6 +83,20 @@ def test_design_out_never_replaces_a_device_or_a_fifo(tmp_path):
     assert out.is_file() and not list(tmp_path.glob(".*.tmp"))
 
 
+def test_design_out_never_replaces_a_file_that_is_not_an_artifact(tmp_path, capsys):
+    """`design cfg.yaml --out cfg.yaml` (or a material, a CSV) is refused before the design, the file kept."""
+    cfg = tmp_path / "c.yaml"
+    text = (REPO / "configs" / "pi_ipmc2.yaml").read_text()
+    cfg.write_text(text)
+    code = main(["design", str(cfg), "--out", str(cfg)])
+    err = capsys.readouterr().err
+    assert code == 2 and "not a controller artifact" in err and err.count("\n") == 1, err
+    assert cfg.read_text() == text
+    with pytest.raises(ArtifactError, match="not a controller artifact"):
+        save_artifact(_artifact(), cfg)
+    assert cfg.read_text() == text
+
+
 def test_design_command_refuses_before_designing(tmp_path, capsys):
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
