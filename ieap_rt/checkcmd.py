@@ -78,10 +78,10 @@ def _check_reachable(cfgs, where: str) -> None:
     ``run`` refuses it (unless its config accepts saturation): one line, exit 2."""
     from .design.feedforward import unreachable
     from .errors import ConfigError
-    from .models import load_material
+    from .experiment_config import material_of
 
     for cfg in cfgs:
-        bad = unreachable(cfg, load_material(cfg.material))
+        bad = unreachable(cfg, material_of(cfg))
         if bad:
             raise ConfigError(f"{where}: run {cfg.name}: {bad}" if len(cfgs) > 1 else f"{where}: {bad}")
 

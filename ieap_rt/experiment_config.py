@@ -52,7 +52,11 @@ __all__ = [
     "WatchdogConfig",
     "RealtimeConfig",
     "RecordConfig",
+    "Experiment",
     "load_experiment",
+    "resolve_experiment",
+    "resolved",
+    "material_of",
     "merge_overrides",
 ]
 
@@ -202,12 +206,10 @@ class ExperimentConfig:
     def _check_signal(self) -> None:
         """What the loop plays fits the run: the reference (or the open-loop voltage) starts within
         it, shows a period in it, lies below Nyquist, and its table is within MAX_TABLE_SAMPLES."""
-        from .design.openloop import OpenLoopConfig, check_voltage_in_run
-
-        section = self.controller.section
-        if isinstance(section, OpenLoopConfig):
+        fits = self.controller.kind.fits
+        if fits is not None:  # a kind that plays its own signal (open loop) checks it: no reference is played
             try:
-                check_voltage_in_run(section, self.rate_hz, self.duration_s, self.u_max_v)
+                fits(self)
             except FieldError as exc:
                 raise FieldError(f"controller.{self.controller.type}.{exc.key}", exc.message) from None
             return
@@ -258,6 +260,8 @@ class ExperimentConfig:
         file is: an override cannot pass what the same value in the file would not. ``why`` names the
         override in the message (``"--duration 0.5"``)."""
         cfg = dataclasses.replace(self, **changes)
+        if "material" not in changes and _MATERIAL in self.__dict__:
+            object.__setattr__(cfg, _MATERIAL, self.__dict__[_MATERIAL])
         try:
             cfg.validate()
         except FieldError as exc:
@@ -331,8 +335,64 @@ def merge_overrides(data: dict, overrides: Mapping[str, object]) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class Experiment:
+    """An experiment config resolved: the config, its material read and checked (its models build),
+    its rig file (``cfg.lab``) and its kinds. What design, setup and the loop take; made once per
+    command by :func:`resolve_experiment`."""
+
+    cfg: ExperimentConfig
+    material: Any  # ieap_rt.materials.Material, checked by ieap_rt.models.load_material
+
+    @property
+    def controller_kind(self) -> Any:
+        """The :class:`~ieap_rt.design.kinds.ControllerKind` of ``controller.type``."""
+        return self.cfg.controller.kind
+
+    @property
+    def estimator_kind(self) -> Any:
+        """The :class:`~ieap_rt.design.estimators.EstimatorKind` of ``estimator.kind`` (resolved)."""
+        from .design.estimators import estimator_kind
+
+        return estimator_kind(self.cfg.estimator.kind_name)
+
+    @property
+    def reference_kind(self) -> Any:
+        """The :class:`~ieap_rt.references.ReferenceKind` of ``reference.kind``."""
+        return self.cfg.reference.of_kind
+
+
+#: the instance attribute of a config that holds its resolved material (not a field: a config is
+#: what its file says; a copy by ``dataclasses.replace`` reads the material again, once)
+_MATERIAL = "_resolved_material"
+
+
+def material_of(cfg: ExperimentConfig) -> Any:
+    """The material of ``cfg``, read and checked once: the one :func:`resolve_experiment` resolved
+    with it, else read now (and kept with ``cfg``)."""
+    mat = cfg.__dict__.get(_MATERIAL)
+    if mat is None:
+        from .models import load_material
+
+        mat = load_material(cfg.material)
+        object.__setattr__(cfg, _MATERIAL, mat)
+    return mat
+
+
+def resolved(cfg: ExperimentConfig) -> Experiment:
+    """``cfg`` resolved (its material read once, see :func:`material_of`)."""
+    return Experiment(cfg, material_of(cfg))
+
+
 def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None) -> ExperimentConfig:
-    """Load and validate an experiment config; the material path is resolved against the file.
+    """Load and validate an experiment config (:func:`resolve_experiment`'s config; it carries its
+    resolved material: :func:`material_of` does not read the file again)."""
+    return resolve_experiment(path, overrides).cfg
+
+
+def resolve_experiment(path: str | Path, overrides: Mapping[str, object] | None = None) -> Experiment:
+    """Load, validate and resolve an experiment config; the material path is resolved against the
+    file, the material read and checked once.
 
     ``overrides`` (dotted key -> value, see :func:`merge_overrides`) are applied to the file's
     mapping before it is validated (the campaign's matrix uses this).
@@ -384,7 +444,8 @@ def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = N
     bad = unreachable_reference(cfg, mat)
     if bad:
         raise ConfigError(f"{p}: reference.amplitude_mm: {bad}")
-    return cfg
+    object.__setattr__(cfg, _MATERIAL, mat)
+    return Experiment(cfg, mat)
 
 
 def unreachable_reference(cfg: ExperimentConfig, material: Any) -> str:

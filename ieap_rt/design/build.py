@@ -16,9 +16,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import ArtifactError, ConfigError, DesignError
-from ..experiment_config import ExperimentConfig
+from ..experiment_config import ExperimentConfig, material_of
 from ..materials import Material
-from ..models import load_material
 from ..models import actuation_tf
 from ..uncertainty import UncertaintySet
 from .artifact import ControllerArtifact, load_artifact
@@ -83,7 +82,7 @@ def with_tracking(cfg: ExperimentConfig, art: ControllerArtifact, ev: Evaluation
     from ..inputcurve import linear_limit
 
     ctrl = DiscreteSS(art.A, art.B, art.C, art.D, art.dt_s)
-    m = load_material(cfg.material)
+    m = material_of(cfg)
     rep = evaluate_tracking(ctrl, art.L, m, ev.robust.uset, linear_limit(m, ev.u_max_v),
                             ff=cfg.feedforward, prefilter=art.prefilter_ss())
     return dataclasses.replace(ev, tracking=rep)
@@ -107,7 +106,7 @@ def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> De
     kind = get_kind(ctl.type)
     if not kind.closed_loop:
         raise DesignError(f"{cfg.source or 'config'}: controller type {kind.name!r} has no feedback: nothing to design")
-    m = load_material(cfg.material)
+    m = material_of(cfg)
     src = cfg.source or "config"
     try:
         kd = kind.design(cfg, m, _plant(m))
@@ -130,7 +129,7 @@ def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> De
 
 
 def _material_name(cfg: ExperimentConfig) -> str:
-    return load_material(cfg.material).name
+    return material_of(cfg).name
 
 
 def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:

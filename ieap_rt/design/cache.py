@@ -64,10 +64,10 @@ def design_key(cfg: ExperimentConfig) -> str:
     so that a changed default weight, tuner or library never reuses a stale artifact."""
     from .. import __version__
     from ..config import dump_yaml
-    from ..models import load_material
+    from ..experiment_config import material_of
 
     h = hashlib.sha256()
-    for part in (__version__, dump_yaml(load_material(cfg.material)), dump_yaml(cfg.controller),
+    for part in (__version__, dump_yaml(material_of(cfg)), dump_yaml(cfg.controller),
                  repr((float(cfg.rate_hz), float(cfg.u_max_v)))):
         h.update(part.encode())
         h.update(b"\0")

@@ -6,7 +6,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from ..experiment_config import load_experiment
+from ..experiment_config import load_experiment, material_of
 
 __all__ = ["design_command"]
 
@@ -33,9 +33,7 @@ def design_command(config: str, *, out: str | None = None, as_json: bool = False
     cfg = load_experiment(config)
     if cfg.controller.path:
         art = build_controller(cfg)
-        from ..models import load_material
-
-        ev = with_tracking(cfg, art, evaluate(art, load_material(cfg.material), cfg.u_max_v, cfg.controller.uncertainty))
+        ev = with_tracking(cfg, art, evaluate(art, material_of(cfg), cfg.u_max_v, cfg.controller.uncertainty))
         path = Path(cfg.controller.path or "")
         if as_json:
             print(json.dumps(summary(art.kind, art.material, art.order, None, ev, str(path))))

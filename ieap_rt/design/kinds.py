@@ -90,6 +90,9 @@ class ControllerKind:
     artifact: Callable[[float, str], "ControllerArtifact"] | None = None
     #: the table the loop plays instead of the position reference (a kind without feedback)
     reference: Callable[["ExperimentConfig"], "Reference"] | None = None
+    #: a kind that plays its own signal: the check that it fits the run, (cfg) -> None (raises a
+    #: FieldError naming a key of its section), made at load instead of the reference's
+    fits: Callable[["ExperimentConfig"], None] | None = None
     #: a check at load beyond the schema, (cfg, material name) -> None; raises a one-line error
     check: Callable[["ExperimentConfig", str], None] | None = None
     #: the line ``ieap-rt check`` prints for what the kind applies, or None: the reference's

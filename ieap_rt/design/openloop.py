@@ -221,7 +221,11 @@ def _design_open_loop(cfg, m, G):
     raise DesignError(f"{cfg.source or 'config'}: controller type 'open_loop' applies a voltage signal: nothing to design")
 
 
+def _fits(cfg: "ExperimentConfig") -> None:
+    check_voltage_in_run(cfg.controller.section, cfg.rate_hz, cfg.duration_s, cfg.u_max_v)
+
+
 KIND = ControllerKind(name="open_loop", title="open loop (a voltage signal)", design=_design_open_loop,
                       schema=OpenLoopConfig, loop_stage="open_loop", closed_loop=False, artifact=open_loop_artifact,
-                      reference=voltage_reference, describe=_describe,
+                      reference=voltage_reference, describe=_describe, fits=_fits,
                       origin="none: open loop, the voltage signal of controller.open_loop")

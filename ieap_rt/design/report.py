@@ -85,13 +85,12 @@ def _feedforward_line(cfg: "ExperimentConfig") -> str:
     ff = cfg.feedforward
     if not ff.enabled:
         return "  feedforward   off (feedforward.enabled: false): the feedback alone follows the reference"
-    from ..materials import load as load_material
+    from ..experiment_config import material_of
+    from ..inputcurve import curve_of
     from ..models import actuation_tf
     from .feedforward import transition_delay_s
 
-    from ..inputcurve import curve_of
-
-    m = load_material(cfg.material)
+    m = material_of(cfg)
     den = actuation_tf(m, reduced=True).den[0][0]
     limit = f"{cfg.u_max_v:g} V" if curve_of(m) is None else f"N({cfg.u_max_v:g} V)"
     return (f"  feedforward   u_ff = advance(Q/G r) added before the limiter, r_s = G u_ff the error's reference; Q a "
@@ -151,10 +150,10 @@ def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str
         )
     if res.deviation is not None:
         lines.append(f"  discretized   {res.deviation.text()}")
+    from ..experiment_config import material_of
     from ..inputcurve import curve_of
-    from ..models import load_material
 
-    curve = curve_of(load_material(cfg.material))
+    curve = curve_of(material_of(cfg))
     if curve is not None:
         lines.append(
             f"  input curve   {len(curve.knots_v)} knots to {curve.knots_v[-1]:g} V: the loop commands N's output v and "

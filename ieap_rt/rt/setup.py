@@ -19,10 +19,9 @@ import numpy as np
 
 from ..config import parse
 from ..errors import ConfigError, DesignError
-from ..experiment_config import ExperimentConfig
+from ..experiment_config import ExperimentConfig, material_of
 from ..references import Reference, build_reference
 from ..materials import Material
-from ..models import load_material
 from ..design.estimators import DiscreteEstimator, build_estimator
 from ..design.loopchecks import check_estimator, hold_note, loop_stability_notes, observer_bound
 from ..design.feedforward import FFDesign, design_table, unreachable
@@ -103,7 +102,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
     """
     from ..design import obtain_controller  # the artifact `ieap-rt design` writes, or designed now
 
-    material = load_material(cfg.material)
+    material = material_of(cfg)  # resolved with the config: not read again
     cls, bsetup, bopts = resolve_backend(cfg, material, sim, seed)
     if preflight:
         cls.preflight(bsetup, bopts)  # the hardware is there, or exit 2 now (not in the loop process)
