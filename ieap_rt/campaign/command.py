@@ -17,6 +17,8 @@ even with ``--resume`` or ``--force``. One campaign at a time writes into ``OUT`
 (``OUT/.ieap-rt-campaign.lock``, ``flock``) held for the whole command; a second one is refused in
 one line naming the holder.
 
+A campaign on the rig first asks each backend its runs use whether the hardware is there (as
+``run`` does: exit 2, one line, nothing runs); ``--jobs`` and ``--profile`` are for ``--sim`` only.
 Exit 0 when the report is written, whatever the runs' outcomes (they are in it); 128 + the signal's
 number (130 SIGINT, 143 SIGTERM, 129 SIGHUP) when a signal stopped the campaign (the runs in
 progress were stopped safely and recorded; the report covers what ran); 130 when it ended with runs
@@ -163,6 +165,8 @@ def campaign_command(path: str, *, sim: bool, jobs: int | None, out: str | None,
         raise UsageError(f"--out: {out!r} is not a usable path; give the campaign's output directory")
     if profile is not None and not sim:
         raise UsageError(f"--profile {profile}: only with --sim (the rig has no simulated plant profile)")
+    if jobs is not None and not sim:
+        raise UsageError(f"--jobs {jobs}: only with --sim (on the rig the runs go one at a time)")
     from ..view.attach import check_view_options
 
     if view is not None:
@@ -174,6 +178,8 @@ def campaign_command(path: str, *, sim: bool, jobs: int | None, out: str | None,
             raise ConfigError(f"--only {' '.join(only)}: no run of {camp.source} has a matching label")
     if jobs is not None and jobs < 1:
         raise ConfigError(f"--jobs: must be >= 1, got {jobs}")
+    if not sim:  # the rig's hardware is there, or one line now (not every run "setup-failed" and exit 0)
+        _preflight(runs)
     if profile is not None:
         _check_profile("--profile", profile)
     elif sim and camp.plant_profile is not None:
@@ -254,6 +260,22 @@ def _campaign(camp: CampaignConfig, runs, path: str, out_dir: Path, *, sim: bool
         print("ieap-rt: campaign stopped; " + again, file=sys.stderr)
         return 130
     return 0
+
+
+def _preflight(runs) -> None:
+    """Setup: ask each backend the campaign's runs use whether its hardware is there, as ``run`` does
+    before its first sample (a DriverError: one line, exit 2, nothing runs)."""
+    from ..models import load_material
+    from ..rt.setup import resolve_backend
+
+    asked = set()
+    for r in runs:
+        key = (r.cfg.backend.driver, repr(r.cfg.lab), repr(r.cfg.backend.options))
+        if key in asked:
+            continue
+        asked.add(key)
+        cls, setup, opts = resolve_backend(r.cfg, load_material(r.cfg.material), False, None)
+        cls.preflight(setup, opts)
 
 
 def _check_profile(where: str, profile: str) -> None:

@@ -21,6 +21,7 @@ import pytest
 from ieap_rt.campaign.command import LOCK
 from ieap_rt.cli import main
 from ieap_rt.datalog import open_run
+from ieap_rt.errors import DriverError
 
 BASE = """\
 material: ipmc2
@@ -84,11 +85,25 @@ def ran(work: Path) -> Path:
     (["--profile", "rig"], ["--profile", "--sim"]),
     (["--sim", "--resume", "--force"], ["--resume", "--force"]),
     (["--sim", "--out", ""], ["--out"]),
+    (["--jobs", "2"], ["--jobs", "--sim"]),  # on the rig the runs go one at a time: no effect
 ])
 def test_bad_options_are_one_line_before_anything_runs(work, capsys, args, words) -> None:
     code, out, err = _cli(work, capsys, "campaign", "g.yaml", *args)
     assert code == 2 and err.count("\n") == 1 and all(w in err for w in words), err
     assert not (work / "runs" / "campaigns" / "g").exists() and "runs" not in out
+
+
+def test_a_rig_campaign_without_the_rig_is_one_line_before_any_run(work, capsys, monkeypatch) -> None:
+    """Without NI-DAQmx every run would be "setup-failed" and the campaign exit 0: refused once, first."""
+    from ieap_rt.drivers.nidaq import RigBackend
+
+    def missing(cls, setup, options):
+        raise DriverError("backend nidaq: NI-DAQmx is not installed on this machine, or run with --sim")
+
+    monkeypatch.setattr(RigBackend, "preflight", classmethod(missing))
+    code, out, err = _cli(work, capsys, "campaign", "g.yaml", "--out", "rig-out")
+    assert code == 2 and err.count("\n") == 1 and "NI-DAQmx" in err, err
+    assert not (work / "rig-out").exists() and "runs" not in out
 
 
 def test_a_bogus_plant_profile_in_the_file_is_one_line(work, capsys) -> None:
