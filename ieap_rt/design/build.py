@@ -24,18 +24,27 @@ from .artifact import ControllerArtifact, load_artifact
 from .cache import cache_key, cached, design_key, store
 from .discretize import DiscreteSS, discretize
 from .kinds import get_kind
-from .report import report_text
-from .result import DesignResult, Evaluation
-from .robust import evaluate_robust
-from .simulate import loop_figures, step_limited, step_linear
 
 if TYPE_CHECKING:
     import control as ct
+
+    from .result import DesignResult, Evaluation
 
 __all__ = ["DesignResult", "design", "with_tracking", "build_controller", "obtain_controller", "design_key", "evaluate", "Evaluation",
            "STEP_M"]
 
 STEP_M = 1e-3  # the paper's 1 mm step
+
+
+def __getattr__(name: str) -> object:
+    """``DesignResult`` and ``Evaluation``, re-exported from :mod:`.result` on first use: the
+    evaluation's modules (report, robust, simulate) are imported by a design, not by a command that
+    finds its controller in the cache (``ieap-rt check``)."""
+    if name in ("DesignResult", "Evaluation"):
+        from . import result
+
+        return getattr(result, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _plant(m: Material) -> "ct.StateSpace":
@@ -54,6 +63,10 @@ def evaluate(art: ControllerArtifact, m: Material, u_max_v: float, uset: Uncerta
         The discrete closed loop is unstable.
     """
     from ..inputcurve import linear_limit
+
+    from .result import Evaluation
+    from .robust import evaluate_robust
+    from .simulate import loop_figures, step_limited, step_linear
 
     plant = discretize(_plant(m), art.dt_s, "zoh")
     ctrl = DiscreteSS(art.A, art.B, art.C, art.D, art.dt_s)
@@ -100,6 +113,9 @@ def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> De
     DesignError
         One line naming the cause (weights, synthesis, reduction, discretization, tuning).
     """
+    from .report import report_text
+    from .result import DesignResult
+
     ctl = cfg.controller
     if ctl.path:
         raise DesignError("a controller given by path is loaded, not designed: use build_controller or load_artifact")

@@ -170,7 +170,10 @@ def _response(modes: tuple[np.ndarray, np.ndarray, float], u: np.ndarray) -> np.
     y = d * u
     uc = u.astype(complex)
     for li, ri in zip(lam, res):
-        y = y + (ri * _one_pole(complex(li), uc)).real
+        paired = li.imag != 0.0 and bool(np.any(lam == np.conj(li)))  # a real system's conjugate pair
+        if paired and li.imag < 0:
+            continue  # its response is the conjugate of its partner's: counted there, twice
+        y = y + (2.0 if paired else 1.0) * (ri * _one_pole(complex(li), uc)).real
     return y
 
 
@@ -389,10 +392,12 @@ def design_table(G: "ct.TransferFunction | tuple[np.ndarray, np.ndarray]", ref: 
     tau, ext, u_head, u_cyc, d, peak = chosen
     u_head = _land_on_cycle(gmodes, u_head, u_cyc)
     # r_s = G_d u_ff: the model's own response, from rest in the head, periodic in the cycle
-    rs_head = _response(gmodes, u_head) if u_head.size else np.zeros(0)
+    # one response over the head and the cycle's first sample: its last value is the junction's (an
+    # output depends only on the inputs up to it)
+    rs_ext = _response(gmodes, np.concatenate([u_head, u_cyc[:1]])) if u_head.size else np.zeros(0)
+    rs_head = rs_ext[:-1]
     rs_cyc = _periodic(gmodes, u_cyc)
-    junction = float(abs(_response(gmodes, np.concatenate([u_head, u_cyc]))[u_head.size] - rs_cyc[0])) \
-        if u_head.size else 0.0
+    junction = float(abs(rs_ext[-1] - rs_cyc[0])) if u_head.size else 0.0
     attrs = {
         "method": "u_ff = W r advanced, W = Q/G, Q a Bessel low-pass (norm delay); r_s = G_zoh u_ff",
         "order": int(cfg.order),
