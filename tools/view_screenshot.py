@@ -1,7 +1,11 @@
-"""The screenshots of the live page in docs/: a simulated run with ``--view``, opened in a headless
-Chromium at a lab PC's and at a phone's size, then stopped with the page's Stop button.
+"""The screenshots of the live page in docs/: a paced simulated run with ``--view`` (as on the rig: the
+page sees it at real speed), opened in a headless Chromium at a lab PC's and at a phone's size, then
+stopped with the page's Stop button.
 
-    python3 tools/view_screenshot.py [--config configs/hinf_ipmc2.yaml] [--at 8] [--out docs]
+    python3 tools/view_screenshot.py [--config configs/hinf_ipmc2.yaml] [--at 8] [--out docs] [--late-max N]
+
+``--late-max N``: the late watchdog at N in a copy of the config (a loaded shared machine's stalls
+would otherwise end the run before the screenshot).
 
 Writes OUT/view.png (1280 px wide), OUT/view-phone.png (390 px) and OUT/view-stopped.png (after Stop).
 """
@@ -35,12 +39,18 @@ def main() -> None:
     ap.add_argument("--config", default="configs/hinf_ipmc2.yaml")
     ap.add_argument("--at", type=float, default=8.0, help="run time [s] of the screenshot")
     ap.add_argument("--out", default="docs")
+    ap.add_argument("--late-max", type=int, default=None)
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
     out = ROOT / args.out
     with tempfile.TemporaryDirectory() as tmp, sync_playwright() as p:
-        cmd = [sys.executable, "-m", "ieap_rt.cli", "run", args.config, "--sim", "--duration", "60", "--seed", "1",
+        cfg = args.config
+        if args.late_max is not None:
+            src = ROOT / args.config
+            cfg = str(Path(tmp) / src.name)  # the same name: the same controller from the artifact cache
+            Path(cfg).write_text(src.read_text() + f"\nwatchdog: {{late_max: {args.late_max}}}\n")
+        cmd = [sys.executable, "-m", "ieap_rt.cli", "run", cfg, "--sim", "--realtime", "--duration", "60", "--seed", "1",
                "--out", tmp, "--view", "--view-port", "0"]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         assert proc.stdout is not None
@@ -60,6 +70,12 @@ def main() -> None:
                            device_scale_factor=2)
         phone.goto(url)
         _wait_js(phone, "window.ieapView.overviewPoints > 10", 60)
+        # the page draws only the plots in sight: bring the whole run's into sight before the full-page capture
+        page.locator("#o-i").scroll_into_view_if_needed()
+        _wait_js(page, "!window.ieapView.outOfSight.some((k) => k[0] === 'o')", 30)
+        drawn = page.evaluate("window.ieapView.draws.overview")
+        _wait_js(page, f"window.ieapView.draws.overview > {drawn} || window.ieapView.lastState.end_reason", 30)
+        page.evaluate("window.scrollTo(0, 0)")
         page.screenshot(path=str(out / "view.png"), full_page=True)
         phone.screenshot(path=str(out / "view-phone.png"), full_page=False)
         page.click("#stop")
