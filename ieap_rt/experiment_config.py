@@ -57,6 +57,8 @@ __all__ = [
     "resolve_experiment",
     "resolved",
     "material_of",
+    "resolve_material",
+    "replace_config",
     "merge_overrides",
 ]
 
@@ -259,9 +261,7 @@ class ExperimentConfig:
         """A copy with top-level fields replaced (CLI overrides such as --duration), validated as the
         file is: an override cannot pass what the same value in the file would not. ``why`` names the
         override in the message (``"--duration 0.5"``)."""
-        cfg = dataclasses.replace(self, **changes)
-        if "material" not in changes and _MATERIAL in self.__dict__:
-            object.__setattr__(cfg, _MATERIAL, self.__dict__[_MATERIAL])
+        cfg = replace_config(self, **changes)
         try:
             cfg.validate()
         except FieldError as exc:
@@ -367,6 +367,15 @@ class Experiment:
 _MATERIAL = "_resolved_material"
 
 
+def replace_config(cfg: ExperimentConfig, **changes: Any) -> ExperimentConfig:
+    """``dataclasses.replace(cfg, **changes)`` that keeps the resolved material (unless the material
+    changes): a copy made in a command (a campaign's run name, a profile) does not read it again."""
+    new = dataclasses.replace(cfg, **changes)
+    if "material" not in changes and _MATERIAL in cfg.__dict__:
+        object.__setattr__(new, _MATERIAL, cfg.__dict__[_MATERIAL])
+    return new
+
+
 def material_of(cfg: ExperimentConfig) -> Any:
     """The material of ``cfg``, read and checked once: the one :func:`resolve_experiment` resolved
     with it, else read now (and kept with ``cfg``)."""
@@ -384,15 +393,31 @@ def resolved(cfg: ExperimentConfig) -> Experiment:
     return Experiment(cfg, material_of(cfg))
 
 
-def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None) -> ExperimentConfig:
+def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
+                    materials: dict[str, Any] | None = None) -> ExperimentConfig:
     """Load and validate an experiment config (:func:`resolve_experiment`'s config; it carries its
     resolved material: :func:`material_of` does not read the file again)."""
-    return resolve_experiment(path, overrides).cfg
+    return resolve_experiment(path, overrides, materials=materials).cfg
 
 
-def resolve_experiment(path: str | Path, overrides: Mapping[str, object] | None = None) -> Experiment:
+def resolve_material(name: str, materials: dict[str, Any] | None = None) -> Any:
+    """The material ``name`` (a shipped name or a path) read and checked, once per ``materials``:
+    a command that resolves several configs (a campaign) passes one mapping to all of them."""
+    if materials is not None and name in materials:
+        return materials[name]
+    from .models import load_material
+
+    mat = load_material(name)
+    if materials is not None:
+        materials[name] = mat
+    return mat
+
+
+def resolve_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
+                       materials: dict[str, Any] | None = None) -> Experiment:
     """Load, validate and resolve an experiment config; the material path is resolved against the
-    file, the material read and checked once.
+    file, the material read and checked once (``materials``: the ones this command has resolved
+    already, by name or path, see :func:`resolve_material`).
 
     ``overrides`` (dotted key -> value, see :func:`merge_overrides`) are applied to the file's
     mapping before it is validated (the campaign's matrix uses this).
@@ -432,10 +457,8 @@ def resolve_experiment(path: str | Path, overrides: Mapping[str, object] | None 
     if bad:
         raise ConfigError(f"{p}: name: {bad}" + ("" if data.get("name") else " (the file's name; set name: to a plain name)"))
     # the material must load too: check validates the whole experiment
-    from .models import load_material
-
     try:
-        mat = load_material(cfg.material)
+        mat = resolve_material(cfg.material, materials)
     except ConfigError as exc:
         text = str(exc)
         if text.startswith("material "):  # an unknown name: say where it was written

@@ -71,3 +71,17 @@ def test_the_resolved_experiment_holds_its_material_and_kinds(tmp_path, reads):
     assert exp.controller_kind.name == "pi" and exp.estimator_kind.name == "inverse"
     assert exp.reference_kind.holds_level
     assert reads == {"opened": 1, "read": 1, "checked": 1}
+
+
+def test_a_campaign_reads_each_material_once(reads, capsys):
+    """Checking a campaign resolves every run's config; a material file is read once for all of them."""
+    from ieap_rt.campaign.config import load_campaign
+
+    path = REPO / "configs" / "campaigns" / "quick.yaml"
+    _camp, runs = load_campaign(path)
+    names = {r.cfg.material for r in runs}
+    assert len(runs) > len(names)  # several runs share a material
+    for key in reads:
+        reads[key] = 0
+    assert main(["check", str(path)]) == 0
+    assert reads["opened"] == len(names), capsys.readouterr()

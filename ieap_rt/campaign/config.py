@@ -39,7 +39,7 @@ from typing import Any, Literal
 from ..config import dump_yaml, param, parse, read_yaml
 from ..design.feedforward import FeedforwardConfig
 from ..errors import ConfigError
-from ..experiment_config import ExperimentConfig, check_name, load_experiment
+from ..experiment_config import ExperimentConfig, check_name, load_experiment, replace_config, resolve_material
 from ..references import ReferenceConfig
 
 __all__ = ["CampaignConfig", "BlockConfig", "RunSpec", "PlannedRun", "load_campaign"]
@@ -113,12 +113,10 @@ def _controller_types() -> tuple[str, ...]:
     return tuple(kind_names())
 
 
-def _known_material(name: str, where: str, base_dir: Path) -> None:
-    from ..models import load_material
-
+def _known_material(name: str, where: str, base_dir: Path, materials: dict[str, Any]) -> None:
     path = name if ("/" not in name and not name.endswith((".yaml", ".yml"))) else str(base_dir / name)
     try:
-        load_material(path)
+        resolve_material(path, materials)
     except ConfigError as exc:
         raise ConfigError(f"{where}: unknown material {name!r} ({exc})") from None
 
@@ -163,6 +161,7 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
     ctypes = _controller_types()
     runs: list[PlannedRun] = []
     seen: dict[str, int] = {}
+    materials: dict[str, Any] = {}  # each material file read and checked once for the whole campaign
     templated = {"material": "{material}" in camp.base, "controller": "{controller}" in camp.base}
     for bi, block in enumerate(camp.matrix):
         where = f"{p}: matrix[{bi}]"
@@ -189,7 +188,7 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             if templated[k] and getattr(block, k + "s") is None:
                 raise ConfigError(f"{where}.{k}s: missing: the base {camp.base!r} needs a {k}")
         for m in block.materials or ():
-            _known_material(m, f"{where}.materials", p.parent)
+            _known_material(m, f"{where}.materials", p.parent, materials)
         for c in block.controllers or ():
             if ctypes and c not in ctypes:
                 raise ConfigError(f"{where}.controllers: unknown controller {c!r}; known: {', '.join(ctypes)}")
@@ -214,7 +213,7 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             axes = tuple((k, v) for (k, _), v in zip(extra, vals))
             ov.update(dict(axes))
             try:
-                cfg = load_experiment(base, ov)
+                cfg = load_experiment(base, ov, materials=materials)
                 if not cfg.record.enabled:
                     raise ConfigError(f"{base}: record.enabled: false, but a campaign records every run (its "
                                       "analysis reads the run files): remove it")
@@ -238,6 +237,6 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             if axes:
                 what = dump_yaml(cfg.controller) + repr((cfg.rate_hz, cfg.u_max_v))
                 design += f"-{zlib.crc32(what.encode()):08x}"
-            cfg = dataclasses.replace(cfg, name=label)
+            cfg = replace_config(cfg, name=label)
             runs.append(PlannedRun(label, bi, str(mat), str(ctl), cfg.feedback, rname, axes, cfg, design))
     return camp, runs

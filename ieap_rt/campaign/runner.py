@@ -33,6 +33,7 @@ from typing import Any, TextIO
 
 from ..config import dump_yaml
 from ..errors import IeapError, OutputError
+from ..experiment_config import replace_config
 from .config import PlannedRun
 
 __all__ = ["Outcome", "execute", "finished_file", "Progress", "Stopper", "fingerprint", "STOP_SIGNALS"]
@@ -152,7 +153,7 @@ def _run_cfg(run: PlannedRun, *, sim: bool, profile: str | None):
     """The config the run is made from (the campaign's plant profile applied)."""
     cfg = run.cfg
     if sim and profile is not None:
-        cfg = dataclasses.replace(cfg, sim={**cfg.sim, "profile": profile})
+        cfg = replace_config(cfg, sim={**cfg.sim, "profile": profile})
     return cfg
 
 
@@ -163,7 +164,7 @@ def _prepare(run: PlannedRun, *, sim: bool, seed: int | None, profile: str | Non
 
     cfg = _run_cfg(run, sim=sim, profile=profile)
     # simulated: free-running (as fast as the machine goes); on the rig: paced by the hardware
-    prep = prepare_run(dataclasses.replace(cfg, name=run.design_name), sim=sim, seed=seed,
+    prep = prepare_run(replace_config(cfg, name=run.design_name), sim=sim, seed=seed,
                        realtime=None if not sim else False)
     return dataclasses.replace(prep, cfg=cfg)
 
