@@ -5,6 +5,8 @@ per-sample record, read with h5py)."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import time
 from pathlib import Path
 
@@ -19,7 +21,7 @@ from ieap_rt.experiment_config import load_experiment
 from ieap_rt.runner import learner as LR
 from ieap_rt.rt.setup import replace_plan
 from ieap_rt.runner.run import prepare_run, run_experiment
-from ieap_rt.shm.ring import FLAG_WATCHDOG
+from ieap_rt.shm.ring import FLAG_WATCHDOG, H_LOOP_PID, H_WRITE
 
 REPO = Path(__file__).resolve().parents[2]
 CONTROLLER = yaml.safe_load((REPO / "configs" / "hinf_ipmc2.yaml").read_text())["controller"]
@@ -209,3 +211,24 @@ def test_a_learner_that_never_answers_ends_the_run_in_a_recorded_safe_stop(tmp_p
         flags = f["samples/flags"][:].astype(int)
     assert u.size == head + 2 * n + prep.plan.ramp_n and u[-1] == 0.0  # stopped at the first boundary it waited at
     assert np.all(flags[head + 2 * n:] & FLAG_WATCHDOG) and not np.any(flags[:head + 2 * n] & FLAG_WATCHDOG)
+
+
+def test_a_loop_stopped_while_it_waits_for_the_learner_is_still_the_guardians(tmp_path, monkeypatch):
+    """The wait beats the heartbeat, so a loop SIGSTOPped in it stops beating: the guardian acts as for
+    any stopped loop (it kills it, stops the output, records why) long before the wait's own bound."""
+    stopped: list[int] = []
+
+    def poll(self, final=False):  # never answers; stops the loop once it waits at the first boundary that needs an answer
+        h = self.ring.header
+        if not stopped and int(h[H_WRITE]) >= self.head_n + 2 * self.n:
+            stopped.append(int(h[H_LOOP_PID]))
+            os.kill(stopped[0], signal.SIGSTOP)
+
+    monkeypatch.setattr(LR.Learner, "poll", poll)
+    prep = prepare_run(load_experiment(_config(tmp_path, duration_s=4.0)), sim=True, seed=1, realtime=False)
+    t0 = time.monotonic()
+    res = run_experiment(prep, out_dir=tmp_path / "e", live=False)
+    assert stopped and res.reason == "error:guardian: loop stopped (SIGSTOP or a debugger)"
+    assert time.monotonic() - t0 < prep.plan.hold_s  # the guardian's verdict, not the wait's bound
+    with h5py.File(res.path, "r") as f:
+        assert f.attrs["guardian"].startswith("loop stopped (SIGSTOP or a debugger): killed the loop")
