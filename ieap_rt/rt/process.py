@@ -70,14 +70,17 @@ def reason_for(end_code: int, stopword: int, ring: Ring) -> str:
     return END_REASONS.get(end_code, f"error:unknown-end-{end_code}")
 
 
-def loop_main(prep: Prepared, ring: Ring, parent_pid: int) -> int:
-    """Body of the loop process; returns its exit status (the reason is in the ring)."""
+def loop_main(prep: Prepared, ring: Ring, parent_pid: int, built: tuple[Callable[..., Any], str] | None = None) -> int:
+    """Body of the loop process; returns its exit status (the reason is in the ring).
+
+    ``built``: the loop's code as :func:`~ieap_rt.rt.loop.build_loop` returned it before the fork
+    (the supervisor compiles it while the writer starts); None: built here."""
     ring.header[H_LOOP_PID] = os.getpid()
     stop_on_signals(ring)  # any signal: the stop word, seen by the loop within one sample
     backend = None
     status = 1
     try:
-        fn, _src = build_loop(prep.plan)
+        fn, _src = built if built is not None else build_loop(prep.plan)
         backend = prep.backend_cls(prep.backend_setup, prep.backend_options)
         backend.configure()
         rt = prep.cfg.realtime

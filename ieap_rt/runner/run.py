@@ -53,7 +53,7 @@ from ..datalog.writer import writer_main
 from ..errors import IeapError, RecorderError, RunAborted, UsageError
 from ..experiment_config import ExperimentConfig
 from ..outputs import write_file
-from ..rt.loop import generate
+from ..rt.loop import build_loop, generate
 from ..rt.process import fork_child, loop_main
 from ..rt.realtime import keep_off_cpu
 from ..rt.setup import Prepared, prepare
@@ -216,6 +216,7 @@ def run_experiment(
     described = prep.backend_cls(prep.backend_setup, prep.backend_options)
     backend_desc, backend_summary, backend_attrs = described.describe(), described.summary(), described.run_attrs()
     stats = None
+    built = None
     learner = _start_learning(prep, ring)
     attached = None
     # the loop's CPU (realtime.cpu) is the loop's alone: the supervisor and what it forks run on the others
@@ -241,6 +242,7 @@ def run_experiment(
             est["dt_s"] = cfg.dt_s
             writer_pid = fork_child(writer_main, ring, path, _meta(prep, backend_desc, start, backend_attrs), ctrl, est,
                                     cfg.record.flush_s, me, True)
+            built = _prebuild(prep)  # while the writer opens its file (the other core)
             t0 = time.monotonic()
             while ring.header[H_WRITER_STATE] == STATE_INIT:
                 exited, status = _reap(writer_pid)
@@ -261,7 +263,7 @@ def run_experiment(
             guardian_pid = start_guardian(prep, ring, path, writer_pid)
             if not wait_ready(ring, guardian_pid):
                 raise OSError(0, "the guardian process did not get ready (it prepares the emergency stop)")
-            loop_pid = fork_child(loop_main, prep, ring, me)
+            loop_pid = fork_child(loop_main, prep, ring, me, built)
         except OSError as exc:  # the writer waits for the loop's end: give it one, then fail in one line
             ring.set_reason(f"error:cannot start the run's processes: {exc.strerror or exc}")
             ring.header[H_SAFE] = 1  # nothing was armed: the guardian (if it started) may go
@@ -459,6 +461,16 @@ class _Stall:
             return (f"writer process made no progress for {idle:.0f} s after the loop ended (state {state}): "
                     "killed; the file holds the samples up to its last flush")
         return ""
+
+
+def _prebuild(prep: Prepared) -> tuple[Any, str] | None:
+    """The loop's code compiled in the supervisor, which would otherwise wait idle for the writer;
+    None when that fails: the loop process then builds it and ends the run with the reason, as
+    without this."""
+    try:
+        return build_loop(prep.plan)
+    except Exception:
+        return None
 
 
 def _amend_end(path: Path, reason: str) -> str:
