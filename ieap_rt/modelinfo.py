@@ -244,9 +244,9 @@ def model_command(material: str, leak_hz: float | None, plot: str | None) -> int
     """Print the figures (and draw the plot first, so a bad path is the only output); return 0."""
     if leak_hz is not None:  # the estimator's own bounds on its corner, named by the flag
         from .config import parse
-        from .experiment_config import EstimatorConfig
+        from .design.estimators.inverse import InverseConfig
 
-        parse(EstimatorConfig, {"leak_hz": leak_hz}, source="--leak-hz")
+        parse(InverseConfig, {"leak_hz": leak_hz}, source="--leak-hz")
     figures = model_figures(material, leak_hz)
     if plot:
         plot_bode(material, plot, leak_hz)
