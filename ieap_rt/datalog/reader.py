@@ -210,12 +210,15 @@ def _check_types(p: Path, f: h5py.File) -> None:
         if not ok:
             raise RecorderError(f"{p}: attribute {k}: expected a number, got {type(v).__name__}")
     rate = _py(a["rate_hz"])
-    if not (math.isfinite(rate) and rate > 0):
-        raise RecorderError(f"{p}: attribute rate_hz: expected a number > 0, got {rate!r}")
+    if not (math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):  # the configs' own bound (rate_hz)
+        raise RecorderError(f"{p}: attribute rate_hz: expected a number > 0 and <= {MAX_RATE_HZ:g} Hz, got {rate!r}")
     if "reference" in a:
         _check_reference(p, _py(a["reference"]))
     _check_datasets(p, f)
 
+
+#: the largest loop rate a config takes (experiment_config: rate_hz <= 100 kHz); a file beyond it is crafted
+MAX_RATE_HZ = 100_000.0
 
 #: channels every run file has had (ref_raw_m and u_ff_v came later: files without them read as
 #: ieap_rt.datalog.upgrade says); a channel added to the ring is not required of older files

@@ -53,6 +53,17 @@ def test_crafted_attributes_are_one_line(run_file, key, value, capsys):
     assert code == 2 and err.count("\n") == 1 and f"attribute {key}" in err, err
 
 
+def test_a_rate_beyond_any_config_is_one_line_for_report_too(run_file, capsys, tmp_path):
+    """rate_hz 1e308 (finite, > 0) overflowed report's sample counts (exit 3): refused as crafted."""
+    with h5py.File(run_file, "r+") as f:
+        f.attrs["rate_hz"] = 1e308
+    for argv in (["info", str(run_file)], ["report", str(run_file), "--out", str(tmp_path / "rep")]):
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and err.count("\n") == 1 and "attribute rate_hz" in err and "<= 100000" in err, err
+    assert not (tmp_path / "rep").exists() or not list((tmp_path / "rep").iterdir())
+
+
 def test_a_crafted_dataset_is_one_line(run_file, capsys):
     with h5py.File(run_file, "r+") as f:
         del f["samples/u_v"]
