@@ -39,7 +39,7 @@ import yaml
 from .errors import ConfigError
 
 __all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump_yaml", "written", "keep_written",
-           "unknown_key"]
+           "unknown_key", "parse_fields"]
 
 T = TypeVar("T")
 _MISSING = dataclasses.MISSING
@@ -414,10 +414,7 @@ def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypat
             for i, (t, v) in enumerate(zip(item_types, value))
         )
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-        custom = getattr(tp, "from_config", None)  # a section whose schema depends on its content (a kind's)
-        if custom is not None:
-            return custom(value, source=source, path=keypath)
-        return parse(tp, value, source=source, path=keypath)
+        return parse(tp, value, source=source, path=keypath)  # a kind's section: its from_config
     if tp is dict or origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, got {_show(value)}")
@@ -447,7 +444,8 @@ def unknown_key(key: Any, known: list[str], *, source: str, path: str) -> Config
 
 
 def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") -> T:
-    """Build and validate an instance of the dataclass ``cls`` from a mapping.
+    """Build and validate an instance of the dataclass ``cls`` from a mapping (a schema with its own
+    ``from_config`` parses itself: a kind's section, read the same at the top or nested).
 
     Parameters
     ----------
@@ -465,6 +463,14 @@ def parse(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") 
     ConfigError
         One line: ``SOURCE: key.path: what was expected, got what``.
     """
+    custom = getattr(cls, "from_config", None)
+    if custom is not None:
+        return custom(data, source=source, path=path)
+    return parse_fields(cls, data, source=source, path=path)
+
+
+def parse_fields(cls: type[T], data: Any, *, source: str = "<config>", path: str = "") -> T:
+    """:func:`parse` by the dataclass's own fields (what a ``from_config`` calls for its own keys)."""
     where = f"{source}: {path}" if path else source
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: expected a mapping (section), got {_show(data)}")

@@ -26,7 +26,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from ..config import param, parse
+from ..config import param, parse_fields
 from ..errors import ConfigError
 from ..uncertainty import UncertaintySet
 
@@ -68,7 +68,7 @@ class ControllerConfig:
         from .kinds import get_kind, kind_names, parse_section
 
         if not isinstance(data, Mapping):
-            return parse(cls, data, source=source, path=path)  # its one-line "expected a mapping"
+            return parse_fields(cls, data, source=source, path=path)  # its one-line "expected a mapping"
         kp = f"{path}." if path else ""
         name = data.get("type")
         known = kind_names()
@@ -84,7 +84,7 @@ class ControllerConfig:
         base = {k: v for k, v in data.items() if k in own or k not in known}
         for other in (k for k in data if k in known and k != name):
             raise ConfigError(f"{source}: {kp}{other}: a section of controller kind {other!r}, but type is {name!r}")
-        cfg = parse(cls, base, source=source, path=path)
+        cfg = parse_fields(cls, base, source=source, path=path)
         kind = get_kind(cfg.type)
         section = parse_section(kind, data.get(cfg.type), source, f"{kp}{cfg.type}")
         return dataclasses.replace(cfg, section=section)

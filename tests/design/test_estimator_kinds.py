@@ -71,3 +71,13 @@ def test_a_chosen_value_replaces_its_kinds_key(tmp_path):
     cfg = _cfg(tmp_path, "{kind: observer}")
     assert cfg.estimator.with_values(model_noise_v_per_sqrt_hz=0.01).model_noise_v_per_sqrt_hz == 0.01
     assert cfg.estimator.model_noise_v_per_sqrt_hz is None
+
+
+def test_the_section_parses_alike_at_the_top_and_nested():
+    from ieap_rt.config import parse
+    from ieap_rt.errors import ConfigError as Err
+
+    top = parse(estimators.EstimatorConfig, {"kind": "inverse", "leak_hz": 0.1}, source="s", path="estimator")
+    assert top == estimators.EstimatorConfig.of("inverse", leak_hz=0.1) and top.leak_hz == 0.1
+    with pytest.raises(Err, match=r"^--leak-hz: leak_hz: must be <= 1 Hz, got 5$"):
+        parse(estimators.EstimatorConfig, {"leak_hz": 5}, source="--leak-hz")

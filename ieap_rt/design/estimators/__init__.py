@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ...config import FieldError, keep_written, param, parse, to_dict, unknown_key, written
+from ...config import FieldError, keep_written, param, parse, parse_fields, to_dict, unknown_key, written
 from ...errors import ConfigError, DesignError
 from ...registry import Registry
 
@@ -234,7 +234,7 @@ def parse_estimator(data: Any, *, source: str, path: str) -> EstimatorConfig:
     """The flat ``estimator`` section parsed: its own keys, then each kind's keys by that kind's
     schema; every error is one line naming the key."""
     if not isinstance(data, Mapping):
-        return parse(EstimatorConfig, data, source=source, path=path)  # its one-line "expected a mapping"
+        return parse_fields(EstimatorConfig, data, source=source, path=path)  # its one-line "expected a mapping"
     kinds = _kinds()
     own = ["kind", "max_error_time_constant_s"]
     known = ["kind", *(key for k in kinds for key in _keys(k)), "max_error_time_constant_s"]
@@ -243,7 +243,7 @@ def parse_estimator(data: Any, *, source: str, path: str) -> EstimatorConfig:
             raise unknown_key(key, known, source=source, path=path)
     sections: dict[str, Any] = {k.name: parse(k.schema, {key: v for key, v in data.items() if key in _keys(k)}, source=source,
                               path=path) for k in kinds}
-    return parse(EstimatorConfig, {**{k: v for k, v in data.items() if k in own}, "sections": sections},
+    return parse_fields(EstimatorConfig, {**{k: v for k, v in data.items() if k in own}, "sections": sections},
                  source=source, path=path)
 
 
