@@ -59,14 +59,14 @@ def periods_h5(path: Path, from_period: int) -> dict:
 
 
 def run_one(out: Path, material: str, freq_hz: float, feedback: str, seed: int, profile: str, duration_s: float,
-            from_period: int, material_file: str | None = None) -> dict:
+            from_period: int, material_file: str | None = None, sim_extra: dict | None = None) -> dict:
     name = f"hinf_{material}" + ("_observer" if feedback.startswith("ieap") else "")
     base = yaml.safe_load((ROOT / "configs" / f"{name}.yaml").read_text())
     label = f"{material}_{feedback}_{freq_hz:g}hz_learn" + ("_mf" if material_file else "")
     base["name"] = label
     base["reference"] = {"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": freq_hz, "start_s": 0.0}
     base["duration_s"] = duration_s
-    base["sim"] = dict(base.get("sim") or {}, profile=profile)
+    base["sim"] = dict(base.get("sim") or {}, profile=profile, **(sim_extra or {}))
     if material_file:  # the design's (and feedforward's, learning's) model; the plant stays the shipped strip
         base["material"] = str(Path(material_file).resolve())
         base["sim"]["plant_material"] = material
@@ -109,16 +109,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--material-file", action="append", default=[],
                     help="NAME=PATH: design, feed forward and learn with this model (e.g. Table 1 plus an identified "
                          "input curve); the plant stays NAME's")
+    ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to the plant's sim section "
+                                                    "(e.g. 'gain_knee_shape: algebraic')")
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     files = dict(x.split("=", 1) for x in a.material_file)
+    extra = yaml.safe_load("{" + a.sim_extra + "}") if a.sim_extra else None
     rows = []
     for material in a.materials:
         for freq in a.freqs:
             for fb in a.feedback:
-                res = [run_one(a.out, material, freq, fb, s, a.profile, a.duration, a.from_period, files.get(material))
-                       for s in a.seeds]
+                res = [run_one(a.out, material, freq, fb, s, a.profile, a.duration, a.from_period, files.get(material),
+                               extra) for s in a.seeds]
                 for r in res:
                     if a.trend and "per_period_rms_m" in r:
                         r["trend_mm"] = [x * 1e3 for x in trend(r["per_period_rms_m"], 1.0 / freq, a.trend)]
