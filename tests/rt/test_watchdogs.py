@@ -253,7 +253,8 @@ def _prep(plan, spy_factory):
     from ieap_rt.experiment_config import RealtimeConfig
 
     return SimpleNamespace(plan=plan, backend_cls=spy_factory, backend_setup=None, backend_options=None,
-                           cfg=SimpleNamespace(realtime=RealtimeConfig()), loop_cpu=None)
+                           # normal scheduling, not pinned: these loops run inside pytest's process
+                           cfg=SimpleNamespace(realtime=RealtimeConfig(priority=None, cpu=None)), loop_cpu=None)
 
 
 def _loop_main(plan, m, lab, ring=None, **spy_kw):
