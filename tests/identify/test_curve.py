@@ -129,3 +129,24 @@ def test_amplitude_sweep_on_the_sim_and_fit(tmp_path, capsys):
     # an amplitude sweep given as the sweep to fit: one line
     assert main(["identify", "fit", str(tmp_path / "amp" / "amp_sweep.yaml"), "--out", str(tmp_path / "x.yaml")]) == 2
     assert "give it as --curve" in capsys.readouterr().err
+
+
+def test_bad_curve_inputs_are_one_line(tmp_path):
+    """A frequency sweep given as --curve, and a material file with half a curve or a falling one."""
+    from ieap_rt.errors import ConfigError, IdentifyError
+    from ieap_rt.materials import load, path_of
+
+    sw = _sweep(_tanh)
+    one = SweepFile(kind="ieap-rt-sweep", material="ipmc3", amplitude_v=2.0,
+                    points=tuple(p for p in sw.points if p.amplitude_v == 2.0))
+    with pytest.raises(IdentifyError, match="needs an amplitude sweep"):
+        fit_curve(one)
+    base = path_of("ipmc3").read_text()
+    for extra, msg in (("input_curve_v: [1.0, 2.0]\n", "go together"),
+                       ("input_curve_v: [1.0, 2.0]\ninput_curve_n_v: [1.0, 0.9]\n", "monotone"),
+                       ("input_curve_v: [1.0, 2.0]\ninput_curve_n_v: [1.0]\n", "same length")):
+        p = tmp_path / "m.yaml"
+        p.write_text(base + extra)
+        with pytest.raises(ConfigError, match=msg) as exc:
+            load(p)
+        assert "\n" not in str(exc.value) and "input_curve" in str(exc.value)
