@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from ieap_rt.config import parse
+from ieap_rt.config import dump_yaml, parse
 from ieap_rt.errors import ConfigError
 from ieap_rt.references import (
     ReferenceConfig,
     build_reference,
+    flat_keys,
     rebuild_reference,
     reference_kind,
     reference_kind_names,
@@ -123,23 +124,32 @@ def test_reference_config_errors_are_one_line(section: dict, message: str) -> No
 def test_every_kind_is_registered_with_its_keys() -> None:
     assert set(reference_kind_names()) >= {"step", "sine", "random", "constant"}
     for kind in map(reference_kind, reference_kind_names()):
-        assert set(kind.keys) <= {f for f in ReferenceConfig.__dataclass_fields__}
+        assert set(kind.keys) <= set(flat_keys())
 
 
 @pytest.fixture
 def ramp():
     """A kind registered at run time: the ramp of docs/kinds.md."""
     from ieap_rt import references
-    from ieap_rt.references import Reference, ReferenceKind, definition
+    from dataclasses import dataclass
+
+    from ieap_rt.config import param
+    from ieap_rt.references import Reference, ReferenceKind, amplitude_param, definition, offset_param
     from ieap_rt.references.constant import level_summary, level_words
 
+    @dataclass(frozen=True, kw_only=True)
+    class RampConfig:  # a key of its own (ramp_s) beside two every level has
+        amplitude_mm: float = amplitude_param("the level reached [mm]")
+        ramp_s: float = param(1.0, gt=0, unit="s", doc="how long the ramp takes")
+        offset_mm: float = offset_param()
+
     def build(cfg, rate_hz, n_samples):
-        k = max(1, int(round(cfg.start_s * rate_hz)))
+        k = max(1, int(round(cfg.ramp_s * rate_hz)))
         off, amp = cfg.offset_mm * 1e-3, cfg.amplitude_mm * 1e-3
         return Reference([off + amp * i / k for i in range(k)], [off + amp], None, definition(cfg, ramp_samples=k))
 
-    references.register(ReferenceKind("ramp", build, ("amplitude_mm", "start_s", "offset_mm"), level_words,
-                                      level_summary, holds_level=True, analysis="step"))
+    references.register(ReferenceKind("ramp", build, RampConfig, level_words, level_summary, holds_level=True,
+                                      analysis="step"))
     yield
     references.KINDS.unregister("ramp")
 
@@ -150,7 +160,7 @@ def test_a_registered_kind_loads_builds_and_is_rebuilt_from_its_definition(tmp_p
 
     f = tmp_path / "x.yaml"
     f.write_text("material: ipmc2\ncontroller: {type: pi, pi: {kp_v_per_m: 600, ki_v_per_m_s: 9000}}\n"
-                 "reference: {kind: ramp, amplitude_mm: 0.5, start_s: 0.002}\n")
+                 "reference: {kind: ramp, amplitude_mm: 0.5, ramp_s: 0.002}\n")
     cfg = load_experiment(f)
     r = build_reference(cfg.reference, RATE, 100)
     np.testing.assert_allclose(r.samples(25), [0.5e-3 * min(i, 20) / 20 for i in range(25)], rtol=0, atol=1e-18)
@@ -158,6 +168,10 @@ def test_a_registered_kind_loads_builds_and_is_rebuilt_from_its_definition(tmp_p
     assert run_kind(r.definition, 15.0) == "step"
     back = rebuild_reference(json.dumps(r.definition))
     assert back.head == r.head and back.cycle == r.cycle
+    assert "ramp_s: 0.002" in dump_yaml(cfg.reference)  # the run file's config records its key
     with pytest.raises(ConfigError, match=r"x.yaml: reference.frequency_hz: not used by a 'ramp' reference"):
-        f.write_text(f.read_text().replace("start_s: 0.002", "frequency_hz: 1"))
+        f.write_text(f.read_text().replace("ramp_s: 0.002", "frequency_hz: 1"))
+        load_experiment(f)
+    with pytest.raises(ConfigError, match=r"x.yaml: reference.ramp_s: not used by a 'step' reference"):
+        f.write_text(f.read_text().replace("kind: ramp, amplitude_mm: 0.5, frequency_hz: 1", "kind: step, ramp_s: 2"))
         load_experiment(f)

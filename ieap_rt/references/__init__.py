@@ -32,12 +32,16 @@ from typing import Any
 
 import numpy as np
 
-from ..config import FieldError, param, parse, to_dict, written
+from ..config import FieldError, param, parse, parse_fields, to_dict, unknown_key, written
 from ..errors import ConfigError
 from ..registry import Registry
 
 __all__ = [
     "ReferenceConfig",
+    "flat_keys",
+    "amplitude_param",
+    "start_param",
+    "offset_param",
     "Reference",
     "ReferenceKind",
     "REGISTRY",
@@ -67,34 +71,105 @@ MAX_TABLE_SAMPLES = 18_000_000
 SINE_FREQ_TOL = 0.01
 
 
-@dataclass(frozen=True, kw_only=True)
+def amplitude_param(doc: str) -> Any:
+    """The ``amplitude_mm`` key of a kind's schema (its meaning is the kind's)."""
+    return param(1.0, doc=doc)
+
+
+def start_param(doc: str) -> Any:
+    """The ``start_s`` key of a kind's schema."""
+    return param(0.5, ge=0, unit="s", doc=doc)
+
+
+def offset_param() -> Any:
+    """The ``offset_mm`` key every kind has."""
+    return param(0.0, doc="added to the signal [mm]")
+
+
+#: the section's keys in the order the run file's config records them; a new kind's own keys follow
+_FLAT_ORDER = ("amplitude_mm", "start_s", "frequency_hz", "offset_mm", "band_hz", "order", "rms_mm", "peak_mm", "seed",
+               "period_s")
+
+
+def _kinds() -> list["ReferenceKind"]:
+    return [reference_kind(n) for n in reference_kind_names()]
+
+
+def flat_keys() -> list[str]:
+    """Every key of the ``reference`` section (besides ``kind``): the union of the kinds' schemas."""
+    keys = list(_FLAT_ORDER)
+    for k in _kinds():
+        keys += [key for key in k.keys if key not in keys]
+    return keys
+
+
+@dataclass(frozen=True, kw_only=True, init=False)
 class ReferenceConfig:
-    """The reference the tip should follow (which keys a kind uses: its :class:`ReferenceKind`'s ``keys``)."""
+    """The reference the tip should follow: its kind and the keys of the section, each parsed by the
+    schema of the kinds that use it (``sections``: every registered kind's schema, a key not given at
+    its default). A key reads as an attribute (``cfg.reference.amplitude_mm``): the value of
+    ``kind``'s schema, else another kind's default (a key ``kind`` does not use is refused at load).
+
+    ``ReferenceConfig(kind="sine", amplitude_mm=1.0, frequency_hz=2.0)`` builds one from its keys."""
 
     kind: str = param("step", doc="a registered reference kind (ieap_rt.references.REGISTRY): step, sine, random, constant")
-    amplitude_mm: float = param(1.0, doc="step height, sine amplitude or constant value [mm]")
-    start_s: float = param(0.5, ge=0, unit="s", doc="step time, or when the sine starts")
-    frequency_hz: float | None = param(None, gt=0, unit="Hz", doc="sine frequency")
-    offset_mm: float = param(0.0, doc="added to the signal [mm]")
-    band_hz: tuple[float, float] = param((0.1, 2.0), gt=0, unit="Hz", doc="random: the band-pass's -3 dB corners")
-    order: int = param(4, ge=1, le=8, doc="random: order of the Bessel low-pass prototype (the band-pass has 2x)")
-    rms_mm: float | None = param(None, gt=0, doc="random: scale the signal to this RMS [mm]")
-    peak_mm: float | None = param(None, gt=0, doc="random: scale the signal to this peak |r| [mm]")
-    seed: int = param(2018, ge=0, doc="random: seed of the random numbers (the same signal for every sample set)")
-    period_s: float | None = param(
-        None, gt=0, unit="s", doc="random: repeat a table this long (default: one table for the whole run)"
-    )
+    sections: dict = param(default_factory=dict, doc="set by the loader: each kind's keys, parsed by its schema")
+
+    def __init__(self, kind: str = "step", sections: dict | None = None, **keys: Any) -> None:
+        if sections is None:
+            unknown = set(keys) - set(flat_keys())
+            if unknown:
+                raise TypeError(f"ReferenceConfig: unknown keys {sorted(unknown)}")
+            sections = {k.name: k.schema(**{key: v for key, v in keys.items() if key in k.keys}) for k in _kinds()}
+        elif keys:
+            raise TypeError("ReferenceConfig: give the keys or the sections, not both")
+        object.__setattr__(self, "kind", kind)
+        object.__setattr__(self, "sections", sections)
+
+    @classmethod
+    def from_config(cls, data: Any, *, source: str, path: str) -> "ReferenceConfig":
+        """Parse the flat section: each kind's schema parses the keys it owns (one-line ConfigError)."""
+        if not isinstance(data, Mapping):
+            return parse_fields(cls, data, source=source, path=path)  # its one-line "expected a mapping"
+        known = ["kind", *flat_keys()]
+        for key in data:
+            if key not in known:
+                raise unknown_key(key, known, source=source, path=path)
+        sections: dict[str, Any] = {k.name: parse(k.schema, {key: v for key, v in data.items() if key in k.keys},
+                                                  source=source, path=path) for k in _kinds()}
+        base = {"kind": data["kind"]} if "kind" in data else {}
+        return parse_fields(cls, {**base, "sections": sections}, source=source, path=path)
+
+    def to_data(self) -> dict:
+        """The flat section, every kind's keys (as the run file records it)."""
+        return {"kind": self.kind, **{key: to_dict(getattr(self, key)) for key in flat_keys()}}
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        sections = self.__dict__.get("sections") or {}
+        for kind in [self.__dict__.get("kind"), *sections]:
+            section = sections.get(kind)
+            if section is not None and hasattr(section, name):
+                return getattr(section, name)
+        raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
 
     def validate(self) -> None:
         names = reference_kind_names()
         if self.kind not in names:
             raise FieldError("kind", f"unknown reference kind {self.kind!r}; known: {', '.join(names)}")
         kind = reference_kind(self.kind)
-        for name in (f.name for f in fields(self)):
-            if name != "kind" and name not in kind.keys and written(self, name):
+        for name in flat_keys():
+            if name not in kind.keys and any(written(sec, name) for sec in self.sections.values()
+                                             if name in {f.name for f in fields(sec)}):
                 raise FieldError(name, f"not used by a {self.kind!r} reference (it uses {', '.join(kind.keys)})")
         if kind.check is not None:
             kind.check(self)
+
+    @property
+    def section(self) -> Any:
+        """The parsed keys of ``kind`` (its schema's instance)."""
+        return self.sections[self.kind]
 
     @property
     def of_kind(self) -> "ReferenceKind":
@@ -153,8 +228,8 @@ class ReferenceKind:
 
     name: str
     build: BuildFn
-    #: the keys of the reference section it uses, in the order its definition records them
-    keys: tuple[str, ...]
+    #: the dataclass of the keys of the reference section it uses (in the order its definition records them)
+    schema: type
     #: the words of one-line messages ("random 0.1-2 Hz reference (peak 5 mm)"), and of ``ieap-rt check``
     describe: Callable[[ReferenceConfig], str]
     summary: Callable[[ReferenceConfig], str]
@@ -174,6 +249,11 @@ class ReferenceKind:
     run_length: bool = False
     #: the analysis of its runs (:mod:`ieap_rt.metrics`: the paper's table it is compared with)
     analysis: str = ""
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The keys of the section it uses (its schema's fields)."""
+        return tuple(f.name for f in fields(self.schema))
 
 
 #: reference kind name -> "module:attribute" of its ReferenceKind (imported on first use)

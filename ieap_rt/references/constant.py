@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
-from . import Reference, ReferenceConfig, ReferenceKind, definition
+from dataclasses import dataclass
 
-__all__ = ["KIND"]
+from . import Reference, ReferenceConfig, ReferenceKind, amplitude_param, definition, offset_param
+
+__all__ = ["ConstantConfig", "KIND"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConstantConfig:
+    """The constant's keys of the ``reference`` section."""
+
+    amplitude_mm: float = amplitude_param("the constant value [mm]")
+    offset_mm: float = offset_param()
 
 
 def constant(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Reference:
@@ -22,5 +32,5 @@ def level_summary(cfg: ReferenceConfig) -> str:
     return f"{cfg.kind} {cfg.amplitude_mm:g} mm"
 
 
-KIND = ReferenceKind("constant", constant, ("amplitude_mm", "offset_mm"), level_words, level_summary,
+KIND = ReferenceKind("constant", constant, ConstantConfig, level_words, level_summary,
                      holds_level=True, analysis="constant")

@@ -7,9 +7,27 @@ import numpy as np
 
 from ..config import FieldError
 from ..errors import ConfigError
-from . import MAX_TABLE_SAMPLES, Reference, ReferenceConfig, ReferenceKind, check_table, definition
+from dataclasses import dataclass
 
-__all__ = ["bessel_bandpass_sos", "KIND"]
+from ..config import param
+from . import MAX_TABLE_SAMPLES, Reference, ReferenceConfig, ReferenceKind, check_table, definition, offset_param
+
+__all__ = ["RandomConfig", "bessel_bandpass_sos", "KIND"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class RandomConfig:
+    """The random signal's keys of the ``reference`` section."""
+
+    band_hz: tuple[float, float] = param((0.1, 2.0), gt=0, unit="Hz", doc="random: the band-pass's -3 dB corners")
+    order: int = param(4, ge=1, le=8, doc="random: order of the Bessel low-pass prototype (the band-pass has 2x)")
+    rms_mm: float | None = param(None, gt=0, doc="random: scale the signal to this RMS [mm]")
+    peak_mm: float | None = param(None, gt=0, doc="random: scale the signal to this peak |r| [mm]")
+    seed: int = param(2018, ge=0, doc="random: seed of the random numbers (the same signal for every sample set)")
+    period_s: float | None = param(
+        None, gt=0, unit="s", doc="random: repeat a table this long (default: one table for the whole run)"
+    )
+    offset_mm: float = offset_param()
 
 
 def bessel_bandpass_sos(band_hz: tuple[float, float], rate_hz: float, order: int = 4) -> np.ndarray:
@@ -98,6 +116,5 @@ def _period(cfg: ReferenceConfig) -> float | None:
     return cfg.period_s
 
 
-KIND = ReferenceKind("random", random_signal, ("band_hz", "order", "rms_mm", "peak_mm", "seed", "period_s", "offset_mm"),
-                     _words, _summary, check=_check, fits=_fits, period=_period, period_key="period_s", run_length=True,
-                     analysis="random")
+KIND = ReferenceKind("random", random_signal, RandomConfig, _words, _summary, check=_check, fits=_fits, period=_period,
+                     period_key="period_s", run_length=True, analysis="random")

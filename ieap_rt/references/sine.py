@@ -9,9 +9,23 @@ import numpy as np
 
 from ..config import FieldError
 from ..errors import ConfigError
-from . import Reference, ReferenceConfig, ReferenceKind, check_playable_sine, check_starts, check_table, definition
+from dataclasses import dataclass
 
-__all__ = ["KIND"]
+from ..config import param
+from . import (Reference, ReferenceConfig, ReferenceKind, amplitude_param, check_playable_sine, check_starts,
+               check_table, definition, offset_param, start_param)
+
+__all__ = ["SineConfig", "KIND"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SineConfig:
+    """The sine's keys of the ``reference`` section."""
+
+    amplitude_mm: float = amplitude_param("sine amplitude [mm]")
+    frequency_hz: float | None = param(None, gt=0, unit="Hz", doc="sine frequency")
+    start_s: float = start_param("when the sine starts (offset_mm before)")
+    offset_mm: float = offset_param()
 
 
 def _check(cfg: ReferenceConfig) -> None:
@@ -56,5 +70,5 @@ def _start_s(cfg: ReferenceConfig) -> float:
     return cfg.start_s
 
 
-KIND = ReferenceKind("sine", sine, ("amplitude_mm", "frequency_hz", "start_s", "offset_mm"), _words, _summary,
+KIND = ReferenceKind("sine", sine, SineConfig, _words, _summary,
                      check=_check, fits=_fits, periodic_sine=True, period=_period, start_s=_start_s, analysis="sine")

@@ -3,10 +3,22 @@
 
 from __future__ import annotations
 
-from . import Reference, ReferenceConfig, ReferenceKind, check_starts, check_table, definition
+from dataclasses import dataclass
+
+from . import (Reference, ReferenceConfig, ReferenceKind, amplitude_param, check_starts, check_table, definition,
+               offset_param, start_param)
 from .constant import level_summary, level_words
 
-__all__ = ["KIND"]
+__all__ = ["StepConfig", "KIND"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepConfig:
+    """The step's keys of the ``reference`` section."""
+
+    amplitude_mm: float = amplitude_param("step height [mm]")
+    start_s: float = start_param("step time")
+    offset_mm: float = offset_param()
 
 
 def _fits(cfg: ReferenceConfig, rate_hz: float, duration_s: float) -> None:
@@ -25,5 +37,5 @@ def _start_s(cfg: ReferenceConfig) -> float:
     return cfg.start_s
 
 
-KIND = ReferenceKind("step", step, ("amplitude_mm", "start_s", "offset_mm"), level_words, level_summary, fits=_fits,
+KIND = ReferenceKind("step", step, StepConfig, level_words, level_summary, fits=_fits,
                      holds_level=True, start_s=_start_s, analysis="step")
