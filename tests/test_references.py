@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from ieap_rt.config import dump_yaml, parse
+from ieap_rt.config import FieldError, dump_yaml, parse
 from ieap_rt.errors import ConfigError
 from ieap_rt.references import (
     ReferenceConfig,
@@ -175,3 +175,14 @@ def test_a_registered_kind_loads_builds_and_is_rebuilt_from_its_definition(tmp_p
     with pytest.raises(ConfigError, match=r"x.yaml: reference.ramp_s: not used by a 'step' reference"):
         f.write_text(f.read_text().replace("kind: ramp, amplitude_mm: 0.5, frequency_hz: 1", "kind: step, ramp_s: 2"))
         load_experiment(f)
+
+
+def test_a_key_is_replaced_as_in_the_flat_section() -> None:
+    import dataclasses
+
+    sine = ReferenceConfig(kind="sine", frequency_hz=1.0, start_s=0.2)
+    moved = dataclasses.replace(sine, start_s=0.01)
+    assert (moved.kind, moved.start_s, moved.frequency_hz) == ("sine", 0.01, 1.0)
+    moved.validate()
+    with pytest.raises(FieldError, match="start_s: not used by a 'constant' reference"):
+        dataclasses.replace(ReferenceConfig(kind="constant"), start_s=1.0).validate()

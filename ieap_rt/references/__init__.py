@@ -25,6 +25,7 @@ A periodic reference's table is one period, whatever the run's length (a 2 h sin
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import FieldError, param, parse, parse_fields, to_dict, unknown_key, written
+from ..config import FieldError, keep_written, param, parse, parse_fields, to_dict, unknown_key, written
 from ..errors import ConfigError
 from ..registry import Registry
 
@@ -103,6 +104,11 @@ def flat_keys() -> list[str]:
     return keys
 
 
+def _with_keys(section: Any, keys: dict[str, Any]) -> Any:
+    own = {k: v for k, v in keys.items() if k in {f.name for f in fields(section)}}
+    return keep_written(dataclasses.replace(section, **own), section) if own else section
+
+
 @dataclass(frozen=True, kw_only=True, init=False)
 class ReferenceConfig:
     """The reference the tip should follow: its kind and the keys of the section, each parsed by the
@@ -110,7 +116,8 @@ class ReferenceConfig:
     its default). A key reads as an attribute (``cfg.reference.amplitude_mm``): the value of
     ``kind``'s schema, else another kind's default (a key ``kind`` does not use is refused at load).
 
-    ``ReferenceConfig(kind="sine", amplitude_mm=1.0, frequency_hz=2.0)`` builds one from its keys."""
+    ``ReferenceConfig(kind="sine", amplitude_mm=1.0, frequency_hz=2.0)`` builds one from its keys,
+    ``dataclasses.replace(ref, start_s=0.1)`` replaces a key."""
 
     kind: str = param("step", doc="a registered reference kind (ieap_rt.references.REGISTRY): step, sine, random, constant")
     sections: dict = param(default_factory=dict, doc="set by the loader: each kind's keys, parsed by its schema")
@@ -121,8 +128,11 @@ class ReferenceConfig:
             if unknown:
                 raise TypeError(f"ReferenceConfig: unknown keys {sorted(unknown)}")
             sections = {k.name: k.schema(**{key: v for key, v in keys.items() if key in k.keys}) for k in _kinds()}
-        elif keys:
-            raise TypeError("ReferenceConfig: give the keys or the sections, not both")
+        elif keys:  # dataclasses.replace(ref, start_s=...): the key replaced in every schema that has it
+            unknown = set(keys) - set(flat_keys())
+            if unknown:
+                raise TypeError(f"ReferenceConfig: unknown keys {sorted(unknown)}")
+            sections = {name: _with_keys(sec, keys) for name, sec in sections.items()}
         object.__setattr__(self, "kind", kind)
         object.__setattr__(self, "sections", sections)
 
