@@ -1,0 +1,83 @@
+"""No code asks a config's kind by its name: a controller, estimator or reference kind is chosen by
+its registry and asked for its flags (docs/kinds.md). The test reads the source (ast) and refuses a
+comparison of ``<x>.controller.type``, ``<x>.estimator.kind`` (or ``kind_name``) or
+``<x>.reference.kind`` with any string, and of any ``<x>.kind`` / ``<x>.type`` with the name of a
+registered kind, in ieap_rt/ and drivers/ alike, outside the kind's own module."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the attribute chains that name a config's kind
+CHAINS = {("controller", "type"), ("estimator", "kind"), ("estimator", "kind_name"), ("reference", "kind")}
+
+
+def _chain(node: ast.AST) -> tuple[str, str] | None:
+    if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute):
+        pair = (node.value.attr, node.attr)
+        return pair if pair in CHAINS else None
+    return None
+
+
+def _is_name_literal(node: ast.AST) -> bool:
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return True
+    return isinstance(node, (ast.Tuple, ast.List, ast.Set)) and any(_is_name_literal(e) for e in node.elts)
+
+
+def _names() -> set[str]:
+    from ieap_rt.design import estimators, kinds
+    from ieap_rt.references import reference_kind_names
+
+    return {*kinds.kind_names(), *estimators.estimator_kind_names(), *reference_kind_names()}
+
+
+def _literals(node: ast.AST) -> set[str]:
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return {node.value}
+    if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+        return set().union(*(_literals(e) for e in node.elts))
+    return set()
+
+
+def matches(source: str, names: set[str] = frozenset({"sine", "step", "observer"})) -> list[str]:
+    """``line: code`` of each comparison of a kind's name with a string literal."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Compare):
+            sides = [node.left, *node.comparators]
+            named = set().union(*(_literals(s) for s in sides))
+            by_chain = any(_chain(s) for s in sides) and any(_is_name_literal(s) for s in sides)
+            by_attr = any(isinstance(s, ast.Attribute) and s.attr in ("kind", "type") for s in sides) and named & names
+            if by_chain or by_attr:
+                out.append(f"{node.lineno}: {ast.unparse(node)}")
+    return out
+
+
+#: modules that own a kind (they may name it), and what else may compare a ``.kind`` with such a name
+OWN = ("ieap_rt/references/", "ieap_rt/design/estimators/", "ieap_rt/design/pi.py", "ieap_rt/design/hinf.py",
+       "ieap_rt/design/openloop.py", "ieap_rt/design/robust_structured.py")
+#: a report row's ``kind`` is its run's analysis (ieap_rt.metrics.run_kind: step, sine, random, long,
+#: constant), the paper's table it is compared with, named as the kinds whose runs it analyses
+ALLOWED = ("ieap_rt/report/figures.py",)
+
+
+def test_the_check_sees_a_match():
+    assert matches("if cfg.reference.kind == 'sine':\n    pass\n") == ["1: cfg.reference.kind == 'sine'"]
+    assert matches("x = cfg.estimator.kind in ('inverse', 'observer')\n")
+    assert matches("if ref.kind == 'sine':\n    pass\n")
+    assert not matches("x = cfg.reference.of_kind.holds_level\ny = sc.signal == 'sine'\n")
+
+
+@pytest.mark.parametrize("path", sorted([*(ROOT / "ieap_rt").rglob("*.py"), *(ROOT / "drivers").rglob("*.py")]),
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_kind_is_asked_by_its_name(path: Path):
+    where = str(path.relative_to(ROOT))
+    if where.startswith(OWN) or where in ALLOWED:
+        return
+    found = matches(path.read_text(), _names())
+    assert not found, f"{path.relative_to(ROOT)} asks a kind by its name (ask its flags): {'; '.join(found)}"
