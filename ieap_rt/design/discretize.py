@@ -55,8 +55,9 @@ def discretize(sys: "ct.StateSpace | ct.TransferFunction | tuple", dt_s: float, 
     Parameters
     ----------
     sys
-        Continuous-time system: a python-control system, or its arrays ``(A, B, C, D)`` (then
-        python-control is not imported).
+        Continuous-time system: a python-control system (sampled with scipy.linalg's expm: the
+        numbers of ``control.sample_system``), or its arrays ``(A, B, C, D)`` (then neither
+        python-control nor scipy is imported: :func:`expm`).
     dt_s
         Sample period [s].
     method
@@ -69,14 +70,17 @@ def discretize(sys: "ct.StateSpace | ct.TransferFunction | tuple", dt_s: float, 
     """
     if method not in _METHODS:
         raise DesignError(f"discretization {method!r} is not available in state-space form; use tustin, zoh or foh")
+    exp: Callable[[np.ndarray], np.ndarray] | None = None  # arrays (the setup): numpy's expm, no scipy
     if isinstance(sys, tuple):
         Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(x, dtype=float)) for x in sys)
-    else:
+    else:  # a python-control system (a design, which has imported scipy): control.sample_system's numbers
         import control as ct
+        import scipy.linalg
 
+        exp = scipy.linalg.expm
         s = ct.ss(sys)
         Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (s.A, s.B, s.C, s.D))
-    A, B, C, D = (np.atleast_2d(x) for x in sample(Ac, Bc, Cc, Dc, dt_s, _METHODS[method]))
+    A, B, C, D = (np.atleast_2d(x) for x in sample(Ac, Bc, Cc, Dc, dt_s, _METHODS[method], exp=exp))
     if A.size == 0:
         A, B, C = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0))
     else:
