@@ -138,6 +138,8 @@ def store(art: ControllerArtifact, ckey: str) -> None:
         return
     npz, digest = where
     try:
+        if npz.is_file() and not npz.is_symlink():
+            npz.unlink()  # a damaged entry: save_artifact refuses to replace what is not an artifact
         save_artifact(art, npz)
         text = hashlib.sha256(npz.read_bytes()).hexdigest() + "\n"
         fd, tmp = tempfile.mkstemp(prefix=f".{ckey[:16]}.", suffix=".tmp", dir=npz.parent)
