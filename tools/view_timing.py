@@ -2,8 +2,11 @@
 open in a headless Chromium, alternated, and what each run's file says of the loop: its compute time
 per sample (p50, p99, p99.9, max) and its late samples; with the CPU each process used.
 
-    nice -n 10 python3 tools/view_timing.py [--config configs/hinf_ipmc2.yaml] [--duration 60] [--repeat 3]
-                                           [--late-max N] [--out DIR]
+    python3 tools/view_timing.py [--config configs/hinf_ipmc2.yaml] [--duration 60] [--repeat 3]
+                                 [--late-max N] [--out DIR]
+
+Not under ``nice``: the run and the browser inherit it, and a user's browser is not niced (the
+run's page server niceness and the loop's SCHED_FIFO are the run's own).
 
 Each run is ``ieap-rt run CONFIG --sim --realtime --duration D [--view]`` exactly (the config as it
 is: its realtime section, or the defaults), so a run may end early on ``watchdog:late`` (the table
@@ -12,7 +15,8 @@ lasts its whole duration). The figures are read from the run file with h5py, not
 summary: ``compute_ns`` of every sample but the first (which includes the loop's start), the samples
 whose ``flags`` have the late bit (2), the longest run of late samples in a row (what the late
 watchdog counts) and ``lateness_ns``. The CPU of each process is its utime + stime from
-``/proc/PID/stat`` (the last value seen, sampled every 0.5 s) divided by the run's wall time; the
+``/proc/PID/stat`` (from when the loop is first seen to the last value seen, sampled every 0.5 s)
+divided by the loop's wall time; the
 run's processes are told apart by their parent, session and nice value. Prints a markdown table.
 """
 
