@@ -125,7 +125,19 @@ class RigBackend(Backend):
 
     def describe(self) -> str:
         """Setup: one line naming every part."""
-        return "nidaq: " + "; ".join(part.describe() for part in self.parts)
+        parts = [part.describe() for part in self.parts]
+        if self.summary():
+            parts.append(self.summary())
+        return "nidaq: " + "; ".join(parts)
+
+    def summary(self) -> str:
+        """Setup: for the run's summary line, an amplifier whose current clamp this run did not program
+        (never unsaid); "" when the Kepco is set up over SCPI."""
+        if any(isinstance(part, KepcoPart) for part in self.parts):
+            return ""
+        why = "kepco_port is null" if not self.setup.lab.kepco_port else "backend option kepco is false"
+        return (f"Kepco BOP without SCPI ({why}): its output and current limit are set by hand on the unit; "
+                f"amplifier_current_limit_a ({self.setup.lab.amplifier_current_limit_a:g} A) is not programmed")
 
     @classmethod
     def check_rig(cls, setup: BackendSetup, options: Any, *, loopback: str | None, seconds: float) -> int:

@@ -136,8 +136,11 @@ def test_missed_clock_as_a_warning_is_counted_and_the_run_completes(stub_rig, tm
     p = _run(cfg, stub_rig, workdir, tmp_path / "runs")
     assert p.returncode == 0, p.stderr
     assert "NI-DAQmx gave 1 warnings (last: 209802)" in p.stderr
+    assert "amplifier_current_limit_a (2 A) is not programmed" in p.stdout, "said on the summary line too"
     with _run_file(tmp_path / "runs") as run:
         assert run.end_reason == "completed"
+        assert ("Kepco BOP without SCPI (kepco_port is null)" in run.meta["backend"]
+                and "amplifier_current_limit_a (2 A) is not programmed" in run.meta["backend"]), "an unclamped run says so"
         flags = run.array("flags").astype(int)
         assert flags[1500] & 2, "the sample is flagged late"
 
