@@ -167,7 +167,7 @@ def test_no_nan_in_campaign_json(ran) -> None:
 
 def test_rig_runs_go_one_after_another_with_the_pause(ran, work, capsys) -> None:
     """Without --sim the runs are paced and serial, ``pause_s`` apart (the sim plugin named as the rig's
-    backend stands in for the rig: the same path, paced by the clock)."""
+    backend stands in for the rig: the same path, paced by the clock); ``--jobs`` there has no effect, so it is refused."""
     d = work / "rig"  # in the module's working directory: its cached PI design is reused
     d.mkdir()
     (d / "base.yaml").write_text(BASE + "backend: {driver: sim}\n")
@@ -176,7 +176,9 @@ def test_rig_runs_go_one_after_another_with_the_pause(ran, work, capsys) -> None
         "    references: {s: {duration_s: 0.2, reference: {kind: step, start_s: 0.05}}}\n"
         "  - references:\n      one: {duration_s: 0.2, reference: {kind: step, amplitude_mm: 0.2, start_s: 0.05}}\n"
         "      two: {duration_s: 0.2, reference: {kind: step, amplitude_mm: 0.3, start_s: 0.05}}\n")
-    code, out, _ = _cli(work, capsys, "campaign", "rig/r.yaml", "--out", "rig/o", "--jobs", "4")
+    code, out, err = _cli(work, capsys, "campaign", "rig/r.yaml", "--out", "rig/o", "--jobs", "4")
+    assert code == 2 and "--jobs 4: only with --sim" in err and not (d / "o").exists()  # no effect on the rig
+    code, out, _ = _cli(work, capsys, "campaign", "rig/r.yaml", "--out", "rig/o")
     assert code == 0 and "on the rig, one at a time, 0.6 s pause" in out
     runs = json.loads((d / "o" / "campaign.json").read_text())["runs"]
     assert [r["status"] for r in runs] == ["setup-failed", "done", "done"]
