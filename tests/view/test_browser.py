@@ -118,9 +118,8 @@ def test_watch_the_run_live_press_stop_and_see_it_end_at_0v(browser, tmp_path):
         _wait_text(page, "#status", "running")
         _wait_js(page, "window.ieapView.windowPoints > 100")
         t0, n0 = page.evaluate("[window.ieapView.lastT, window.ieapView.updates]")
-        page.wait_for_timeout(1500)
-        t1, n1 = page.evaluate("[window.ieapView.lastT, window.ieapView.updates]")
-        assert t1 > t0 and n1 > n0  # the plot moves on
+        # the plot moves on (waited for, not timed: a loaded machine updates the page later, not never)
+        _wait_js(page, f"window.ieapView.lastT > {t0} && window.ieapView.updates > {n0}")
         assert page.locator("canvas").count() >= 6  # three plots of the window, three of the whole run
         assert " / 600.00 s" in page.inner_text("#elapsed")
         assert page.is_visible("#stop")
