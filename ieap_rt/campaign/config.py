@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from ..config import dump_yaml, param, parse, read_yaml
+from ..config import dump_yaml, param, parse, read_yaml, written
 from ..design.feedforward import FeedforwardConfig
 from ..errors import ConfigError
 from ..experiment_config import ExperimentConfig, check_name, load_experiment, replace_config, resolve_material
@@ -217,6 +217,9 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
                 if not cfg.record.enabled:
                     raise ConfigError(f"{base}: record.enabled: false, but a campaign records every run (its "
                                       "analysis reads the run files): remove it")
+                if written(cfg.record, "out_dir"):
+                    raise ConfigError(f"{base}: record.out_dir: a campaign writes every run file under its --out "
+                                      "directory: the key has no effect here (remove it, or give --out)")
             except ConfigError as exc:
                 what = "/".join(str(x) for x in (c, m, fb, rname, *[f"{k}={v}" for k, v in zip(block.axes, vals)])
                                 if x is not None)

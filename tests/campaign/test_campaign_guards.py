@@ -142,13 +142,17 @@ def test_a_feedforward_axis_over_an_entrys_feedforward_and_a_pause_beyond_a_day_
     assert not (work / "ff-out").exists() and not (work / "pz-out").exists()
 
 
-def test_a_base_without_run_files_is_refused(work, capsys) -> None:
-    """A campaign records every run: a base that says record.enabled: false is refused, not ignored."""
-    (work / "norec.yaml").write_text(BASE + "record: {enabled: false}\n")
+@pytest.mark.parametrize(("record", "key"), [("{enabled: false}", "record.enabled"),
+                                             ("{out_dir: elsewhere}", "record.out_dir"),
+                                             ("{out_dir: runs}", "record.out_dir")])  # written at its default
+def test_a_base_whose_record_section_has_no_effect_is_refused(work, capsys, record, key) -> None:
+    """A campaign records every run under its --out: a base that says record.enabled: false, or names
+    another directory for its run files, is refused, not ignored."""
+    (work / "norec.yaml").write_text(BASE + f"record: {record}\n")
     (work / "nr.yaml").write_text(_campaign("nr").replace("base: base.yaml", "base: norec.yaml"))
     code, _, err = _cli(work, capsys, "campaign", "nr.yaml", "--sim", "--out", "nr-out")
-    assert code == 2 and err.count("\n") == 1 and "record.enabled" in err and "norec.yaml" in err, err
-    assert not (work / "nr-out").exists()
+    assert code == 2 and err.count("\n") == 1 and key in err and "norec.yaml" in err, err
+    assert not (work / "nr-out").exists() and not (work / "elsewhere").exists()
 
 
 @pytest.mark.parametrize("which", ["label", "name"])
