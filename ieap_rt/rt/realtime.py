@@ -13,7 +13,7 @@ import gc
 import os
 import sys
 
-__all__ = ["enter_realtime", "leave_realtime", "keep_off_cpu", "loop_cpu"]
+__all__ = ["apply_priority", "enter_realtime", "guardian_priority", "leave_realtime", "keep_off_cpu", "loop_cpu"]
 
 _PR_SET_TIMERSLACK = 29
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
@@ -56,6 +56,28 @@ def enter_realtime(priority: int | None, cpu: int | None, mlockall: bool, paced:
         if libc is None or libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
             err = ctypes.get_errno() if libc is not None else 0
             _warn(f"mlockall failed: {os.strerror(err) if err else 'no libc'}; going on unlocked")
+
+
+def guardian_priority(loop_priority: int | None, paced: bool) -> int | None:
+    """The guardian's SCHED_FIFO priority: one above a paced loop's (capped at 99), so that a loop that
+    hangs busy at its own priority, or a loaded CPU, cannot delay the watch that brings the actuator to
+    0 V; None (normal scheduling) where the loop has none. The guardian sleeps between looks, so it
+    takes the CPU only for a look. Applied with :func:`apply_priority`."""
+    if not paced or loop_priority is None:
+        return None
+    return min(loop_priority + 1, 99)
+
+
+def apply_priority(priority: int | None) -> bool:
+    """SCHED_FIFO ``priority`` for this process; False where not permitted or None (said once by the
+    loop, which asks for the same right)."""
+    if priority is None:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, PermissionError):
+        return False
+    return True
 
 
 def leave_realtime() -> None:

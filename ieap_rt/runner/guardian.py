@@ -38,6 +38,7 @@ from typing import Any
 from ..datalog.amend import amend_run_file
 from ..rt.backend import EmergencyStop, unprepared_emergency_stop
 from ..rt.process import fork_child
+from ..rt.realtime import apply_priority, guardian_priority
 from ..rt.setup import Prepared
 from ..shm.ring import (
     H_BEAT, H_GUARDIAN_READY, H_LOOP_PID, H_LOOP_STATE, H_SAFE, H_WRITER_STATE, Ring, STATE_DONE,
@@ -127,6 +128,7 @@ def _guardian_process(prep: Prepared, ring: Ring, run_path: Path | None, writer_
         pass
     stop_on_signals(ring)
     stop = prepare_stop(prep)
+    apply_priority(guardian_priority(prep.cfg.realtime.priority, paced=prep.plan.pacing != "free"))
     ring.header[H_GUARDIAN_READY] = 1
     return guardian_main(prep, ring, run_path, writer_pid, supervisor_pid, stop=stop)
 

@@ -9,7 +9,7 @@ import pytest
 
 from ieap_rt.config import ConfigError, parse
 from ieap_rt.experiment_config import RealtimeConfig
-from ieap_rt.rt.realtime import enter_realtime, keep_off_cpu, leave_realtime, loop_cpu
+from ieap_rt.rt.realtime import enter_realtime, guardian_priority, keep_off_cpu, leave_realtime, loop_cpu
 
 
 def test_a_paced_run_puts_its_loop_on_the_last_cpu_of_two_or_more():
@@ -31,6 +31,13 @@ def test_the_defaults_ask_a_paced_loop_for_fifo_on_its_own_cpu():
         parse(RealtimeConfig, {"cpu": -1}, path="realtime")
     with pytest.raises(ConfigError, match=r"realtime\.cpu: expected an integer or one of 'auto' or null, got 'last'"):
         parse(RealtimeConfig, {"cpu": "last"}, path="realtime")
+
+
+def test_the_guardian_watches_one_priority_above_a_paced_loop():
+    assert guardian_priority(80, paced=True) == 81
+    assert guardian_priority(99, paced=True) == 99  # the highest there is: a tie, never below the loop
+    assert guardian_priority(None, paced=True) is None  # a loop at normal scheduling: so is its guardian
+    assert guardian_priority(80, paced=False) is None  # a free-running loop has no FIFO priority
 
 
 needs_two = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs a process allowed 2 or more CPUs")

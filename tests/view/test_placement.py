@@ -1,6 +1,6 @@
 """Where a paced run's processes run while its page is open, read from /proc as ``taskset -p`` shows
 it: the loop alone on its CPU (``realtime.cpu: auto``: the last one), the supervisor, the writer, the
-page's server and the guardian on the others."""
+page's server and the guardian on the others; the loop at SCHED_FIFO 80 and the guardian one above it."""
 
 from __future__ import annotations
 
@@ -38,6 +38,8 @@ def test_a_paced_runs_loop_has_its_cpu_to_itself(tmp_path):
     try:
         wait_running(url, 0.2)
         masks = {p: os.sched_getaffinity(p) for p in [proc.pid] + _children(proc.pid)}
+        sched = {p: (os.sched_getscheduler(p), os.sched_getparam(p).sched_priority) for p in masks}
+        guardians = [p for p in masks if p != proc.pid and os.getsid(p) == p]  # the guardian has a session of its own
     finally:
         proc.send_signal(signal.SIGINT)
         code, rest = finish(proc)
@@ -47,3 +49,8 @@ def test_a_paced_runs_loop_has_its_cpu_to_itself(tmp_path):
     assert len(loops) == 1, masks
     assert all(cpu not in m for p, m in masks.items() if p != loops[0]), masks
     assert "interrupted" in printed + rest, printed + rest
+    if sched[loops[0]] == (os.SCHED_FIFO, 80):  # where FIFO is permitted (root, CAP_SYS_NICE, ulimit -r)
+        # the guardian one priority above the loop: neither a loop hung busy nor a loaded CPU delays its watch
+        assert len(guardians) == 1 and sched[guardians[0]] == (os.SCHED_FIFO, 81), (sched, guardians)
+        others = [p for p in masks if p not in (loops[0], guardians[0])]
+        assert all(sched[p] == (os.SCHED_OTHER, 0) for p in others), sched
