@@ -27,6 +27,7 @@ import json
 from pathlib import Path
 
 import yaml
+from _plant_args import add_plant_args, plant_args
 
 from ieap_rt.errors import IeapError
 from ieap_rt.experiment_config import load_experiment
@@ -106,16 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--from-period", type=int, default=10, help="the first period measured (1-based)")
     ap.add_argument("--trend", type=float, default=0.0, help="also the mean per-period RMS over windows of S s")
-    ap.add_argument("--material-file", action="append", default=[],
-                    help="NAME=PATH: design, feed forward and learn with this model (e.g. Table 1 plus an identified "
+    add_plant_args(ap, "NAME=PATH: design, feed forward and learn with this model (e.g. Table 1 plus an identified "
                          "input curve); the plant stays NAME's")
-    ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to the plant's sim section "
-                                                    "(e.g. 'gain_knee_shape: algebraic')")
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    files = dict(x.split("=", 1) for x in a.material_file)
-    extra = yaml.safe_load("{" + a.sim_extra + "}") if a.sim_extra else None
+    files, extra = plant_args(a)
     rows = []
     for material in a.materials:
         for freq in a.freqs:

@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 
 import yaml
+from _plant_args import add_plant_args, plant_args
 
 ROOT = Path(__file__).resolve().parents[1]
 REFS = {
@@ -97,14 +98,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", default="rig")
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--no-feedforward", action="store_true")
-    ap.add_argument("--material-file", action="append", default=[], help="NAME=PATH: design with this model")
-    ap.add_argument("--sim-extra", default="", help="YAML flow mapping added to the plant's sim section "
-                                                    "(e.g. 'gain_knee_shape: algebraic')")
+    add_plant_args(ap, "NAME=PATH: design with this model")
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    files = dict(x.split("=", 1) for x in a.material_file)
-    extra = yaml.safe_load("{" + a.sim_extra + "}") if a.sim_extra else None
+    files, extra = plant_args(a)
     results = []
     for mat in a.materials:
         for rname in a.references:
