@@ -8,8 +8,11 @@ shipped YAML files and the models against these numbers, never against the YAML 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
+
+REPO = Path(__file__).resolve().parents[1]
 
 # name: (2h um, Y MPa, r0 Ohm, Wa mm, Ws mm, L mm, Le mm, Ixx kg m2, rho kg/m2, f0 Hz, xi, t degC,
 #        d m2/s, C- mol/m3, r2' Ohm m, ke_s F/m, ke_a F/m, a0_s J/C, a0_a J/C)
@@ -126,3 +129,52 @@ def _design_cache(tmp_path_factory):
         os.environ.pop("IEAP_RT_CACHE_DIR", None)
     else:
         os.environ["IEAP_RT_CACHE_DIR"] = old
+
+
+@pytest.fixture(autouse=True)
+def _controller_dir(tmp_path_factory, monkeypatch):
+    """Each test's own directory for the controllers ``design`` and ``run`` keep by default
+    (ieap_rt.design.build.controller_dir), never the checkout's runs/controllers: set in the
+    environment, so the commands a test starts use it too. A test of the default itself deletes it."""
+    monkeypatch.setenv("IEAP_RT_CONTROLLER_DIR", str(tmp_path_factory.mktemp("controllers")))
+
+
+#: the checkout's runs/ when the session started (pytest_sessionstart)
+_RUNS_BEFORE = pytest.StashKey[dict]()
+
+
+def _runs_files() -> dict[str, tuple[int, int]]:
+    """Every file under the checkout's runs/ (a user's own runs included), with its size and mtime."""
+    out = {}
+    for f in (REPO / "runs").rglob("*"):
+        try:
+            st = f.lstat()
+        except OSError:
+            continue
+        if not f.is_dir():
+            out[str(f.relative_to(REPO))] = (st.st_size, st.st_mtime_ns)
+    return out
+
+
+def pytest_sessionstart(session):
+    session.config.stash[_RUNS_BEFORE] = _runs_files()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The suite leaves the checkout as it found it: a file a test added to (or changed in) runs/
+    fails the session, naming the files (what was there before is the user's and stays)."""
+    before = session.config.stash.get(_RUNS_BEFORE, None)
+    if before is None:
+        return
+    after = _runs_files()
+    leaked = sorted(f for f, st in after.items() if before.get(f) != st)
+    if not leaked:
+        return
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    text = (f"the tests left {len(leaked)} file(s) in the checkout's runs/ (write under tmp_path, or "
+            f"IEAP_RT_CONTROLLER_DIR): {', '.join(leaked[:10])}")
+    if reporter is not None:
+        reporter.write_sep("=", text, red=True)
+    else:
+        print(text)
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED

@@ -10,6 +10,7 @@ kind's discrete controller the same way (the model's step, margins, the robustne
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -204,7 +205,7 @@ def obtain_controller(cfg: ExperimentConfig, *, save: bool = True) -> tuple[Cont
         except ArtifactError:
             art = None
         if art is not None and art.design_key == key:
-            return art, f"loaded from {path} (written by ieap-rt design for this config)"
+            return art, f"loaded from {path} (designed for this config and this code)"
     from .artifact import save_artifact
 
     ckey = cache_key(cfg, key)
@@ -225,12 +226,21 @@ def obtain_controller(cfg: ExperimentConfig, *, save: bool = True) -> tuple[Cont
 
 
 def default_artifact_path(cfg: ExperimentConfig) -> Path:
-    """runs/controllers/<config name>.npz (relative to the working directory); a name that is a path
-    is refused, so the cache never lands outside runs/controllers."""
+    """``runs/controllers/<config name>.npz`` (relative to the working directory), or
+    ``$IEAP_RT_CONTROLLER_DIR/<config name>.npz`` when that is set (the test suite sets it, so a test
+    never leaves a controller in the checkout); a name that is a path is refused, so the artifact
+    never lands outside that directory."""
     from ..experiment_config import check_name
 
     name = cfg.name or "controller"
     bad = check_name(name)
     if bad:
         raise ConfigError(f"{cfg.source or '<config>'}: name: {bad}")
-    return Path("runs") / "controllers" / f"{name}.npz"
+    return controller_dir() / f"{name}.npz"
+
+
+def controller_dir() -> Path:
+    """Where ``ieap-rt design`` and ``run`` keep a config's controller by default:
+    ``$IEAP_RT_CONTROLLER_DIR`` when set and not empty, else ``runs/controllers``."""
+    env = os.environ.get("IEAP_RT_CONTROLLER_DIR", "").strip()
+    return Path(env) if env else Path("runs") / "controllers"

@@ -30,6 +30,7 @@ u_max_v: {umax}
 def where(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """A fresh cache directory and a working directory without runs/controllers."""
     monkeypatch.setenv("IEAP_RT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("IEAP_RT_CONTROLLER_DIR")  # the default, runs/controllers under the working directory
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)

@@ -146,6 +146,7 @@ def test_cli_json_matches_the_artifact(tmp_path: Path, capsys: pytest.CaptureFix
 def test_cli_text_report_and_default_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                           capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("IEAP_RT_CONTROLLER_DIR")  # the default: runs/controllers under the working directory
     assert main(["design", str(CONFIGS / "pi_ipmc2.yaml")]) == 0
     text = capsys.readouterr().out
     assert (tmp_path / "runs" / "controllers" / "pi_ipmc2.npz").is_file()
