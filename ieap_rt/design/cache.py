@@ -16,28 +16,43 @@ artifact (shape, finiteness, stability, the loop's sample period) and its own de
 material are the config's; anything else (a damaged, truncated or foreign file) is a miss: the
 controller is designed again and the entry rewritten. A design that fails is not cached.
 
+The run's feedforward tables (:func:`~ieap_rt.design.feedforward.design_table`: tens of ms for a
+table of 10^5 samples, on every ``check`` and ``run``) are kept the same way by :func:`table`: an
+``ff-<key>.npz`` of the tables with its ``.sha256``, the key a SHA-256 of every input of
+``design_table`` (the model's polynomials, the reference's samples, period and definition, the
+sample period, the feedforward section, the voltage limit) and of the code; an entry whose digest,
+arrays or attributes do not hold is computed again and rewritten.
+
 Where: ``$IEAP_RT_CACHE_DIR`` when set (empty: no cache), else ``$XDG_CACHE_HOME/ieap-rt/designs``
 or ``~/.cache/ieap-rt/designs``. A cache that cannot be written is no error: the command goes on.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import io
+import json
 import os
 import tempfile
 from importlib.util import find_spec
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from ..experiment_config import ExperimentConfig
-    from .artifact import ControllerArtifact
+    import numpy as np
 
-__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store"]
+    from ..experiment_config import ExperimentConfig
+    from ..references import Reference
+    from .artifact import ControllerArtifact
+    from .feedforward import FeedforwardConfig, FFDesign
+
+__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key"]
 
 _LIBS = ("numpy", "scipy", "control", "slycot")
 
 
+@functools.cache  # once per process: design_key and table_key both ask
 def _code_digest() -> bytes:
     """The source of every module of the package and where the numerical libraries are installed
     (path, size and modification time of each one's ``__init__``: an upgrade rewrites it)."""
@@ -111,13 +126,10 @@ def cached(cfg: ExperimentConfig, key: str, ckey: str) -> ControllerArtifact | N
     if where is None:
         return None
     npz, digest = where
-    try:
-        data = npz.read_bytes()
-        want = digest.read_text(encoding="ascii").strip()
-    except (OSError, UnicodeDecodeError):
+    data = _read_checked(npz, digest)
+    if data is None:
         return None
-    if hashlib.sha256(data).hexdigest() != want:
-        return None
+    want = hashlib.sha256(data).hexdigest()
     try:
         art = load_artifact(npz, dt_s=cfg.dt_s)
     except ArtifactError:
@@ -141,14 +153,119 @@ def store(art: ControllerArtifact, ckey: str) -> None:
         if npz.is_file() and not npz.is_symlink():
             npz.unlink()  # a damaged entry: save_artifact refuses to replace what is not an artifact
         save_artifact(art, npz)
-        text = hashlib.sha256(npz.read_bytes()).hexdigest() + "\n"
-        fd, tmp = tempfile.mkstemp(prefix=f".{ckey[:16]}.", suffix=".tmp", dir=npz.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="ascii") as fh:
-                fh.write(text)
-            os.replace(tmp, digest)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        _replace(digest, (hashlib.sha256(npz.read_bytes()).hexdigest() + "\n").encode("ascii"))
     except (ArtifactError, OSError):
         return
+
+
+def _replace(path: Path, data: bytes) -> None:
+    """Write ``path`` atomically (a temporary file beside it, renamed); raises OSError."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:16]}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _read_checked(npz: Path, digest: Path) -> bytes | None:
+    """The entry's bytes when the digest beside them matches them, else None."""
+    try:
+        data = npz.read_bytes()
+        want = digest.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    return data if hashlib.sha256(data).hexdigest() == want else None
+
+
+# --------------------------------------------------------------------------------------------------
+# the feedforward tables
+
+#: the arrays of an FFDesign entry: (name, which length it shares: the head's or the cycle's)
+_TABLE_ARRAYS = (("ref_head", "head"), ("ff_head", "head"), ("shaped_head", "head"),
+                 ("ref_cycle", "cycle"), ("ff_cycle", "cycle"), ("shaped_cycle", "cycle"))
+
+
+def table_key(G: tuple[np.ndarray, np.ndarray], ref: Reference, dt_s: float, cfg: FeedforwardConfig,
+              u_max_v: float) -> str:
+    """A SHA-256 of every input of :func:`~ieap_rt.design.feedforward.design_table` and of the code."""
+    import numpy as np
+
+    from ..config import dump_yaml
+
+    h = hashlib.sha256()
+    parts: list[bytes] = [np.asarray(x, float).tobytes() for x in (*G, ref.head, ref.cycle)]
+    parts += [repr((len(G[0]), len(G[1]), len(ref.head), len(ref.cycle))).encode(),
+              repr((ref.period_s, float(dt_s), float(u_max_v))).encode(),
+              json.dumps(ref.definition, sort_keys=True, default=repr).encode(), dump_yaml(cfg).encode(),
+              _code_digest()]
+    for part in parts:
+        h.update(len(part).to_bytes(8, "little"))
+        h.update(part)
+    return h.hexdigest()
+
+
+def table(G: tuple[np.ndarray, np.ndarray], ref: Reference, dt_s: float, cfg: FeedforwardConfig,
+          u_max_v: float) -> FFDesign:
+    """``design_table(G, ref, dt_s, cfg, u_max_v)`` (setup), from the cache when an intact entry for
+    these inputs is there, else computed and kept. Raises what ``design_table`` raises (a failure
+    is not cached)."""
+    from .feedforward import design_table
+
+    d = cache_dir()
+    key = table_key(G, ref, dt_s, cfg, u_max_v) if d is not None else ""
+    npz, digest = (d / f"ff-{key}.npz", d / f"ff-{key}.sha256") if d is not None else (None, None)
+    if npz is not None and digest is not None:
+        data = _read_checked(npz, digest)
+        hit = None if data is None else _table_from(data)
+        if hit is not None:
+            return hit
+    ffd = design_table(G, ref, dt_s, cfg, u_max_v)
+    if npz is not None and digest is not None:
+        try:
+            data = _table_bytes(ffd)
+            _replace(npz, data)
+            _replace(digest, (hashlib.sha256(data).hexdigest() + "\n").encode("ascii"))
+        except (OSError, TypeError, ValueError):
+            pass  # a cache that cannot be written (or attributes that are not JSON): the command goes on
+    return ffd
+
+
+def _table_bytes(ffd: FFDesign) -> bytes:
+    import numpy as np
+
+    buf = io.BytesIO()
+    arrays: dict[str, Any] = {name: np.asarray(getattr(ffd, name), float) for name, _ in _TABLE_ARRAYS}
+    arrays["scalars"] = np.array([ffd.delay_s, ffd.advance_samples, ffd.need_v, ffd.peak_v], float)
+    arrays["attrs"] = np.array(json.dumps(ffd.attrs, allow_nan=False))
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _table_from(data: bytes) -> FFDesign | None:
+    """The FFDesign of an entry's bytes, or None when they are not one (any damage: a miss)."""
+    import numpy as np
+
+    from .feedforward import FFDesign
+
+    import zipfile
+
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            arrays = {name: z[name] for name, _ in _TABLE_ARRAYS}
+            scalars, attrs = z["scalars"], json.loads(str(z["attrs"][()]))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # a damaged zip, member or JSON
+        return None
+    sizes = {"head": arrays["ref_head"].shape, "cycle": arrays["ref_cycle"].shape}
+    if (not isinstance(attrs, dict) or scalars.shape != (4,) or not np.all(np.isfinite(scalars))
+            or float(scalars[1]) != int(scalars[1]) or sizes["cycle"][:1] == (0,)
+            or any(a.dtype != np.float64 or a.ndim != 1 or a.shape != sizes[which] or not np.all(np.isfinite(a))
+                   for (name, which), a in zip(_TABLE_ARRAYS, arrays.values()))):
+        return None
+    return FFDesign(arrays["ref_head"].tolist(), arrays["ref_cycle"].tolist(), arrays["ff_head"].tolist(),
+                    np.ascontiguousarray(arrays["ff_cycle"]), arrays["shaped_head"].tolist(),
+                    arrays["shaped_cycle"].tolist(), float(scalars[0]), int(scalars[1]), float(scalars[2]),
+                    float(scalars[3]), attrs)

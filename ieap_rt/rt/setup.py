@@ -24,7 +24,8 @@ from ..references import Reference, build_reference
 from ..materials import Material
 from ..design.estimators import DiscreteEstimator, build_estimator
 from ..design.loopchecks import check_estimator, hold_note, loop_stability_notes, observer_bound
-from ..design.feedforward import FFDesign, design_table, unreachable
+from ..design.cache import table
+from ..design.feedforward import FFDesign, unreachable
 from ..inputcurve import curve_of, linear_limit
 from ..shm.fftable import FFTable
 from ..models import actuation_polynomials
@@ -192,8 +193,8 @@ def _feedforward(cfg: ExperimentConfig, material: Material, art: Any, ref: Refer
         raise ConfigError(f"{cfg.source or 'config'}: feedforward.enabled: the {art.kind} controller has its own "
                           "reference prefilter; set feedforward: {enabled: false}, or design it without one")
     try:
-        ffd = design_table(actuation_polynomials(material, reduced=True), ref, cfg.dt_s, cfg.feedforward,
-                           linear_limit(material, cfg.u_max_v))
+        ffd = table(actuation_polynomials(material, reduced=True), ref, cfg.dt_s, cfg.feedforward,
+                    linear_limit(material, cfg.u_max_v))  # design_table's, or its cached result
     except DesignError as exc:
         raise DesignError(f"{cfg.source or 'config'}: {exc}") from None
     c = curve_of(material)

@@ -66,9 +66,9 @@ class FFTable:
         c = np.asarray(cycle, float).ravel()
         if c.size < 1:
             raise ValueError("a feedforward cycle needs at least one sample")
-        if not (np.all(np.isfinite(c)) and all(np.isfinite(np.asarray(head, float)))):
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(np.asarray(head, float)))):
             raise ValueError("a feedforward table holds only finite voltages")
-        self.head: list[float] = [float(v) for v in head]
+        self.head: list[float] = list(map(float, head))
         self.n = int(c.size)
         self.buf = mmap.mmap(-1, _WORD_BYTES + 2 * self.n * 8)  # anonymous, MAP_SHARED: inherited across fork
         self.words = memoryview(self.buf)[:_WORD_BYTES].cast("q")

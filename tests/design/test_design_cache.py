@@ -13,6 +13,9 @@ from ieap_rt.design import cache
 from ieap_rt.design.build import design, obtain_controller
 from ieap_rt.experiment_config import load_experiment
 
+from .cache_damage import FILE_DAMAGE
+from .cache_damage import damage as spoil
+
 ROOT = Path(__file__).resolve().parents[2]
 
 BASE = """\
@@ -49,7 +52,7 @@ def _matrices(art) -> list[np.ndarray]:
 
 
 def _entries(where: Path) -> list[Path]:
-    return sorted((where / "cache").glob("*.npz"))
+    return sorted(p for p in (where / "cache").glob("*.npz") if not p.name.startswith("ff-"))  # controllers only
 
 
 def test_a_cached_design_is_the_fresh_one(where: Path) -> None:
@@ -99,20 +102,13 @@ def test_the_code_is_in_the_key(where: Path, monkeypatch: pytest.MonkeyPatch) ->
     assert cache.design_key(cfg) != key
 
 
-@pytest.mark.parametrize("damage", ["truncated", "garbage", "digest", "no_digest", "other_valid_artifact"])
+@pytest.mark.parametrize("damage", [*FILE_DAMAGE, "other_valid_artifact"])
 def test_a_damaged_entry_is_made_again(where: Path, damage: str) -> None:
     cfg = _cfg(where)
     first, _ = obtain_controller(cfg, save=False)
     (npz,) = _entries(where)
-    digest = npz.with_suffix(".sha256")
-    if damage == "truncated":
-        npz.write_bytes(npz.read_bytes()[: npz.stat().st_size // 2])
-    elif damage == "garbage":
-        npz.write_bytes(b"\x00not a zip" * 50)
-    elif damage == "digest":
-        digest.write_text("0" * 64 + "\n")
-    elif damage == "no_digest":
-        digest.unlink()
+    if damage in FILE_DAMAGE:
+        spoil(npz, damage)
     else:  # a valid artifact of another design under this entry's name: only its digest tells
         other, _ = obtain_controller(_cfg(where, gm=9), save=False)
         from ieap_rt.design.artifact import save_artifact
