@@ -240,8 +240,10 @@ class ExperimentConfig:
                                                       "effect (remove it, or enable the record)")
         ff = self.feedforward
         for key in (f.name for f in dataclasses.fields(ff)):
-            if key in ("enabled", "learning", "initial_table") or not written(ff, key):
-                continue  # learning and initial_table without the feedforward: _check_learning says why
+            if key in ("enabled", "learning", "initial_table", "accept_saturation") or not written(ff, key):
+                # learning and initial_table without the feedforward: _check_learning says why; a steady state
+                # beyond u_max_v is refused (and accepted) with the feedforward off too (the feedback must find it)
+                continue
             if not ff.enabled:
                 raise FieldError(f"feedforward.{key}", "feedforward.enabled is false: it has no effect (remove it)")
             if key.startswith("learn") and not ff.learning:

@@ -75,3 +75,15 @@ def test_the_input_curve_counts(tmp_path):
     # the same reference on the linear material: reachable
     cfg.write_text("material: ipmc3\n" + body)
     assert ieap("check", str(cfg), cwd=tmp_path).returncode == 0
+
+
+def test_without_feedforward_the_model_steady_state_is_refused_and_accepting_it_is_allowed(tmp_path):
+    """With `feedforward: {enabled: false}` the feedback must find the steady state's voltage: the
+    same refusal, and its advice (`accept_saturation: true`) is a key that then has an effect."""
+    off = _config(tmp_path, "feedforward: {enabled: false}\n")
+    p = ieap("check", str(off), cwd=tmp_path)
+    assert p.returncode == 2 and "accept_saturation" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    accepted = _config(tmp_path, "feedforward: {enabled: false, accept_saturation: true}\n"
+                                 "watchdog: {saturation_window_s: 5}\n")
+    p = ieap("check", str(accepted), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
