@@ -348,7 +348,7 @@ class Experiment:
 
     @property
     def controller_kind(self) -> Any:
-        """The :class:`~ieap_rt.design.kinds.ControllerKind` of ``controller.type``."""
+        """The :class:`~ieap_rt.design.controllers.ControllerKind` of ``controller.type``."""
         return self.cfg.controller.kind
 
     @property

@@ -30,7 +30,7 @@ def _is_name_literal(node: ast.AST) -> bool:
 
 
 def _names() -> set[str]:
-    from ieap_rt.design import estimators, kinds
+    from ieap_rt.design import controllers as kinds, estimators
     from ieap_rt.references import reference_kind_names
 
     return {*kinds.kind_names(), *estimators.estimator_kind_names(), *reference_kind_names()}
@@ -59,8 +59,8 @@ def matches(source: str, names: set[str] = frozenset({"sine", "step", "observer"
 
 
 #: modules that own a kind (they may name it), and what else may compare a ``.kind`` with such a name
-OWN = ("ieap_rt/references/", "ieap_rt/design/estimators/", "ieap_rt/design/pi.py", "ieap_rt/design/hinf.py",
-       "ieap_rt/design/openloop.py", "ieap_rt/design/robust_structured.py")
+OWN = ("ieap_rt/references/", "ieap_rt/design/estimators/", "ieap_rt/design/controllers/pi.py", "ieap_rt/design/controllers/hinf.py",
+       "ieap_rt/design/controllers/openloop.py", "ieap_rt/design/controllers/robust_structured.py")
 #: a report row's ``kind`` is its run's analysis (ieap_rt.metrics.run_kind: step, sine, random, long,
 #: constant), the paper's table it is compared with, named as the kinds whose runs it analyses
 ALLOWED = ("ieap_rt/report/figures.py",)

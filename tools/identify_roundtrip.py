@@ -274,10 +274,10 @@ def main(argv: list[str] | None = None) -> int:
     # 5. design on each material, a 1 mm step on the same plant
     hinf = load_experiment(REPO / "configs" / f"hinf_{name}.yaml")
     # the same weights for both designs: the shipped material's defaults (a material of another name,
-    # as the fitted one is, would otherwise get ipmc2's; see ieap_rt.design.weights.default_weights)
-    from ieap_rt.design.weights import default_weights
+    # as the fitted one is, would otherwise get ipmc2's; see ieap_rt.design.controllers.weights.default_weights)
+    from ieap_rt.design.controllers.weights import default_weights
 
-    from ieap_rt.design.hinf import HinfConfig
+    from ieap_rt.design.controllers.hinf import HinfConfig
 
     # the mixed-sensitivity design itself (the config's slot runs a fixed-structure controller, whose
     # numbers do not depend on the material file: it would be the same controller twice)

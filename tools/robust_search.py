@@ -4,7 +4,7 @@
     nice -n 10 python3 tools/robust_search.py ipmc2 [--noise-v 0.05] [--random 3000] [--starts 3]
     python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml    # re-measure any config
 
-Minimizes, over the parameters of :mod:`ieap_rt.design.robust_structured` (8 numbers, searched in logs),
+Minimizes, over the parameters of :mod:`ieap_rt.design.controllers.robust_structured` (8 numbers, searched in logs),
 
     J = max_i t_s,i + 0.2 t_s,nominal + 0.005 max_i PO_i + max(0, max_i PO_i - 15 %)/10
         + 2 max(0, |u|_peak,nominal - u_peak_max)
@@ -44,13 +44,13 @@ from scipy import optimize
 
 from ieap_rt.design.antiwindup import antiwindup_gain
 from ieap_rt.design.build import DesignResult, design
-from ieap_rt.design.robust_structured import RobustStructuredConfig
+from ieap_rt.design.controllers.robust_structured import RobustStructuredConfig
 from ieap_rt.design.discretize import DiscreteSS, dfreqresp, discretize, freqresp
 from ieap_rt.design.interconnect import Plants as DiscretePlants
 from ieap_rt.design.interconnect import interconnect, step
 from ieap_rt.design.simulate import margins_batch
-from ieap_rt.design.robust_structured import KIND as STRUCTURED
-from ieap_rt.design.robust_structured import feedback_tf, prefilter_tf
+from ieap_rt.design.controllers.robust_structured import KIND as STRUCTURED
+from ieap_rt.design.controllers.robust_structured import feedback_tf, prefilter_tf
 from ieap_rt.errors import DesignError
 from ieap_rt.metrics import settling_times
 from ieap_rt.experiment_config import load_experiment

@@ -107,8 +107,8 @@ _SAFE = re.compile(r"[^A-Za-z0-9._=-]+")
 
 
 def _controller_types() -> tuple[str, ...]:
-    """The controller types a config accepts: the registered kinds (ieap_rt.design.kinds)."""
-    from ..design.kinds import kind_names
+    """The controller types a config accepts: the registered kinds (ieap_rt.design.controllers)."""
+    from ..design.controllers import kind_names
 
     return tuple(kind_names())
 

@@ -234,7 +234,7 @@ def _table6(groups: list[tuple[tuple, dict]], mats: list[str]) -> list[str]:
 def _slot_lines(items: Sequence[tuple[Outcome, RunAnalysis | None]]) -> list[str]:
     """Which design each controller column shows, where it is not the kind of its name (the paper's
     H-infinity slot runs the robust fixed-structure controller of the hinf_* configs)."""
-    from ..design.kinds import get_kind
+    from ..design.controllers import get_kind
 
     ran: dict[str, set[str]] = {}
     for o, _ in items:

@@ -11,7 +11,7 @@ An ``.npz`` file (numpy, no pickles) holding::
                (m x m, m x 1, 1 x m, 1 x 1): a two-degree-of-freedom controller; the feedback part
                A..D then acts on e = r_f - y. Without them r_f = r (format 1 files are read so).
     dt_s       sample period [s]
-    kind       a registered controller kind (ieap_rt.design.kinds: "pi", "hinf", ...)
+    kind       a registered controller kind (ieap_rt.design.controllers: "pi", "hinf", ...)
     material   the material's name
     report     the design report (text)
     design_key optional: hash of everything the design depended on (see build.design_key); ``ieap-rt
@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import ArtifactError
 from .antiwindup import spectral_radius
 from .discretize import DiscreteSS
-from .kinds import kind_names
+from .controllers import kind_names
 
 __all__ = ["FORMAT_VERSION", "ControllerArtifact", "save_artifact", "load_artifact"]
 

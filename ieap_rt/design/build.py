@@ -2,7 +2,7 @@
 
 ``build_controller(cfg)`` is what the loop calls; ``design(cfg)`` also returns the report and the
 figures ``ieap-rt design`` prints. Which controller is designed is the kind's business
-(:mod:`.kinds`: ``pi`` in :mod:`.pi`, ``hinf`` in :mod:`.hinf`, ...); this module evaluates any
+(:mod:`.controllers`: ``pi`` in :mod:`.controllers.pi`, ``hinf`` in :mod:`.controllers.hinf`, ...); this module evaluates any
 kind's discrete controller the same way (the model's step, margins, the robustness check) and has
 :mod:`.report` render the report once.
 """
@@ -24,7 +24,7 @@ from ..uncertainty import UncertaintySet
 from .artifact import ControllerArtifact, load_artifact
 from .cache import cache_key, cached, design_key, store
 from .discretize import DiscreteSS, discretize
-from .kinds import get_kind
+from .controllers import get_kind
 
 if TYPE_CHECKING:
     import control as ct
@@ -103,7 +103,7 @@ def with_tracking(cfg: ExperimentConfig, art: ControllerArtifact, ev: Evaluation
 
 
 def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> DesignResult:
-    """Design the controller of ``cfg`` with its kind (:mod:`.kinds`), discretize it and evaluate it.
+    """Design the controller of ``cfg`` with its kind (:mod:`.controllers`), discretize it and evaluate it.
 
     The report is rendered here, once, by :mod:`.report` (with the artifact's path when given).
 

@@ -3,7 +3,7 @@
 ::
 
     controller:
-      type: hinf            # a registered kind (ieap_rt.design.kinds: pi, hinf, open_loop, ...)
+      type: hinf            # a registered kind (ieap_rt.design.controllers: pi, hinf, open_loop, ...)
       hinf: {order: 5}      # the kind's section, named as the kind, parsed by the kind's schema
       path: null            # a saved controller artifact (.npz from `ieap-rt design`) of this kind:
                             # loaded instead of designed
@@ -11,10 +11,10 @@
       uncertainty: {freq: [0.9, 1.1], gain: [0.8, 1.2], damping: [0.7, 1.5], slow_pole: [0.8, 1.2],
                     n_random: 200, seed: 0}   # the robustness check's plants (ieap_rt.uncertainty)
 
-Each kind's section is documented in its module: ``pi`` (:class:`ieap_rt.design.pi.PIConfig`),
-``hinf`` (:class:`ieap_rt.design.hinf.HinfConfig`), ``open_loop``
-(:class:`ieap_rt.design.openloop.OpenLoopConfig`), ``robust_structured``
-(:class:`ieap_rt.design.robust_structured.RobustStructuredConfig`). A section of another kind than ``type`` is an
+Each kind's section is documented in its module: ``pi`` (:class:`ieap_rt.design.controllers.pi.PIConfig`),
+``hinf`` (:class:`ieap_rt.design.controllers.hinf.HinfConfig`), ``open_loop``
+(:class:`ieap_rt.design.controllers.openloop.OpenLoopConfig`), ``robust_structured``
+(:class:`ieap_rt.design.controllers.robust_structured.RobustStructuredConfig`). A section of another kind than ``type`` is an
 error (it would be ignored).
 """
 
@@ -37,7 +37,7 @@ __all__ = ["ControllerConfig"]
 class ControllerConfig:
     """Which controller the loop runs: a kind (``type``) with its section, designed or loaded."""
 
-    type: str = param(doc="a registered controller kind (ieap_rt.design.kinds: pi, hinf, open_loop, ...)")
+    type: str = param(doc="a registered controller kind (ieap_rt.design.controllers: pi, hinf, open_loop, ...)")
     path: str | None = param(
         None, doc="a controller artifact (.npz written by `ieap-rt design`) of this kind, loaded instead of designed"
     )
@@ -50,8 +50,8 @@ class ControllerConfig:
 
     @property
     def kind(self) -> Any:
-        """The :class:`~ieap_rt.design.kinds.ControllerKind` named by ``type``."""
-        from .kinds import get_kind
+        """The :class:`~ieap_rt.design.controllers.ControllerKind` named by ``type``."""
+        from .controllers import get_kind
 
         return get_kind(self.type)
 
@@ -65,7 +65,7 @@ class ControllerConfig:
             One line: an unknown kind (with the known ones), a section of another kind, the kind's
             own section's problem.
         """
-        from .kinds import get_kind, kind_names, parse_section
+        from .controllers import get_kind, kind_names, parse_section
 
         if not isinstance(data, Mapping):
             return parse_fields(cls, data, source=source, path=path)  # its one-line "expected a mapping"

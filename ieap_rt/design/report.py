@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .kinds import get_kind
+from .controllers import get_kind
 from .paper import table3
 from .result import DesignResult, Evaluation
 from .robust import robust_summary

@@ -122,7 +122,7 @@ def _run_material_and_stimulus(p: Path) -> tuple[str | None, str | None, str]:
         cfg = (yaml.safe_load(text) or {}) if text else {}
     except yaml.YAMLError:
         cfg = {}
-    from ..design.openloop import KIND as OPEN_LOOP
+    from ..design.controllers.openloop import KIND as OPEN_LOOP
 
     ctl = cfg.get("controller") if isinstance(cfg, dict) else None
     kind = ctl.get("type") if isinstance(ctl, dict) else None

@@ -45,7 +45,7 @@ from typing import Literal
 import numpy as np
 
 from ..config import FieldError, param, parse, written
-from ..design.openloop import OpenLoopConfig, multisine_tones, played_frequency
+from ..design.controllers.openloop import OpenLoopConfig, multisine_tones, played_frequency
 from ..errors import ConfigError, IdentifyError, RunAborted, UsageError
 from ..experiment_config import ExperimentConfig, load_experiment
 from .frf import block_responses, summarize, unwrap_deg
@@ -252,7 +252,7 @@ class _Progress:
 
 def sweep_config(cfg: ExperimentConfig) -> SweepConfig:
     """The parsed ``sweep`` section; checks it against the experiment (one-line ConfigError)."""
-    from ..design.openloop import KIND as OPEN_LOOP
+    from ..design.controllers.openloop import KIND as OPEN_LOOP
 
     src = cfg.source or "<config>"
     if cfg.controller.kind is not OPEN_LOOP:  # the sweep replaces that kind's section run by run

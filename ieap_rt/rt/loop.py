@@ -471,7 +471,7 @@ def controller_ss(g: LoopGen) -> None:
 
 
 def controller_open_loop(g: LoopGen) -> None:
-    """Open loop (:mod:`ieap_rt.design.openloop`): the command is the sampled reference itself, a
+    """Open loop (:mod:`ieap_rt.design.controllers.openloop`): the command is the sampled reference itself, a
     voltage; no feedback, no states. The limiter and every watchdog stay as in closed loop.
     ``ref_m`` (and ``ref_raw_m``) record NaN: there is no position reference, and the run's
     tracking statistics skip NaN."""

@@ -213,7 +213,7 @@ def _input_curve(material: Material) -> tuple[tuple[float, ...], tuple[float, ..
 
 def get_kind(name: str) -> Any:
     """The controller kind of an artifact (its loop emitter), from the design package's registry."""
-    from ..design.kinds import get_kind as _get
+    from ..design.controllers import get_kind as _get
 
     return _get(name)
 

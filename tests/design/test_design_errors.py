@@ -11,9 +11,9 @@ import pytest
 
 from ieap_rt.cli import main
 from ieap_rt.design import ControllerArtifact, build_controller, load_artifact, save_artifact
-from ieap_rt.design.weights import WeightConfig
-from ieap_rt.design.hinf import reduce_controller, synthesize
-from ieap_rt.design.weights import default_weights, weight_tf
+from ieap_rt.design.controllers.weights import WeightConfig
+from ieap_rt.design.controllers.hinf import reduce_controller, synthesize
+from ieap_rt.design.controllers.weights import default_weights, weight_tf
 from ieap_rt.errors import ArtifactError, ConfigError, DesignError
 from ieap_rt.experiment_config import load_experiment
 from ieap_rt.materials import load as load_material

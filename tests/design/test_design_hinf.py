@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from ieap_rt.design.antiwindup import antiwindup_gain, pi_backcalculation_gain
-from ieap_rt.design.hinf import reduce_controller, synthesize
-from ieap_rt.design.weights import default_weights, weight_tf
+from ieap_rt.design.controllers.hinf import reduce_controller, synthesize
+from ieap_rt.design.controllers.weights import default_weights, weight_tf
 from ieap_rt.materials import load as load_material
 from ieap_rt.models import actuation_tf
 
@@ -77,7 +77,7 @@ def test_bessel_target_weight_inverts_the_target_sensitivity() -> None:
     """|W(jw)| = |shelf| / |1 - T(jw)| (T from scipy's Bessel filter), 1/|W(0)| = A, 1/|W(inf)| = M."""
     from scipy import signal
 
-    from ieap_rt.design.weights import WeightConfig
+    from ieap_rt.design.controllers.weights import WeightConfig
 
     n, wb, m, a, wh = 4, 40.0, 2.0, 1e-4, 120.0
     W = weight_tf(WeightConfig(bessel_order=n, wb_rad_s=wb, m=m, a=a, wh_rad_s=wh), "W_e")

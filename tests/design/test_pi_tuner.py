@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from loop_truth import limited_response, open_limit
 
-from ieap_rt.design.pi import pi_margins_batch, search_ranges, tune_pi
+from ieap_rt.design.controllers.pi import pi_margins_batch, search_ranges, tune_pi
 from ieap_rt.materials import load as load_material
 from ieap_rt.metrics import settling_times
 from ieap_rt.models import actuation_tf

@@ -11,8 +11,8 @@ import pytest
 from scipy import signal
 
 from ieap_rt.design.build import design
-from ieap_rt.design.robust_structured import RobustStructuredConfig
-from ieap_rt.design.robust_structured import feedback_tf, prefilter_tf
+from ieap_rt.design.controllers.robust_structured import RobustStructuredConfig
+from ieap_rt.design.controllers.robust_structured import feedback_tf, prefilter_tf
 from ieap_rt.experiment_config import load_experiment
 from ieap_rt.materials import load as load_material
 from ieap_rt.models import actuation_tf

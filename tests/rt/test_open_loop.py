@@ -10,7 +10,7 @@ from scipy.signal import dlsim
 
 from ieap_rt.cli import main
 from ieap_rt.config import parse
-from ieap_rt.design.openloop import OpenLoopConfig, build_voltage_signal, played_frequency
+from ieap_rt.design.controllers.openloop import OpenLoopConfig, build_voltage_signal, played_frequency
 from ieap_rt.errors import ConfigError
 from ieap_rt.experiment_config import ExperimentConfig
 from ieap_rt.rt.loop import END_FINISH, END_NONFINITE, END_RANGE, build_loop, run_plan

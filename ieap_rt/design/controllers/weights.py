@@ -46,8 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DesignError
-from ..config import FieldError, param
+from ...errors import DesignError
+from ...config import FieldError, param
 
 if TYPE_CHECKING:  # imported where used (python-control, scipy: ~1 s to import)
     import control as ct

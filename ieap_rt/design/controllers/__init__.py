@@ -35,27 +35,27 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ConfigError, DesignError
-from ..registry import Registry
+from ...errors import ConfigError, DesignError
+from ...registry import Registry
 
 if TYPE_CHECKING:
     import control as ct
 
-    from ..experiment_config import ExperimentConfig
-    from ..materials import Material
-    from ..references import Reference
-    from .artifact import ControllerArtifact
-    from .discretize import DiscreteSS, FreqDeviation
+    from ...experiment_config import ExperimentConfig
+    from ...materials import Material
+    from ...references import Reference
+    from ..artifact import ControllerArtifact
+    from ..discretize import DiscreteSS, FreqDeviation
 
 __all__ = ["ControllerKind", "KindDesign", "REGISTRY", "KINDS", "register", "get_kind", "kind_names", "parse_section",
            "check_loop"]
 
 #: kind name -> "module:attribute" of its ControllerKind (imported on first use)
 REGISTRY: dict[str, str] = {
-    "pi": "ieap_rt.design.pi:KIND",
-    "hinf": "ieap_rt.design.hinf:KIND",
-    "open_loop": "ieap_rt.design.openloop:KIND",
-    "robust_structured": "ieap_rt.design.robust_structured:KIND",
+    "pi": "ieap_rt.design.controllers.pi:KIND",
+    "hinf": "ieap_rt.design.controllers.hinf:KIND",
+    "open_loop": "ieap_rt.design.controllers.openloop:KIND",
+    "robust_structured": "ieap_rt.design.controllers.robust_structured:KIND",
 }
 
 
@@ -121,7 +121,7 @@ def parse_section(kind: ControllerKind, data: Any, source: str, path: str) -> An
     """The kind's section parsed with its schema (one-line ConfigError); None for a kind without one.
 
     ``data`` None: the section was not given (its defaults, or an error if it has required keys)."""
-    from ..config import parse
+    from ...config import parse
 
     if kind.schema is None:
         if data is not None:
@@ -136,8 +136,8 @@ def parse_section(kind: ControllerKind, data: Any, source: str, path: str) -> An
 
 def check_loop(plant_c: "ct.StateSpace", ctrl: "DiscreteSS", dt_s: float, what: str) -> None:
     """Refuse a discrete controller that does not stabilize the ZOH model (one-line DesignError)."""
-    from .interconnect import interconnect
-    from .discretize import discretize
+    from ..interconnect import interconnect
+    from ..discretize import discretize
 
     rho = float(interconnect(discretize(plant_c, dt_s, "zoh"), ctrl).radius()[0])
     if rho >= 1.0:

@@ -28,18 +28,18 @@ import numpy as np
 
 from typing import TYPE_CHECKING
 
-from ..config import param
-from ..errors import DesignError
-from .antiwindup import antiwindup_gain
-from .discretize import compare_discretization, discretize, freqresp
-from .interconnect import closed_loop_poles
-from .kinds import ControllerKind, KindDesign, check_loop
+from ...config import param
+from ...errors import DesignError
+from ..antiwindup import antiwindup_gain
+from ..discretize import compare_discretization, discretize, freqresp
+from ..interconnect import closed_loop_poles
+from . import ControllerKind, KindDesign, check_loop
 from .weights import WeightConfig, default_weights, describe_weight, weight_tf
 
 if TYPE_CHECKING:
     import control as ct
-    from ..experiment_config import ExperimentConfig
-    from ..materials import Material
+    from ...experiment_config import ExperimentConfig
+    from ...materials import Material
 
 __all__ = ["HinfConfig", "HinfResult", "synthesize", "reduce_controller", "Reduction", "design_hinf", "KIND"]
 

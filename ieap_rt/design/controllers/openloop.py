@@ -29,12 +29,12 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from ..config import FieldError, param, written
-from .kinds import ControllerKind
+from ...config import FieldError, param, written
+from . import ControllerKind
 
 if TYPE_CHECKING:
-    from ..experiment_config import ExperimentConfig
-    from ..references import Reference
+    from ...experiment_config import ExperimentConfig
+    from ...references import Reference
 
 __all__ = ["OpenLoopConfig", "VoltageSignal", "build_voltage_signal", "played_frequency", "multisine_tones",
            "open_loop_artifact", "voltage_reference", "KIND", "check_voltage_in_run", "SIGNAL_KEYS",
@@ -114,7 +114,7 @@ def check_voltage_in_run(cfg: OpenLoopConfig, rate_hz: float, duration_s: float,
     FieldError naming the key of the ``open_loop`` section): it starts (and stops) within the run, a
     periodic one shows a period in it, below Nyquist, and its table and build are bounded. Called when
     the config loads, before anything is built."""
-    from ..references import check_playable_sine, check_starts, check_table
+    from ...references import check_playable_sine, check_starts, check_table
 
     if cfg.signal == "zero":
         return
@@ -184,7 +184,7 @@ def build_voltage_signal(cfg: OpenLoopConfig, rate_hz: float) -> VoltageSignal:
 def open_loop_artifact(dt_s: float, material: str):
     """The loop's controller slot for an open-loop run: no states, kind ``open_loop`` (the run file
     records it; the loop's ``open_loop`` emitter applies the voltage signal instead)."""
-    from .artifact import ControllerArtifact
+    from ..artifact import ControllerArtifact
 
     z = np.zeros
     return ControllerArtifact(A=z((0, 0)), B=z((0, 1)), C=z((1, 0)), D=z((1, 1)), L=z((0, 1)), dt_s=float(dt_s),
@@ -195,9 +195,9 @@ def open_loop_artifact(dt_s: float, material: str):
 def voltage_reference(cfg: "ExperimentConfig") -> "Reference":
     """The voltage table an open-loop run plays (setup); a signal beyond the voltage limit is
     refused, not clipped: the limiter and the saturation watchdog are for what a controller asks."""
-    from ..config import to_dict
-    from ..errors import ConfigError
-    from ..references import Reference
+    from ...config import to_dict
+    from ...errors import ConfigError
+    from ...references import Reference
 
     ol: OpenLoopConfig = cfg.controller.section
     sig = build_voltage_signal(ol, cfg.rate_hz)
@@ -216,7 +216,7 @@ def _describe(cfg: "ExperimentConfig") -> str:
 
 
 def _design_open_loop(cfg, m, G):
-    from ..errors import DesignError
+    from ...errors import DesignError
 
     raise DesignError(f"{cfg.source or 'config'}: controller type 'open_loop' applies a voltage signal: nothing to design")
 

@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import FieldError, param
-from ..errors import DesignError
-from .kinds import ControllerKind, KindDesign, check_loop
+from ...config import FieldError, param
+from ...errors import DesignError
+from . import ControllerKind, KindDesign, check_loop
 
 if TYPE_CHECKING:  # imported where used (python-control, scipy: ~1 s to import)
     import control as ct
@@ -140,8 +140,8 @@ def design_structured(cfg, m, G: ct.StateSpace):
     """The structured kind: build K and F from the config, Tustin, Riccati anti-windup; F is the artifact's prefilter."""
     import control as ct
 
-    from .antiwindup import antiwindup_gain
-    from .discretize import compare_discretization, discretize
+    from ..antiwindup import antiwindup_gain
+    from ..discretize import compare_discretization, discretize
 
     c: RobustStructuredConfig = cfg.controller.section
     K = ct.ss(feedback_tf(c))

@@ -28,19 +28,19 @@ import numpy as np
 
 from typing import TYPE_CHECKING
 
-from ..config import FieldError, param
-from ..errors import DesignError
-from ..metrics import settling_times
-from .antiwindup import pi_backcalculation_gain
-from .discretize import compare_discretization, dfreqresp, discretize
-from .kinds import ControllerKind, KindDesign, check_loop
-from .interconnect import interconnect, step
-from .simulate import loop_figures, margins_batch
+from ...config import FieldError, param
+from ...errors import DesignError
+from ...metrics import settling_times
+from ..antiwindup import pi_backcalculation_gain
+from ..discretize import compare_discretization, dfreqresp, discretize
+from . import ControllerKind, KindDesign, check_loop
+from ..interconnect import interconnect, step
+from ..simulate import loop_figures, margins_batch
 
 if TYPE_CHECKING:
     import control as ct
-    from ..experiment_config import ExperimentConfig
-    from ..materials import Material
+    from ...experiment_config import ExperimentConfig
+    from ...materials import Material
 
 __all__ = ["PIConfig", "pi_ss", "PITuning", "tune_pi", "settling_batch", "search_ranges", "pi_margins_batch", "design_pi", "KIND"]
 

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from ieap_rt.design import kinds
+from ieap_rt.design import controllers as kinds
 from ieap_rt.design.artifact import load_artifact, save_artifact
 from ieap_rt.design.build import design
 from ieap_rt.design.discretize import DiscreteSS
-from ieap_rt.design.pi import PIConfig, design_pi
+from ieap_rt.design.controllers.pi import PIConfig, design_pi
 from ieap_rt.errors import ConfigError
 from ieap_rt.experiment_config import load_experiment
 
