@@ -1,8 +1,10 @@
 """No code asks a config's kind by its name: a controller, estimator or reference kind is chosen by
 its registry and asked for its flags (docs/kinds.md). The test reads the source (ast) and refuses a
 comparison of ``<x>.controller.type``, ``<x>.estimator.kind`` (or ``kind_name``) or
-``<x>.reference.kind`` with any string, and of any ``<x>.kind`` / ``<x>.type`` with the name of a
-registered kind, in ieap_rt/ and drivers/ alike, outside the kind's own module."""
+``<x>.reference.kind`` with any string, and of any ``<x>.kind`` / ``<x>.type`` (an attribute, a
+mapping's ``["kind"]`` or ``.get("kind")``, or a variable named as the section it picks:
+``estimator``, ``reference``, ``controller``) with the name of a registered kind, in ieap_rt/, drivers/
+and tools/ alike, outside the kind's own module."""
 
 from __future__ import annotations
 
@@ -21,6 +23,24 @@ def _chain(node: ast.AST) -> tuple[str, str] | None:
         pair = (node.value.attr, node.attr)
         return pair if pair in CHAINS else None
     return None
+
+
+#: a variable that holds a kind's name (a tool's loop over kinds); a bare ``kind`` is left out: in
+#: ieap_rt.metrics and the tables it is a run's analysis (named as the reference kinds it analyses)
+KIND_VARIABLES = {"estimator", "reference", "controller"}
+
+
+def _names_a_kind(node: ast.AST) -> bool:
+    """``<x>.kind``, ``<x>["kind"]``, ``<x>.get("kind")`` (or ``type``), or a variable named as a kind."""
+    if isinstance(node, ast.Attribute):
+        return node.attr in ("kind", "type")
+    if isinstance(node, ast.Subscript):
+        key = node.slice
+        return isinstance(key, ast.Constant) and key.value in ("kind", "type")
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "get" and node.args:
+        key = node.args[0]
+        return isinstance(key, ast.Constant) and key.value in ("kind", "type")
+    return isinstance(node, ast.Name) and node.id in KIND_VARIABLES
 
 
 def _is_name_literal(node: ast.AST) -> bool:
@@ -52,7 +72,7 @@ def matches(source: str, names: set[str] = frozenset({"sine", "step", "observer"
             sides = [node.left, *node.comparators]
             named = set().union(*(_literals(s) for s in sides))
             by_chain = any(_chain(s) for s in sides) and any(_is_name_literal(s) for s in sides)
-            by_attr = any(isinstance(s, ast.Attribute) and s.attr in ("kind", "type") for s in sides) and named & names
+            by_attr = any(_names_a_kind(s) for s in sides) and named & names
             if by_chain or by_attr:
                 out.append(f"{node.lineno}: {ast.unparse(node)}")
     return out
@@ -71,9 +91,15 @@ def test_the_check_sees_a_match():
     assert matches("x = cfg.estimator.kind in ('inverse', 'observer')\n")
     assert matches("if ref.kind == 'sine':\n    pass\n")
     assert not matches("x = cfg.reference.of_kind.holds_level\ny = sc.signal == 'sine'\n")
+    # the forms tools/ used: a run file's definition, a mapping's get, a variable holding the kind's name
+    assert matches("if ref['kind'] == 'sine':\n    pass\n")
+    assert matches("if d.get('kind') == 'sine':\n    pass\n")
+    assert matches("x = {} if estimator == 'observer' else {}\n")
+    assert not matches("if part == 'step':\n    pass\n")  # a tool's own words are not kinds' names
 
 
-@pytest.mark.parametrize("path", sorted([*(ROOT / "ieap_rt").rglob("*.py"), *(ROOT / "drivers").rglob("*.py")]),
+@pytest.mark.parametrize("path", sorted([*(ROOT / "ieap_rt").rglob("*.py"), *(ROOT / "drivers").rglob("*.py"),
+                                         *(ROOT / "tools").rglob("*.py")]),
                          ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_kind_is_asked_by_its_name(path: Path):
     where = str(path.relative_to(ROOT))

@@ -44,13 +44,12 @@ CONFIGS = REPO / "configs"
 
 
 def make_config(tmp: Path, material: str, controller: str, feedback: str, estimator: str, reference: dict,
-                duration_s: float, sim_extra: dict, est_extra: dict | None = None,
+                duration_s: float, sim_extra: dict, est_extra: dict[str, dict] | None = None,
                 identified: Path | None = None) -> Path:
     base = yaml.safe_load((CONFIGS / f"{controller}_{material}.yaml").read_text())
     base["feedback"] = feedback
     # the shipped config's own estimator keys stay (pi_cpc1 accepts a slower observer explicitly)
-    base["estimator"] = {**(base.get("estimator") or {}),
-                         **((est_extra or {}) if estimator == "observer" else {}), "kind": estimator}
+    base["estimator"] = {**(base.get("estimator") or {}), **(est_extra or {}).get(estimator, {}), "kind": estimator}
     base["reference"] = reference
     base["duration_s"] = duration_s
     base.setdefault("sim", {}).update(sim_extra)
@@ -62,8 +61,7 @@ def make_config(tmp: Path, material: str, controller: str, feedback: str, estima
         # strip stays the shipped material with its profile's effects
         ident = yaml.safe_load((identified / f"{material}.yaml").read_text())
         base["material"] = str((identified / ident["material"]).resolve())
-        if estimator == "observer":
-            base["estimator"].update(ident["estimator"])
+        base["estimator"].update(_own_keys(estimator, ident["estimator"]))
         base["sim"]["plant_material"] = material
         suffix = "_identified"
     # a controller designed once per config name and reused (runs/controllers/NAME.npz)
@@ -71,6 +69,15 @@ def make_config(tmp: Path, material: str, controller: str, feedback: str, estima
     path = tmp / f"{name}.yaml"
     path.write_text(yaml.safe_dump(base))
     return path
+
+
+def _own_keys(estimator: str, keys: dict) -> dict:
+    """The entries of ``keys`` that the estimator kind ``estimator`` takes (its schema's keys): the
+    identified back-relaxation reaches the runs of a kind that models it, not the others."""
+    from ieap_rt.design.estimators import estimator_kind
+
+    own = estimator_kind(estimator).keys
+    return {k: v for k, v in keys.items() if k in own}
 
 
 def run(cfg: Path, seed: int, out: Path) -> tuple[int, Path | None, str]:
@@ -288,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown(args.table))
         return 0
     sim_extra = yaml.safe_load("{" + args.sim_extra + "}") if args.sim_extra else {}
-    est_extra = yaml.safe_load("{" + args.observer + "}") if args.observer else {}
+    # by the estimator kind whose runs they go to (the option names it)
+    est_extra = {"observer": yaml.safe_load("{" + args.observer + "}") if args.observer else {}}
     if args.profile:
         sim_extra["profile"] = args.profile
     profile = sim_extra.get("profile", "instruments")

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     e = r - y[:, 0]
     d = prep.reference.definition
     out = {"config": a.config, "perturbation": pert.describe(), "peak_u_v": float(np.max(np.abs(y[:, 1])))}
-    if d.get("kind") == "sine":
+    if cfg.reference.of_kind.periodic_sine:
         k0, p = int(d["start_sample"]), int(d["period_samples"])
         m = (n - k0) // p
         out["rms_error_pct"] = float(100 * np.sqrt(np.mean(e[k0:k0 + m * p] ** 2)) / (d["amplitude_mm"] * 1e-3))

@@ -27,6 +27,8 @@ from pathlib import Path
 import yaml
 from _plant_args import add_plant_args, plant_args
 
+from ieap_rt.references import reference_kind
+
 ROOT = Path(__file__).resolve().parents[1]
 REFS = {
     "step": {"kind": "step", "amplitude_mm": 1.0, "start_s": 0.5},
@@ -38,6 +40,11 @@ REFS = {
     "random_0.1-3hz": {"kind": "random", "band_hz": [0.1, 3.0], "peak_mm": 1.0, "seed": 2018},
     "random_0.1-4hz": {"kind": "random", "band_hz": [0.1, 4.0], "peak_mm": 1.0, "seed": 2018},
 }
+
+
+def _analysis(label: str) -> str:
+    """The analysis of a reference of REFS (its kind's: step, sine, random), which figures it has."""
+    return reference_kind(REFS[label]["kind"]).analysis
 
 
 def _rms_h5(path: Path) -> dict:
@@ -53,7 +60,7 @@ def _rms_h5(path: Path) -> dict:
         u_ff = np.asarray(s["u_ff_v"]) if "u_ff_v" in s else np.zeros(0)
         ref = json.loads(f.attrs["reference"])
     n = e.size
-    if ref["kind"] == "sine":
+    if reference_kind(ref["kind"]).periodic_sine:
         k0, p = int(ref["start_sample"]), int(ref["period_samples"])
         m = (n - k0) // p
         e = e[k0:k0 + m * p]
@@ -67,7 +74,7 @@ def run_one(out: Path, material: str, rname: str, seed: int, profile: str, feedf
     label = f"{material}_{rname}_{'ff' if feedforward else 'fb'}{'_id' if material_file else ''}"
     base["name"] = label
     base["reference"] = REFS[rname]
-    base["duration_s"] = 15.0 if rname == "step" else duration_s
+    base["duration_s"] = 15.0 if _analysis(rname) == "step" else duration_s
     base["sim"] = dict(base.get("sim") or {}, profile=profile, **(sim_extra or {}))
     base["feedforward"] = {"enabled": feedforward, "accept_saturation": True}
     if material_file:
@@ -118,10 +125,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def _figure(r: dict) -> dict:
     m = r.get("metrics") or {}
-    if r.get("reference", "").startswith("sine"):
+    analysis = _analysis(r["reference"]) if "reference" in r else ""
+    if analysis == "sine":
         return {"rms_pct": m.get("rms_error_pct"), "h5_rms_pct": r["h5"]["rms_m"] * 1e5 if "h5" in r else None,
                 "sat": r.get("h5", {}).get("saturated_fraction")}
-    if r.get("reference") == "step":
+    if analysis == "step":
         return {"ts_s": m.get("ts_s"), "po_pct": m.get("po_pct"), "sat": r.get("h5", {}).get("saturated_fraction")}
     return {"rms_mm": m.get("rms_error_mm"), "h5_rms_mm": r["h5"]["rms_m"] * 1e3 if "h5" in r else None,
             "sat": r.get("h5", {}).get("saturated_fraction")}
@@ -139,9 +147,9 @@ def table(results: list[dict]) -> str:
             v = [f[key] for f in figs if f.get(key) is not None and math.isfinite(f[key])]
             return max(v) if v else math.nan
         sat = worst("sat")
-        if ref.startswith("sine"):
+        if _analysis(ref) == "sine":
             lines.append(f"| {mat} | {ref} | {worst('rms_pct'):.2f} % | {worst('h5_rms_pct'):.2f} % | {sat:.1%} |")
-        elif ref == "step":
+        elif _analysis(ref) == "step":
             lines.append(f"| {mat} | {ref} | t_s {worst('ts_s'):.3f} s, PO {worst('po_pct'):.1f} % | | {sat:.1%} |")
         else:
             lines.append(f"| {mat} | {ref} | {worst('rms_mm'):.4f} mm | {worst('h5_rms_mm'):.4f} mm | {sat:.1%} |")

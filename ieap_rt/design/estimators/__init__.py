@@ -104,6 +104,11 @@ class EstimatorKind:
     #: a check of its section beyond the schema when it is the kind chosen (raises FieldError)
     check: Callable[[Any], None] | None = None
 
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The keys of the estimator section it takes (its schema's fields)."""
+        return tuple(f.name for f in dataclasses.fields(self.schema))
+
 
 KINDS: "Registry[EstimatorKind]" = Registry(
     "estimator", EstimatorKind, REGISTRY,
