@@ -18,7 +18,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import sys  # noqa: E402
-import traceback  # noqa: E402
 from typing import NoReturn  # noqa: E402
 
 from . import __version__  # noqa: E402
@@ -322,6 +321,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except Exception as exc:  # a bug in ieap-rt: one line, the traceback on request
         if args.debug or os.environ.get("IEAP_RT_DEBUG"):
+            import traceback  # only here: with linecache and tokenize ~5 ms of every command
+
             traceback.print_exc()
         print(f"ieap-rt: internal error: {type(exc).__name__}: {_one_line(str(exc))} (rerun with --debug)", file=sys.stderr)
         return 3

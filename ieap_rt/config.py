@@ -23,7 +23,6 @@ A ``validate`` that refuses keys with no effect asks :func:`written` whether a k
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import os
 import re
@@ -39,7 +38,7 @@ import yaml
 from .errors import ConfigError
 
 __all__ = ["param", "parse", "read_yaml", "load", "FieldError", "to_dict", "dump_yaml", "written", "keep_written",
-           "unknown_key", "parse_fields"]
+           "unknown_key", "parse_fields", "close_match"]
 
 T = TypeVar("T")
 _MISSING = dataclasses.MISSING
@@ -392,7 +391,7 @@ def _convert(tp: Any, value: Any, meta: Mapping, where: str, source: str, keypat
     if origin is Literal:
         choices = get_args(tp)
         if value not in choices or isinstance(value, bool) != any(isinstance(c, bool) for c in choices):
-            near = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1)
+            near = close_match(str(value), [str(c) for c in choices])
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise ConfigError(
                 f"{where}: expected one of {', '.join(repr(c) for c in choices)}, got {_show(value)}{hint}"
@@ -433,9 +432,16 @@ def _hints(cls: type) -> dict[str, Any]:
     return _HINTS_CACHE[cls]
 
 
+def close_match(word: str, known: list[str]) -> list[str]:
+    """The nearest of ``known`` to ``word`` (difflib's, imported only for an error: ~4 ms a command)."""
+    import difflib
+
+    return difflib.get_close_matches(word, known, n=1)
+
+
 def unknown_key(key: Any, known: list[str], *, source: str, path: str) -> ConfigError:
     """The one-line error of a key that is none of ``known`` (with the nearest known one, if any)."""
-    near = difflib.get_close_matches(str(key), known, n=1)
+    near = close_match(str(key), known)
     hint = f" (did you mean {near[0]!r}?)" if near else f"; known keys: {', '.join(known)}"
     shown = str(key) if str(key).isprintable() else repr(str(key))
     shown = shown if len(shown) <= 60 else shown[:57] + "..."

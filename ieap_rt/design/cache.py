@@ -34,7 +34,6 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 from importlib.util import find_spec
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -160,6 +159,8 @@ def store(art: ControllerArtifact, ckey: str) -> None:
 
 def _replace(path: Path, data: bytes) -> None:
     """Write ``path`` atomically (a temporary file beside it, renamed); raises OSError."""
+    import tempfile  # only to write (with shutil and random ~5 ms of a command that only reads)
+
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:16]}.", suffix=".tmp", dir=path.parent)
     try:

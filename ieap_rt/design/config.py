@@ -21,12 +21,11 @@ error (it would be ignored).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from ..config import param, parse_fields
+from ..config import close_match, param, parse_fields
 from ..errors import ConfigError
 from ..uncertainty import UncertaintySet
 
@@ -73,7 +72,7 @@ class ControllerConfig:
         name = data.get("type")
         known = kind_names()
         if isinstance(name, str) and name not in known:
-            near = difflib.get_close_matches(name, known, n=1)
+            near = close_match(name, known)
             hint = f" (did you mean {near[0]!r}?)" if near else (
                 " (a saved controller: give its kind as type and the file as path)" if data.get("path") else "")
             raise ConfigError(f"{source}: {kp}type: unknown controller kind {name!r}; known: {', '.join(known)}{hint}")
