@@ -42,7 +42,7 @@ import numpy as np
 
 from ..config import FieldError, param
 from ..errors import DesignError
-from .discretize import bilinear, discretize
+from .discretize import discretize
 
 if TYPE_CHECKING:
     import control as ct
@@ -277,14 +277,32 @@ def _model_checks(G: "ct.TransferFunction | tuple[np.ndarray, np.ndarray]") -> t
 
 
 def _w_modes(num: np.ndarray, den: np.ndarray, order: int, delay_s: float, dt_s: float):
-    """W = Q / G discretized (Tustin: W's poles are Q's, far below Nyquist) in modal form."""
+    """W = Q / G discretized (Tustin: W's poles are Q's, far below Nyquist) in modal form.
+
+    From W's partial fractions, each pole mapped alone: the bilinear substitution of
+    r / (s - p) is (r / a) + (r / a)(1 + lam) / (z - lam) with a = 2/dt - p, lam = (2/dt + p) / a, so
+    the discrete modes are exact whatever the order. (The eigenvectors of a Tustin companion form
+    of the same W are conditioned ~1e9 at order 4 and 5 ms, beyond 1e12 from order 5 on: the modes
+    could not be taken from them.) W's poles are Q's (the reverse Bessel polynomial's roots, at unit
+    delay, over ``delay_s``) and G's zeros.
+    """
     qb, qa = _bessel_q(order, delay_s)
     wn, wd = np.polymul(qb, den), np.polymul(qa, num)
     if wn.size > wd.size:
         raise DesignError(f"feedforward: order {order} does not make Q/G proper (G's relative degree is "
                           f"{den.size - num.size}); raise feedforward.order")
-    A, B, C, D = _tf2ss(wn / wd[0], wd / wd[0])
-    return _modal(*bilinear(A, B, C, D, dt_s))
+    _, unit = _bessel_q(order, 1.0)
+    poles = np.concatenate([np.roots(unit) / delay_s, np.roots(num) if num.size > 1 else np.zeros(0)])
+    diff = np.where(np.eye(poles.size, dtype=bool), 1.0, poles[:, None] - poles[None, :])
+    if poles.size > 1 and np.min(np.abs(diff) + np.eye(poles.size) * np.max(np.abs(poles))) <= 1e-6 * np.max(np.abs(poles)):
+        raise DesignError("feedforward: the model's zeros (nearly) meet Q's poles; cannot build the table")
+    direct = wn[0] / wd[0] if wn.size == wd.size else 0.0
+    rest = np.polysub(wn, direct * wd) if wn.size == wd.size else wn
+    # r_i = rest(p_i) / W's denominator's derivative at p_i (its roots are the poles: a product of differences)
+    res = np.polyval(rest, poles) / (wd[0] * np.prod(diff, axis=1))
+    a = 2.0 / dt_s - poles
+    lam = (2.0 / dt_s + poles) / a
+    return lam, res * (1.0 + lam) / a, float(np.real(direct + np.sum(res / a)))
 
 
 def _tf2ss(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -479,7 +497,10 @@ def unreachable(cfg: Any, material: Any, ref: "Reference | None" = None) -> str:
         return ""
     if ref is None:
         ref = build_reference(cfg.reference, cfg.rate_hz, int(round(cfg.duration_s * cfg.rate_hz)))
-    need = reachability(actuation_polynomials(material, reduced=True), ref, cfg.dt_s, cfg.feedforward)
+    try:
+        need = reachability(actuation_polynomials(material, reduced=True), ref, cfg.dt_s, cfg.feedforward)
+    except DesignError as exc:  # the model's inverse, or the order: one line naming the file
+        raise DesignError(f"{cfg.source or 'config'}: {exc}") from None
     curve = curve_of(material)
     if curve is not None:  # the model's input is N(V): the voltage it needs is N^-1 of it
         need = float(curve.inverse(need))

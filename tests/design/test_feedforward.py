@@ -89,3 +89,25 @@ def test_a_model_whose_inverse_is_unstable_is_refused():
     ref = build_reference(ReferenceConfig(kind="step", amplitude_mm=1.0, start_s=0.5), 1 / DT)
     with pytest.raises(DesignError, match="inverse is not stable"):
         design_table(G, ref, DT, FeedforwardConfig(), 3.5)
+
+
+@pytest.mark.parametrize("order", [3, 4, 5, 6, 7, 8])
+def test_every_order_the_schema_allows_builds_w_as_its_closed_form(order):
+    """u_ff's cycle of a 1 Hz sine is r through z^d W(z), W the Tustin of Q/G: its fundamental against
+    scipy's Bessel (norm delay) over python-control's G at the prewarped frequency, to 1e-9. (Orders 5-8
+    were refused: the modes were taken from the eigenvectors of a companion form, conditioned > 1e12.)"""
+    from scipy.signal import bessel, freqs
+
+    G = actuation_tf(materials.load("ipmc2"), reduced=True)
+    ref = build_reference(ReferenceConfig(kind="sine", amplitude_mm=1.0, frequency_hz=1.0, start_s=0.0), 1 / DT)
+    cfg = FeedforwardConfig(order=order)
+    d = design_table(G, ref, DT, cfg, 3.5)
+    n = d.ff_cycle.size
+    got = np.fft.fft(d.ff_cycle)[1] / np.fft.fft(np.asarray(d.ref_cycle))[1]
+    w = 2 * np.pi / (n * DT)
+    wa = 2 / DT * np.tan(w * DT / 2)
+    b, a = bessel(order, 1 / d.delay_s, analog=True, norm="delay")
+    want = freqs(b, a, [wa])[1][0] / complex(G(1j * wa)) * np.exp(1j * w * d.advance_samples * DT)
+    assert abs(got - want) <= 1e-9 * abs(want)
+    at = FeedforwardConfig(order=order, delay_s=d.delay_s)  # the need is the cycle's at the fastest shaping
+    assert reachability(G, ref, DT, at) == pytest.approx(float(np.max(np.abs(d.ff_cycle))), rel=1e-9)
