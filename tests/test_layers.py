@@ -11,9 +11,10 @@ The test reads the import statements (ast), so it also sees imports inside funct
 ``TYPE_CHECKING``, which an import-time check would miss.
 
 Besides the layers, no two modules may import each other, directly or around a circle (a strongly
-connected component of the import graph of ieap_rt and its drivers, function-level imports
-included). Imports under ``if TYPE_CHECKING:`` are left out of that graph: they never run (the
-annotations they serve are strings), so they cannot make an import order matter.
+connected component of the import graph of ieap_rt and its drivers, function-level imports and
+imports under ``if TYPE_CHECKING:`` included: such an import never runs, but a circle it closes is
+still two modules that each need the other's names; the type belongs in the lower one, or a
+Protocol there says what it reads, as ``ieap_rt.design.controllers.ExperimentTerms`` does).
 """
 
 from __future__ import annotations
@@ -83,28 +84,13 @@ def modules() -> dict[str, Path]:
     return out
 
 
-def _type_checking_only(tree: ast.AST) -> set[int]:
-    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks."""
-    out: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If):
-            t = node.test
-            name = t.id if isinstance(t, ast.Name) else t.attr if isinstance(t, ast.Attribute) else ""
-            if name == "TYPE_CHECKING":
-                out.update(id(n) for stmt in node.body for n in ast.walk(stmt))
-    return out
-
-
-def imports_of(module: str, path: Path, *, runtime_only: bool = False) -> set[str]:
+def imports_of(module: str, path: Path) -> set[str]:
     """The ieap_rt modules that ``module`` imports (absolute names, relative imports resolved);
-    ``runtime_only``: without the imports under ``if TYPE_CHECKING:``."""
+    imports inside functions and under ``if TYPE_CHECKING:`` included."""
     tree = ast.parse(path.read_text(), filename=str(path))
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-    skip = _type_checking_only(tree) if runtime_only else set()
     found = set()
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -159,10 +145,10 @@ def test_the_checker_sees_a_sideways_import(tmp_path):
 
 
 def import_graph(mods: dict[str, Path]) -> dict[str, set[str]]:
-    """module -> the modules it imports at run time (a package's ``__init__`` counts as a module)."""
+    """module -> the modules it imports, for types too (a package's ``__init__`` counts as a module)."""
     graph: dict[str, set[str]] = {}
     for name, path in mods.items():
-        targets = {_known(t, mods) for t in imports_of(name, path, runtime_only=True)}
+        targets = {_known(t, mods) for t in imports_of(name, path)}
         graph[name] = {t for t in targets if t is not None and t != name}
     return graph
 
@@ -234,13 +220,14 @@ def test_no_import_circle():
 
 def test_the_circle_check_catches_a_planted_circle(tmp_path):
     """The check can fail: two planted modules importing each other (one lazily) are one circle,
-    and a TYPE_CHECKING import alone makes none."""
+    and so are two closed by a TYPE_CHECKING import; an import that goes one way makes none."""
     (tmp_path / "a.py").write_text("from . import b\n")
     (tmp_path / "b.py").write_text("def f():\n    from .a import x\n")
-    (tmp_path / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .a import y\n")
+    (tmp_path / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .d import y\n")
     (tmp_path / "d.py").write_text("from . import c\n")
-    planted = {f"ieap_rt.planted.{n}": tmp_path / f"{n}.py" for n in "abcd"}
+    (tmp_path / "e.py").write_text("from . import a\n")
+    planted = {f"ieap_rt.planted.{n}": tmp_path / f"{n}.py" for n in "abcde"}
     graph = import_graph(planted)
-    assert circles(graph) == [["ieap_rt.planted.a", "ieap_rt.planted.b"]]
+    assert circles(graph) == [["ieap_rt.planted.a", "ieap_rt.planted.b"], ["ieap_rt.planted.c", "ieap_rt.planted.d"]]
     # and a longer one through the real tree's names: x -> y -> z -> x
     assert circles({"x": {"y"}, "y": {"z"}, "z": {"x"}, "w": {"x"}}) == [["x", "y", "z"]]

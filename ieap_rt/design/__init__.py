@@ -24,7 +24,7 @@ _WHERE = {
     "design_key": "cache",
     "save_artifact": "artifact",
     "load_artifact": "artifact",
-    "ControllerArtifact": "artifact",
+    "ControllerArtifact": "controller_artifact",
     "FORMAT_VERSION": "artifact",
 }
 

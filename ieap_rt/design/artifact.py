@@ -1,4 +1,5 @@
-"""The controller artifact: what ``ieap-rt design`` writes and the loop loads.
+"""The controller artifact file: what ``ieap-rt design`` writes and the loop loads (the controller
+it holds is a :class:`~.controller_artifact.ControllerArtifact`, re-exported here).
 
 An ``.npz`` file (numpy, no pickles) holding::
 
@@ -20,20 +21,17 @@ An ``.npz`` file (numpy, no pickles) holding::
 
 from __future__ import annotations
 
-import math
 import os
 import stat
 import tempfile
 import zipfile
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import ArtifactError
-from .antiwindup import spectral_radius
-from .discretize import DiscreteSS
+from .controller_artifact import ControllerArtifact
 from .controllers import kind_names
 
 __all__ = ["FORMAT_VERSION", "ControllerArtifact", "save_artifact", "load_artifact"]
@@ -42,82 +40,9 @@ FORMAT_VERSION = 2
 _READS = (1, 2)  # format 1: no prefilter
 
 
-@dataclass(frozen=True)
-class ControllerArtifact:
-    """A discrete SISO controller ready for the loop (see the module docstring for the contract)."""
-
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    L: np.ndarray
-    dt_s: float
-    kind: str
-    material: str
-    report: str = field(default="", repr=False)
-    design_key: str = field(default="", repr=False)
-    #: (F_A, F_B, F_C, F_D) of the discrete prefilter r -> r_f, or None (r_f = r)
-    prefilter: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
-
-    def prefilter_ss(self) -> DiscreteSS | None:
-        """The prefilter as a DiscreteSS at the controller's rate, or None."""
-        if self.prefilter is None:
-            return None
-        return DiscreteSS(*self.prefilter, self.dt_s)
-
-    @property
-    def order(self) -> int:
-        """Number of controller states."""
-        return int(self.A.shape[0])
-
-    def validate(self, where: str = "controller") -> None:
-        """Shape, finiteness and stability checks; raises ArtifactError (one line)."""
-        _check(self.A, self.B, self.C, self.D, self.L, self.dt_s, self.kind, where)
-        if self.prefilter is not None:
-            _check_prefilter(self.prefilter, where)
-
-
-def _check_prefilter(F, where: str) -> None:
-    if not (isinstance(F, tuple) and len(F) == 4):
-        raise ArtifactError(f"{where}: the prefilter must be (F_A, F_B, F_C, F_D)")
-    for name, x in zip(("F_A", "F_B", "F_C", "F_D"), F):
-        if not isinstance(x, np.ndarray) or x.ndim != 2 or not np.issubdtype(x.dtype, np.floating):
-            raise ArtifactError(f"{where}: {name} must be a 2-D float array")
-        if not np.all(np.isfinite(x)):
-            raise ArtifactError(f"{where}: {name} has non-finite entries")
-    m = F[0].shape[0]
-    for name, x, shape in zip(("F_A", "F_B", "F_C", "F_D"), F, ((m, m), (m, 1), (1, m), (1, 1))):
-        if x.shape != shape:
-            raise ArtifactError(f"{where}: {name} has shape {x.shape}, expected {shape} (SISO prefilter of order {m})")
-    rho = spectral_radius(F[0])
-    if rho >= 1.0:
-        raise ArtifactError(f"{where}: the prefilter is not stable (max |eig(F_A)| = {rho:.9g})")
-
-
-def _check(A, B, C, D, L, dt_s, kind, where: str) -> None:  # arrays of unknown shape
+def _check_kind(kind: Any, where: str) -> None:
     if kind not in kind_names():
         raise ArtifactError(f"{where}: kind must be a registered controller kind ({', '.join(kind_names())}), got {kind!r}")
-    for name, x in (("A", A), ("B", B), ("C", C), ("D", D), ("L", L)):
-        if not isinstance(x, np.ndarray) or x.ndim != 2 or not np.issubdtype(x.dtype, np.floating):
-            raise ArtifactError(f"{where}: {name} must be a 2-D float array")
-        if not np.all(np.isfinite(x)):
-            raise ArtifactError(f"{where}: {name} has non-finite entries")
-    n = A.shape[0]
-    shapes = {"A": (n, n), "B": (n, 1), "C": (1, n), "D": (1, 1), "L": (n, 1)}
-    for name, x in (("A", A), ("B", B), ("C", C), ("D", D), ("L", L)):
-        if x.shape != shapes[name]:
-            raise ArtifactError(
-                f"{where}: {name} has shape {x.shape}, expected {shapes[name]} (SISO controller of order {n})"
-            )
-    if not (isinstance(dt_s, float) and math.isfinite(dt_s) and dt_s > 0):
-        raise ArtifactError(f"{where}: dt_s must be a positive number, got {dt_s!r}")
-    rho = spectral_radius(A)
-    # PI: one integrator at z = 1 exactly; anything beyond the unit circle is unstable
-    if rho > 1.0 + 1e-12:
-        raise ArtifactError(f"{where}: controller is unstable (max |eig(A)| = {rho:.9g})")
-    rho_aw = spectral_radius(A - L @ C)
-    if rho_aw >= 1.0:
-        raise ArtifactError(f"{where}: anti-windup dynamics A - L C are not stable (max |eig| = {rho_aw:.9g})")
 
 
 def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
@@ -129,6 +54,7 @@ def save_artifact(art: ControllerArtifact, path: str | Path) -> Path:
         The artifact is invalid or the file cannot be written (one line).
     """
     p = Path(path)
+    _check_kind(art.kind, str(p))
     art.validate(str(p))
     check_target(p)
     tmp = None
@@ -250,6 +176,7 @@ def load_artifact(path: str | Path, *, dt_s: float | None = None) -> ControllerA
         design_key=str(data["design_key"]) if "design_key" in data else "",
         prefilter=tuple(mats[k] for k in fkeys) if all(has_f) else None,  # type: ignore[arg-type]
     )
+    _check_kind(art.kind, str(p))
     art.validate(str(p))
     if dt_s is not None and abs(file_dt - dt_s) > 1e-9 * dt_s:
         raise ArtifactError(

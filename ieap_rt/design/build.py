@@ -21,7 +21,8 @@ from ..experiment_config import ExperimentConfig, material_of
 from ..materials import Material
 from ..models import actuation_tf
 from ..uncertainty import UncertaintySet
-from .artifact import ControllerArtifact, load_artifact
+from .artifact import load_artifact
+from .controller_artifact import ControllerArtifact
 from .cache import cache_key, cached, design_key, store
 from .discretize import DiscreteSS, discretize
 from .controllers import get_kind

@@ -43,7 +43,7 @@ if TYPE_CHECKING:
 
     from ..experiment_config import ExperimentConfig
     from ..references import Reference
-    from .artifact import ControllerArtifact
+    from .controller_artifact import ControllerArtifact
     from .feedforward import FeedforwardConfig, FFDesign
 
 __all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .artifact import ControllerArtifact
+from .controller_artifact import ControllerArtifact
 from .discretize import DiscreteSS, FreqDeviation
 from .robust import RobustReport
 from .simulate import LoopFigures, StepResult

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -41,13 +41,12 @@ from ...registry import Registry
 if TYPE_CHECKING:
     import control as ct
 
-    from ...experiment_config import ExperimentConfig
     from ...materials import Material
     from ...references import Reference
-    from ..artifact import ControllerArtifact
+    from ..controller_artifact import ControllerArtifact
     from ..discretize import DiscreteSS, FreqDeviation
 
-__all__ = ["ControllerKind", "KindDesign", "REGISTRY", "KINDS", "register", "get_kind", "kind_names", "parse_section",
+__all__ = ["ControllerKind", "KindDesign", "ExperimentTerms", "ControllerTerms", "REGISTRY", "KINDS", "register", "get_kind", "kind_names", "parse_section",
            "check_loop"]
 
 #: kind name -> "module:attribute" of its ControllerKind (imported on first use)
@@ -58,6 +57,38 @@ REGISTRY: dict[str, str] = {
     "robust_structured": "ieap_rt.design.controllers.robust_structured:KIND",
 }
 
+
+
+class ControllerTerms(Protocol):
+    """What a kind reads of the config's ``controller`` section
+    (:class:`ieap_rt.design.config.ControllerConfig` is one)."""
+
+    @property
+    def type(self) -> str: ...
+    @property
+    def section(self) -> Any: ...  # controller.<type> parsed by the kind's schema
+    @property
+    def discretization(self) -> str: ...
+
+
+class ExperimentTerms(Protocol):
+    """What a kind reads of an experiment: its controller section, the loop's rate, voltage limit
+    and length, and the file it came from (for messages). An
+    :class:`ieap_rt.experiment_config.ExperimentConfig` is one; declared here, where the kinds'
+    functions are typed, so that the registry imports nothing above it."""
+
+    @property
+    def controller(self) -> ControllerTerms: ...
+    @property
+    def rate_hz(self) -> float: ...
+    @property
+    def dt_s(self) -> float: ...
+    @property
+    def u_max_v(self) -> float: ...
+    @property
+    def duration_s(self) -> float: ...
+    @property
+    def source(self) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -79,7 +110,7 @@ class ControllerKind:
 
     name: str
     title: str
-    design: Callable[["ExperimentConfig", "Material", "ct.StateSpace"], KindDesign]
+    design: Callable[["ExperimentTerms", "Material", "ct.StateSpace"], KindDesign]
     #: the dataclass of the section ``controller.<name>``; None: the kind takes no section
     schema: type | None = None
     #: the section has keys without defaults: leaving it out is an error, not the defaults
@@ -89,14 +120,14 @@ class ControllerKind:
     #: a kind that is not designed: the loop's controller slot, from (dt_s, material name)
     artifact: Callable[[float, str], "ControllerArtifact"] | None = None
     #: the table the loop plays instead of the position reference (a kind without feedback)
-    reference: Callable[["ExperimentConfig"], "Reference"] | None = None
+    reference: Callable[["ExperimentTerms"], "Reference"] | None = None
     #: a kind that plays its own signal: the check that it fits the run, (cfg) -> None (raises a
     #: FieldError naming a key of its section), made at load instead of the reference's
-    fits: Callable[["ExperimentConfig"], None] | None = None
+    fits: Callable[["ExperimentTerms"], None] | None = None
     #: a check at load beyond the schema, (cfg, material name) -> None; raises a one-line error
-    check: Callable[["ExperimentConfig", str], None] | None = None
+    check: Callable[["ExperimentTerms", str], None] | None = None
     #: the line ``ieap-rt check`` prints for what the kind applies, or None: the reference's
-    describe: Callable[["ExperimentConfig"], str | None] | None = None
+    describe: Callable[["ExperimentTerms"], str | None] | None = None
     #: where the controller of a run comes from, when it is not designed (``ieap-rt run`` prints it)
     origin: str = ""
     #: the paper's controller (its Table 3 row) this kind stands in for; None: its own name

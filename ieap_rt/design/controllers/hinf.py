@@ -33,12 +33,12 @@ from ...errors import DesignError
 from ..antiwindup import antiwindup_gain
 from ..discretize import compare_discretization, discretize, freqresp
 from ..interconnect import closed_loop_poles
-from . import ControllerKind, KindDesign, check_loop
+from . import ControllerKind, ExperimentTerms, KindDesign, check_loop
 from .weights import WeightConfig, default_weights, describe_weight, weight_tf
 
 if TYPE_CHECKING:
     import control as ct
-    from ...experiment_config import ExperimentConfig
+
     from ...materials import Material
 
 __all__ = ["HinfConfig", "HinfResult", "synthesize", "reduce_controller", "Reduction", "design_hinf", "KIND"]
@@ -226,7 +226,7 @@ def reduce_controller(G: ct.StateSpace, K: ct.StateSpace, order: int) -> Reducti
     return Reduction(Kr, n, order, num / den, method)
 
 
-def hinf_weights(cfg: "ExperimentConfig", material_name: str) -> tuple:
+def hinf_weights(cfg: ExperimentTerms, material_name: str) -> tuple:
     """(W_e, W_u, we_cfg, wu_cfg) of an H-infinity config: the config's weights or the material's
     defaults, checked (proper, stable, no pole on the axis); a problem names its key (design, check)."""
     h: HinfConfig = cfg.controller.section
@@ -243,7 +243,7 @@ def hinf_weights(cfg: "ExperimentConfig", material_name: str) -> tuple:
     return out[0], out[1], we_cfg, wu_cfg
 
 
-def design_hinf(cfg: "ExperimentConfig", m: "Material", G: ct.StateSpace) -> KindDesign:
+def design_hinf(cfg: ExperimentTerms, m: "Material", G: ct.StateSpace) -> KindDesign:
     """The H-infinity kind: mixed-sensitivity synthesis, balanced reduction, discretization, Riccati anti-windup."""
     h: HinfConfig = cfg.controller.section
     src = cfg.source or "<config>"
@@ -287,7 +287,7 @@ def design_hinf(cfg: "ExperimentConfig", m: "Material", G: ct.StateSpace) -> Kin
     return KindDesign(Kd=Kd, L=L, aw_text=aw_text, details=details, deviation=dev, gamma=res.gamma_opt)
 
 
-def _check_weights(cfg: "ExperimentConfig", material_name: str) -> None:
+def _check_weights(cfg: ExperimentTerms, material_name: str) -> None:
     """At load (``ieap-rt check``): the weights themselves; the synthesis runs at design and run."""
     hinf_weights(cfg, material_name)
 

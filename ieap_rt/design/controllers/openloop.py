@@ -30,10 +30,9 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from ...config import FieldError, param, written
-from . import ControllerKind
+from . import ControllerKind, ExperimentTerms
 
 if TYPE_CHECKING:
-    from ...experiment_config import ExperimentConfig
     from ...references import Reference
 
 __all__ = ["OpenLoopConfig", "VoltageSignal", "build_voltage_signal", "played_frequency", "multisine_tones",
@@ -184,7 +183,7 @@ def build_voltage_signal(cfg: OpenLoopConfig, rate_hz: float) -> VoltageSignal:
 def open_loop_artifact(dt_s: float, material: str):
     """The loop's controller slot for an open-loop run: no states, kind ``open_loop`` (the run file
     records it; the loop's ``open_loop`` emitter applies the voltage signal instead)."""
-    from ..artifact import ControllerArtifact
+    from ..controller_artifact import ControllerArtifact
 
     z = np.zeros
     return ControllerArtifact(A=z((0, 0)), B=z((0, 1)), C=z((1, 0)), D=z((1, 1)), L=z((0, 1)), dt_s=float(dt_s),
@@ -192,7 +191,7 @@ def open_loop_artifact(dt_s: float, material: str):
                               report="open loop: no controller; the voltage signal of controller.open_loop")
 
 
-def voltage_reference(cfg: "ExperimentConfig") -> "Reference":
+def voltage_reference(cfg: ExperimentTerms) -> "Reference":
     """The voltage table an open-loop run plays (setup); a signal beyond the voltage limit is
     refused, not clipped: the limiter and the saturation watchdog are for what a controller asks."""
     from ...config import to_dict
@@ -209,7 +208,7 @@ def voltage_reference(cfg: "ExperimentConfig") -> "Reference":
     return Reference(sig.head, sig.cycle, sig.period_s, definition)
 
 
-def _describe(cfg: "ExperimentConfig") -> str:
+def _describe(cfg: ExperimentTerms) -> str:
     ol: OpenLoopConfig = cfg.controller.section
     return f"open-loop {ol.signal} voltage {ol.amplitude_v:g} V" + (
         f" at {ol.frequency_hz:g} Hz" if ol.signal == "sine" else "")
@@ -221,7 +220,7 @@ def _design_open_loop(cfg, m, G):
     raise DesignError(f"{cfg.source or 'config'}: controller type 'open_loop' applies a voltage signal: nothing to design")
 
 
-def _fits(cfg: "ExperimentConfig") -> None:
+def _fits(cfg: ExperimentTerms) -> None:
     check_voltage_in_run(cfg.controller.section, cfg.rate_hz, cfg.duration_s, cfg.u_max_v)
 
 

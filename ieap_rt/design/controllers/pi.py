@@ -33,13 +33,13 @@ from ...errors import DesignError
 from ...metrics import settling_times
 from ..antiwindup import pi_backcalculation_gain
 from ..discretize import compare_discretization, dfreqresp, discretize
-from . import ControllerKind, KindDesign, check_loop
+from . import ControllerKind, ExperimentTerms, KindDesign, check_loop
 from ..interconnect import interconnect, step
 from ..simulate import loop_figures, margins_batch
 
 if TYPE_CHECKING:
     import control as ct
-    from ...experiment_config import ExperimentConfig
+
     from ...materials import Material
 
 __all__ = ["PIConfig", "pi_ss", "PITuning", "tune_pi", "settling_batch", "search_ranges", "pi_margins_batch", "design_pi", "KIND"]
@@ -261,7 +261,7 @@ def _keeps_floor(G: ct.StateSpace, kp: float, ki: float, dt_s: float, gm_min_db:
     return figs.gm_db >= gm_min_db and figs.pm_deg >= pm_min_deg
 
 
-def design_pi(cfg: "ExperimentConfig", m: "Material", G: ct.StateSpace) -> KindDesign:
+def design_pi(cfg: ExperimentTerms, m: "Material", G: ct.StateSpace) -> KindDesign:
     """The PI kind: gains from the config or the tuner (with its margin floor), Tustin, back-calculation."""
     p: PIConfig = cfg.controller.section
     if p.kp_v_per_m is None:
