@@ -89,6 +89,39 @@ def test_periodic_random_reference_repeats_one_table() -> None:
     assert r.head == [] and len(r.cycle) == 100_000 and r.period_s == 10.0
 
 
+def test_a_periodic_random_table_is_the_filters_periodic_steady_state() -> None:
+    """With period_s the table is what scipy's sosfilt gives for the seeded noise repeated until the
+    band-pass's start has died (the last repetition), turned to start at a zero crossing: it wraps
+    without a jump. (It was the signal filtered once from rest: its end did not meet its start, and
+    the feedforward of a 0.2 mm rms table needed 427 V at the seam: every such reference was refused.)"""
+    n = 20_000
+    cfg = ref(kind="random", band_hz=[0.1, 2.0], rms_mm=0.2, period_s=n / RATE, seed=5, offset_mm=0.1)
+    table = np.asarray(build_reference(cfg, RATE, 10 * n).cycle)
+    x = np.random.default_rng(5).standard_normal(n)
+    last = signal.sosfilt(bessel_bandpass_sos((0.1, 2.0), RATE, 4), np.tile(x, 40))[-n:]
+    scale = 0.2e-3 / np.sqrt(np.mean(last * last))
+    want = 0.1e-3 + scale * last
+    k = int(np.argmin([np.max(np.abs(np.roll(want, -j)[:50] - table[:50])) for j in range(n)]))
+    np.testing.assert_allclose(table, np.roll(want, -k), rtol=0, atol=1e-7 * 0.2e-3)
+    assert abs(table[0] - 0.1e-3) <= np.max(np.abs(np.diff(table)))  # it starts at the offset's zero crossing
+    assert abs(table[0] - table[-1]) <= np.max(np.abs(np.diff(table)))  # and wraps as smoothly as it moves
+
+
+def test_a_periodic_random_reference_is_reachable_by_the_model(tmp_path) -> None:
+    """The feedforward of a 0.2 mm rms periodic random reference needs about what the same signal
+    played once needs (the model's inverse over the band), not the seam's hundreds of volts."""
+    from ieap_rt.design.feedforward import FeedforwardConfig, reachability
+    from ieap_rt.models import actuation_tf
+    from ieap_rt import materials
+
+    G = actuation_tf(materials.load("ipmc2"), reduced=True)
+    periodic = build_reference(ref(kind="random", band_hz=[0.1, 2.0], rms_mm=0.2, period_s=5.0), RATE, 100_000)
+    once = build_reference(ref(kind="random", band_hz=[0.1, 2.0], rms_mm=0.2), RATE, 50_000)
+    need_p = reachability(G, periodic, 1 / RATE, FeedforwardConfig())
+    need_once = reachability(G, once, 1 / RATE, FeedforwardConfig())
+    assert need_p < 3.5 and need_p < 2 * need_once
+
+
 def test_long_sine_is_one_period_table() -> None:
     r = build_reference(ref(kind="sine", amplitude_mm=1.0, frequency_hz=1.0, start_s=0.25), RATE, 72_000_000)
     assert len(r.cycle) == 10_000 and len(r.head) == 2500

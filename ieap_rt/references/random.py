@@ -75,6 +75,8 @@ def random_signal(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Refer
 
     ``numpy.random.default_rng(seed).standard_normal(n)`` filtered by :func:`bessel_bandpass_sos`
     with zero initial state, so the signal starts at 0 and builds up smoothly (no jump at t = 0).
+    With ``period_s`` the table is the filter's periodic steady state instead (:func:`_periodic`):
+    it repeats without a jump, and starts at a zero crossing.
     The scale is computed over the table (the run's duration, or ``period_s``), so one config gives
     the same signal, sample for sample, to every material, controller and feedback.
     """
@@ -87,7 +89,8 @@ def random_signal(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Refer
             "set reference.period_s to repeat a shorter one"
         )
     sos = bessel_bandpass_sos(cfg.band_hz, rate_hz, cfg.order)
-    y = sosfilt(sos, np.random.default_rng(cfg.seed).standard_normal(n))
+    x = np.random.default_rng(cfg.seed).standard_normal(n)
+    y = sosfilt(sos, x) if cfg.period_s is None else _periodic(sos, x)
     if cfg.rms_mm is not None:
         norm, target_m = float(np.sqrt(np.mean(y * y))), cfg.rms_mm * 1e-3
     else:
@@ -98,6 +101,21 @@ def random_signal(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Refer
     if cfg.period_s is not None:
         return Reference([], table, n / rate_hz, definition(cfg, table_samples=n, scale=scale))
     return Reference(table, [table[-1]], None, definition(cfg, table_samples=n, scale=scale))
+
+
+def _periodic(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The band-pass's periodic steady state for the input repeating ``x`` (circular: the DFT of x
+    times the sections' frequency response at its bins), turned to start at the upward zero crossing
+    nearest to zero. A table filtered from rest and repeated would jump where it wraps (its end is
+    not its start): the feedforward through the model's inverse, ~s^3 there, needed hundreds of
+    volts at that jump, and every periodic random reference was unreachable."""
+    n = x.size
+    z = np.exp(-2j * np.pi * np.fft.rfftfreq(n))  # z^-1 at each bin
+    h = np.prod([(b0 + b1 * z + b2 * z * z) / (a0 + a1 * z + a2 * z * z) for b0, b1, b2, a0, a1, a2 in sos], axis=0)
+    y = np.fft.irfft(np.fft.rfft(x) * h, n)
+    up = np.flatnonzero((y < 0) & (np.roll(y, -1) >= 0))  # y[k] < 0 <= y[k + 1] (circularly)
+    k = int((up[np.argmin(np.abs(y[(up + 1) % n]))] + 1) % n) if up.size else int(np.argmin(np.abs(y)))
+    return np.roll(y, -k)
 
 
 def _level(cfg: ReferenceConfig) -> str:
