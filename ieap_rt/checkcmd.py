@@ -5,20 +5,25 @@ and say what it holds."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .config import read_yaml
+if TYPE_CHECKING:
+    from .checkcache import Recorder
 
 __all__ = ["check", "describe"]
 
 
-def describe(path: str | Path) -> str:
-    """Load ``path`` as the kind of config it is and return a one- or two-line summary.
+def describe(path: str | Path, rec: Recorder | None = None) -> str:
+    """Load ``path`` as the kind of config it is and return a one- or two-line summary (``rec``:
+    the result cache's recording, told what else decides an experiment's answer).
 
     Raises
     ------
     ConfigError
         One line naming the file, the key path and what was expected.
     """
+    from .config import read_yaml
+
     data = read_yaml(path)
     if "matrix" in data:
         from .campaign.config import load_campaign
@@ -48,6 +53,11 @@ def describe(path: str | Path) -> str:
             from .runner.learner import prepare_learning
 
             prepare_learning(prep)
+        if rec is not None:  # a passing experiment's check may be kept; the artifact a run would load decides too
+            from .design.build import default_artifact_path
+
+            rec.probe(default_artifact_path(cfg))
+            rec.keep = True
         ctl = cfg.controller.type + (f" from {cfg.controller.path}" if cfg.controller.path else "")
         ref_text = cfg.reference.of_kind.summary(cfg.reference)
         applied = kind.describe(cfg) if kind.describe is not None else None
@@ -102,6 +112,16 @@ def _check_backend_sections(cfg) -> None:
 
 
 def check(path: str) -> int:
-    """Print the summary and return 0; a ConfigError propagates to the CLI (exit 2, one line)."""
-    print(describe(path))
+    """Print the summary and return 0; a ConfigError propagates to the CLI (exit 2, one line). A
+    passing experiment's summary is kept and answered again while nothing it was decided by changed
+    (:mod:`ieap_rt.checkcache`)."""
+    from . import checkcache
+
+    summary = checkcache.lookup(path)
+    if summary is None:
+        with checkcache.recording() as rec:
+            summary = describe(path, rec)
+        if rec.keep:
+            checkcache.store(path, summary, rec)
+    print(summary)
     return 0

@@ -134,7 +134,7 @@ def test_check_and_help_import_no_heavy_library(args, also, allowed):
                                          ("hinf_ipmc2_ieap", ("scipy",)), ("hinf_ipmc3_observer", ("scipy.signal",))])
 def test_a_cached_experiment_check_imports_no_design_library(tmp_path, name, also):
     """The second check of an experiment takes its controller from the design cache
-    (ieap_rt.design.cache) and imports none of python-control, slycot, matplotlib or h5py: the setup
+    (ieap_rt.design.cache; its result cache, ieap_rt.checkcache, emptied) and imports none of python-control, slycot, matplotlib or h5py: the setup
     that remains (estimator, loop checks, feedforward tables) is numpy, and scipy.linalg for the
     observer's Riccati equation only."""
     import os
@@ -149,6 +149,8 @@ def test_a_cached_experiment_check_imports_no_design_library(tmp_path, name, als
             "feedback: laser", "feedback: ieap\nestimator: {kind: inverse}"))
     args = [sys.executable, "-c", code, "check", str(config)]
     for _ in range(2):
+        for entry in (tmp_path / "cache").glob("check-*.json"):  # the check's result cache: the setup runs
+            entry.unlink()
         out = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
         assert out.returncode == 0, out.stderr
     loaded = set(out.stdout.rsplit("MODULES ", 1)[1].split())

@@ -46,7 +46,7 @@ if TYPE_CHECKING:
     from .controller_artifact import ControllerArtifact
     from .feedforward import FeedforwardConfig, FFDesign
 
-__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key"]
+__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key", "write_atomic"]
 
 _LIBS = ("numpy", "scipy", "control", "slycot")
 
@@ -152,12 +152,12 @@ def store(art: ControllerArtifact, ckey: str) -> None:
         if npz.is_file() and not npz.is_symlink():
             npz.unlink()  # a damaged entry: save_artifact refuses to replace what is not an artifact
         save_artifact(art, npz)
-        _replace(digest, (hashlib.sha256(npz.read_bytes()).hexdigest() + "\n").encode("ascii"))
+        write_atomic(digest, (hashlib.sha256(npz.read_bytes()).hexdigest() + "\n").encode("ascii"))
     except (ArtifactError, OSError):
         return
 
 
-def _replace(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes) -> None:
     """Write ``path`` atomically (a temporary file beside it, renamed); raises OSError."""
     import tempfile  # only to write (with shutil and random ~5 ms of a command that only reads)
 
@@ -228,8 +228,8 @@ def table(G: tuple[np.ndarray, np.ndarray], ref: Reference, dt_s: float, cfg: Fe
     if npz is not None and digest is not None:
         try:
             data = _table_bytes(ffd)
-            _replace(npz, data)
-            _replace(digest, (hashlib.sha256(data).hexdigest() + "\n").encode("ascii"))
+            write_atomic(npz, data)
+            write_atomic(digest, (hashlib.sha256(data).hexdigest() + "\n").encode("ascii"))
         except (OSError, TypeError, ValueError):
             pass  # a cache that cannot be written (or attributes that are not JSON): the command goes on
     return ffd

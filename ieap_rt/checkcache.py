@@ -1,0 +1,246 @@
+"""The result cache of ``ieap-rt check EXPERIMENT``: a check that passed is answered again, without
+its setup, while nothing it was decided by has changed.
+
+A check of an experiment runs the run's own setup up to the loop (:mod:`ieap_rt.checkcmd`); with
+the design cache filled that still costs about 0.2 s of CPU, numpy's import alone a third of it.
+An entry keeps the summary a passing check printed, under a key made of everything else the answer
+is decided by, and beside it the files the check read, each with the SHA-256 of its content:
+
+- the key (:func:`check_key`): the config's path as given and resolved, the working directory, the
+  config's bytes, every ``IEAP_RT_*`` variable of the environment, the source of ``ieap_rt`` and of
+  its drivers, where numpy, scipy, python-control, slycot, PyYAML and h5py are installed (path, size
+  and time of each one's ``__init__``: an upgrade rewrites it), the Python version; and, asked again
+  on every check, the machine: the backend plugins installed (their entry points: whether a
+  driver's options are checked), its physical memory (the ring's bound), its name and kernel, and
+  the environment that chooses the numerical kernels (``OPENBLAS_*``, ``MKL_*``, ...);
+- the files: every file the check opened (:func:`recording`: Python's audit events), except the
+  interpreter's and the libraries' own (in the key) and the caches; and the file
+  ``runs/controllers/<name>.npz`` a run would load, present or absent
+  (:func:`~ieap_rt.design.build.default_artifact_path`).
+
+An entry is used only when it reads back whole (its digest), its key is the check's and every file
+it lists still has the same content (or is still absent); anything else is a miss: the check runs
+in full and the entry is written anew. What a refusal is made of is never cached (a check that fails
+runs in full every time, so its line is the run's), nor a check that read a file through a C
+library (h5py: a learned table, ``feedforward.initial_table``), which the audit events do not see.
+Where: the design cache's directory (:func:`~ieap_rt.design.cache.cache_dir`), ``check-<h>.json``, one
+file per config path, working directory and config bytes (the full key inside).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["check_key", "lookup", "store", "recording", "Recorder"]
+
+_FORMAT = 1
+#: libraries whose version decides a check (their install is in the key)
+_LIBS = ("numpy", "scipy", "control", "slycot", "yaml", "h5py")
+#: read by C code that Python's audit events do not see: a check that imported one is not kept
+_UNSEEN_READERS = ("h5py",)
+
+
+def _tree_digest(h: hashlib._Hash, root: Path) -> None:
+    for src in sorted(root.rglob("*.py")):
+        h.update(str(src.relative_to(root)).encode() + b"\0")
+        h.update(src.read_bytes())
+
+
+def _code_roots() -> list[Path]:
+    """The package's directory and its drivers' (outside it in an editable install)."""
+    from importlib.util import find_spec
+
+    pkg = Path(__file__).resolve().parent
+    roots = [pkg]
+    for sub in ("ieap_rt.drivers", "ieap_rt.configs"):  # package-dir maps them from the repository's top
+        spec = find_spec(sub)
+        for loc in (spec.submodule_search_locations or []) if spec is not None else []:
+            p = Path(loc).resolve()
+            if pkg not in p.parents and p != pkg and p not in roots:
+                roots.append(p)
+    return roots
+
+
+def _libs() -> str:
+    from importlib.util import find_spec
+
+    out = []
+    for name in _LIBS:
+        spec = find_spec(name)
+        origin = spec.origin if spec is not None else None
+        if origin is None:
+            out.append(f"{name}: absent")
+            continue
+        st = os.stat(origin)
+        out.append(f"{name}: {origin} {st.st_size} {st.st_mtime_ns}")
+    return "\n".join(out)
+
+
+def _plugins() -> str:
+    """The backend plugins installed now (their entry points): a driver installed or removed since
+    the entry was written decides whether its options are checked."""
+    from .rt.backend import installed_backends
+
+    return "\n".join(f"{name}={value}" for name, value in installed_backends())
+
+
+#: variables that choose the numerical kernels (a borderline verdict may depend on them)
+_KERNEL_ENV = ("OPENBLAS_", "MKL_", "OMP_", "NPY_")
+
+
+def _machine() -> str:
+    """The machine: its name and kernel (a cache on a home shared by several machines), the numerical
+    kernels' environment, and what validation reads of it: its physical memory
+    (``experiment_config.max_ring_bytes``)."""
+    out = [repr(tuple(os.uname())), repr(sorted((k, v) for k, v in os.environ.items() if k.startswith(_KERNEL_ENV)))]
+    for name in ("SC_PHYS_PAGES", "SC_PAGE_SIZE"):
+        try:
+            out.append(f"{name} {os.sysconf(name)}")
+        except (ValueError, OSError):
+            out.append(f"{name} unknown")
+    return ", ".join(out)
+
+
+def check_key(path: str, raw: bytes) -> str:
+    """The key of a check of the config at ``path`` whose bytes are ``raw`` (see the module doc)."""
+    h = hashlib.sha256()
+    env = sorted((k, v) for k, v in os.environ.items() if k.startswith("IEAP_RT_"))
+    for part in (f"check {_FORMAT}", sys.version, path, os.path.realpath(path), os.getcwd(), repr(env),
+                 _libs(), _plugins(), _machine()):
+        h.update(part.encode("utf-8", "surrogateescape") + b"\0")
+    h.update(hashlib.sha256(raw).digest())
+    for root in _code_roots():
+        h.update(str(root).encode() + b"\0")
+        _tree_digest(h, root)
+    return h.hexdigest()
+
+
+def _entry_path(path: str, raw: bytes) -> Path | None:
+    """The entry's file: one per config path, working directory and config bytes (named by a cheap
+    hash of them, so that a config never checked costs no key; the full key is inside)."""
+    from .design.cache import cache_dir
+
+    d = cache_dir()
+    if d is None:
+        return None
+    h = hashlib.sha256(hashlib.sha256(raw).digest())
+    h.update("\0".join((path, os.getcwd())).encode("utf-8", "surrogateescape"))
+    return d / f"check-{h.hexdigest()}.json"
+
+
+def _content(path: str) -> str | None:
+    """The SHA-256 of the file's bytes now, None when it is absent; raises OSError otherwise."""
+    try:
+        with open(path, "rb") as fh:
+            return hashlib.sha256(fh.read()).hexdigest()
+    except FileNotFoundError:
+        return None
+
+
+def lookup(path: str) -> str | None:
+    """The summary a passing check of ``path`` printed, when an intact entry for it holds (every
+    file it lists unchanged); None: a miss (no entry, a damaged one, a changed input)."""
+    try:
+        raw = Path(path).read_bytes()
+    except (OSError, ValueError):
+        return None  # the check itself says what is wrong with the path
+    where = _entry_path(path, raw)
+    if where is None:
+        return None
+    try:
+        entry = json.loads(where.read_bytes())
+        body, digest = entry["body"], entry["sha256"]
+        if hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest() != digest:
+            return None
+        if body["key"] != check_key(path, raw):
+            return None
+        for file, want in body["files"]:
+            if _content(file) != want:
+                return None
+        summary = body["summary"]
+    except (OSError, ValueError, KeyError, TypeError):  # unreadable, not JSON, not an entry's shape
+        return None
+    return summary if isinstance(summary, str) else None
+
+
+class Recorder:
+    """The files opened while it records (:func:`recording`)."""
+
+    def __init__(self) -> None:
+        self.opened: set[str] = set()
+        self.probed: set[str] = set()
+        #: the check says its answer may be kept (an experiment's: see the module doc)
+        self.keep = False
+
+    def probe(self, path: str | Path) -> None:
+        """Add a file whose presence or absence decides the answer (it may never be opened)."""
+        self.probed.add(os.path.abspath(path))
+
+
+_ACTIVE: list[Recorder] = []
+_HOOKED = False
+
+
+def _audit(event: str, args: tuple) -> None:
+    if event == "open" and _ACTIVE and isinstance(args[0], (str, bytes, os.PathLike)):
+        _ACTIVE[-1].opened.add(os.path.abspath(os.fsdecode(args[0])))
+
+
+@contextmanager
+def recording() -> Iterator[Recorder]:
+    """Record the files opened inside the block (an audit hook, added once per process: it cannot be
+    removed, and does nothing while no recording is active)."""
+    global _HOOKED
+    if not _HOOKED:
+        sys.addaudithook(_audit)
+        _HOOKED = True
+    rec = Recorder()
+    _ACTIVE.append(rec)
+    try:
+        yield rec
+    finally:
+        _ACTIVE.remove(rec)
+
+
+def _ignored_roots() -> list[str]:
+    """Where the files of the interpreter, the libraries, the package and the caches are (in the key,
+    or memos of it), and the kernel's pseudo-files."""
+    from .design.cache import cache_dir
+
+    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, *(str(r) for r in _code_roots()), "/proc", "/sys", "/dev"}
+    import site
+
+    roots.update(site.getsitepackages() + [site.getusersitepackages()])
+    d = cache_dir()
+    if d is not None:
+        roots.add(str(d))
+    return [os.path.abspath(r) for r in roots if r]
+
+
+def store(path: str, summary: str, rec: Recorder) -> None:
+    """Keep the summary of a passing check of ``path`` with the files ``rec`` saw (see the module
+    doc); a check that read through a C library, or a cache that cannot be written, keeps nothing."""
+    if any(m in sys.modules for m in _UNSEEN_READERS):
+        return
+    try:
+        raw = Path(path).read_bytes()
+        where = _entry_path(path, raw)
+        if where is None:
+            return
+        key = check_key(path, raw)
+        ignored = _ignored_roots()
+        files = sorted(f for f in rec.opened | rec.probed if f in rec.probed or not (
+            f.endswith(".pyc") or any(f == r or f.startswith(r.rstrip("/") + "/") for r in ignored)))
+        body = {"key": key, "summary": summary, "files": [[f, _content(f)] for f in files]}
+        text = json.dumps({"body": body, "sha256": hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()})
+        from .design.cache import write_atomic
+
+        write_atomic(where, text.encode())
+    except (OSError, ValueError):
+        return
