@@ -317,6 +317,7 @@ class SimBackend(Backend):
     name = "sim"
     hardware_clock = False
     options_schema = SimOptions
+    simulated = True
 
     def __init__(self, setup: BackendSetup, options: SimOptions | dict | None) -> None:
         """Setup: parse the options (a dict is validated against :class:`SimOptions`)."""

@@ -162,11 +162,17 @@ class Backend(abc.ABC):
         loop paces on a monotonic clock (``--realtime``) or runs free (``--no-realtime``).
     options_schema
         A config dataclass (see :mod:`ieap_rt.config`) for the backend's options, or None.
+    simulated
+        True if nothing physical is behind the backend (the simulated plant): a stalled loop harms
+        nothing, so the guardian gives a runnable loop that does not beat :data:`ieap_rt.runner.guardian.STARVED_S`
+        before it acts, busy or not (a loaded machine or a VM that takes the CPU stalls a free-running
+        loop for tens of ms). False (every driver of a rig): it acts at ``watchdog.guardian_timeout_s``.
     """
 
     name: ClassVar[str] = "?"
     hardware_clock: ClassVar[bool] = False
     options_schema: ClassVar[type | None] = None
+    simulated: ClassVar[bool] = False
 
     def __init__(self, setup: BackendSetup, options: Any) -> None:
         """Setup: keep the setup and the parsed options; open nothing yet (state ``new``)."""

@@ -23,7 +23,11 @@ the OOM killer, a loop hung in a driver call, a SIGSTOPped loop. The guardian co
 - it exits when the loop ended cleanly (and the writer is done), or after it acted and recorded.
 
 A loop that is runnable but gets no CPU (a loaded machine) is not hung: the guardian waits up to
-:data:`STARVED_S` for it (a paced run's late watchdog covers that case from inside).
+:data:`STARVED_S` for it (a paced run's late watchdog covers that case from inside). Behind a
+simulated plant (``Backend.simulated``) nothing physical is at stake, so a runnable loop is given
+:data:`STARVED_S` even when the CPU it was charged says busy: on a shared VM a loop is
+charged CPU it never got while the host holds the vCPU, and a 2 h simulated run had been ended at
+6493 s as "hung" by one such stall (a run that is really hung busy still ends, after 1 s).
 Every catchable signal to the guardian itself is a safe stop of the run, as for the others.
 """
 
@@ -141,7 +145,7 @@ def guardian_main(prep: Prepared, ring: Ring, run_path: Path | None, writer_pid:
         stop = prepare_stop(prep)
     h = ring.header
     timeout_ns = int((prep.cfg.watchdog.guardian_timeout_s if timeout_s is None else timeout_s) * 1e9)
-    watch = Watch(timeout_ns, 1e9 / os.sysconf("SC_CLK_TCK"))
+    watch = Watch(timeout_ns, 1e9 / os.sysconf("SC_CLK_TCK"), patient=prep.backend_cls.simulated)
     while True:
         time.sleep(POLL_S)
         if h[H_SAFE]:
@@ -152,8 +156,10 @@ def guardian_main(prep: Prepared, ring: Ring, run_path: Path | None, writer_pid:
             if _gone(supervisor_pid):
                 return 0
             continue
-        state, cpu, exiting = proc_state(pid)
+        # the beat first: the CPU counted from a look is then the CPU the loop had after that beat
+        # (read the other way, a guardian preempted between the reads counts the loop's CPU before it)
         beat = int(h[H_BEAT])
+        state, cpu, exiting = proc_state(pid)
         if h[H_SAFE]:  # the loop ended cleanly between the two reads (it says so before it exits)
             continue
         what = watch.look(state, cpu, exiting, beat, time.perf_counter_ns())
@@ -170,14 +176,18 @@ class Watch:
     heartbeat and the time now (CLOCK_MONOTONIC ns). The CPU of a runnable loop is counted from the
     first look that saw its last heartbeat: a loop that has used ``timeout/2`` of CPU since then
     without beating (a sample takes ~50 us) is hung in a busy loop; one that got less is starved of CPU
-    and waited for up to ``starved_ns``. (Counting from the first stale look instead took the busy case
+    and waited for up to ``starved_ns``. /proc counts whole ticks, truncated, so d ticks read are more
+    than d - 1 spent: that is what is compared. ``patient`` (a simulated plant): a runnable loop is
+    waited for up to ``starved_ns``, busy or not. (Counting from the first stale look instead took the busy case
     to 95-119 ms after the last heartbeat on the rig stub.)
     """
 
-    def __init__(self, timeout_ns: float, tick_ns: float, starved_ns: float = STARVED_S * 1e9) -> None:
+    def __init__(self, timeout_ns: float, tick_ns: float, starved_ns: float = STARVED_S * 1e9, *,
+                 patient: bool = False) -> None:
         self.timeout_ns = timeout_ns
         self.tick_ns = tick_ns
         self.starved_ns = starved_ns
+        self.patient = patient
         self.seen: tuple[int, int] | None = None  # (beat, CPU ticks) at the first look that saw that beat
 
     def look(self, state: str, cpu: int, exiting: bool, beat: int, now_ns: int) -> str | None:
@@ -196,7 +206,8 @@ class Watch:
         if state in ("S", "D"):
             return "loop hung (blocked in a call)"
         # runnable: hung in a busy loop if it burns CPU without beating, else starved of CPU
-        if (cpu - self.seen[1]) * self.tick_ns >= self.timeout_ns / 2:
+        busy = (cpu - self.seen[1] - 1) * self.tick_ns >= self.timeout_ns / 2
+        if busy and (not self.patient or age >= self.starved_ns):
             return "loop hung (running without beating)"
         if age >= self.starved_ns:
             return f"loop starved of CPU for {age / 1e9:.1f} s"

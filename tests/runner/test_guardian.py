@@ -324,8 +324,8 @@ def test_the_watch_tells_dead_stopped_blocked_busy_and_starved_loops_apart():
     ms = 1_000_000
     beat = 1_000 * ms
 
-    def run(state, cpu_per_look, exiting=False, looks=400):
-        w = Watch(40 * ms, 10 * ms, starved_ns=1_000 * ms)
+    def run(state, cpu_per_look, exiting=False, looks=400, patient=False):
+        w = Watch(40 * ms, 10 * ms, starved_ns=1_000 * ms, patient=patient)
         cpu = 0
         for i in range(looks):
             now = beat + i * 5 * ms
@@ -342,10 +342,29 @@ def test_the_watch_tells_dead_stopped_blocked_busy_and_starved_loops_apart():
     assert run("R", lambda i: i % 2) == ("loop hung (running without beating)", 45)
     # runnable without CPU (a loaded machine): not hung, waited for up to starved_ns
     assert run("R", lambda i: 0) == ("loop starved of CPU for 1.0 s", 1000)
-    # one tick (10 ms of CPU, the rest of the time none) is not a busy loop; two are (20 ms without a sample)
+    # /proc's ticks are truncated: one or two ticks read may be ~0 or ~10 ms spent, not a busy loop;
+    # three are more than 20 ms (timeout/2) without a sample
     assert run("R", lambda i: int(i == 3))[0] == "loop starved of CPU for 1.0 s"
-    assert run("R", lambda i: int(i in (3, 30))) == ("loop hung (running without beating)", 150)
+    assert run("R", lambda i: int(i in (3, 30)))[0] == "loop starved of CPU for 1.0 s"
+    assert run("R", lambda i: int(i in (3, 30, 60))) == ("loop hung (running without beating)", 300)
+    # behind a simulated plant (patient): a runnable loop is given starved_ns, busy or not; the rest as before
+    assert run("R", lambda i: i % 2, patient=True) == ("loop hung (running without beating)", 1000)
+    assert run("R", lambda i: 0, patient=True) == ("loop starved of CPU for 1.0 s", 1000)
+    assert run("T", lambda i: 0, patient=True) == ("loop stopped (SIGSTOP or a debugger)", 45)
+    assert run("S", lambda i: 0, patient=True) == ("loop hung (blocked in a call)", 45)
+    assert run("R", lambda i: 0, exiting=True, patient=True) == ("loop process died", 0)
     # a beating loop, the sampling not started (0) or done (-1): nothing, whatever the state
     w = Watch(40 * ms, 10 * ms)
     assert all(w.look("R", i, False, beat + i * 5 * ms, beat + i * 5 * ms + ms) is None for i in range(100))
     assert w.look("S", 0, False, 0, beat * 9) is None and w.look("T", 0, False, -1, beat * 9) is None
+
+
+def test_only_the_simulated_plant_makes_the_guardian_patient():
+    """Every registered driver but the simulated plant drives hardware: the guardian acts at its timeout."""
+    from importlib.metadata import entry_points
+
+    from ieap_rt.rt.backend import ENTRY_POINT_GROUP, load_backend
+
+    names = sorted({ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
+    assert "sim" in names and len(names) >= 2
+    assert {n: load_backend(n).simulated for n in names} == {n: n == "sim" for n in names}
