@@ -344,11 +344,19 @@ class SimBackend(Backend):
     # ------------------------------------------------------------------ setup
     def discrete_plant_2(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The ZOH-discretized LTI part, inputs [N(V), V] -> [tip_m, i_sensor_a, i_act_a] (setup)."""
-        from scipy.linalg import expm  # the loop process imports scipy.linalg anyway (its Schur form)
-
+        from ieap_rt.design import cache
         from ieap_rt.design.discretize import sample  # scipy.signal.cont2discrete's ZOH, without scipy.signal
 
-        return sample(*_plant_abcd(self.material, self.effects, self.options), 1.0 / self.setup.rate_hz, "zoh", exp=expm)
+        abcd, dt = _plant_abcd(self.material, self.effects, self.options), 1.0 / self.setup.rate_hz
+
+        def zoh() -> tuple[np.ndarray, ...]:
+            from scipy.linalg import expm
+
+            return sample(*abcd, dt, "zoh", exp=expm)
+
+        # kept in the design cache: a warm run's loop process imports no scipy.linalg for it (~0.15 s)
+        Ad, Bd, Cd, Dd = cache.arrays("zoh", (*abcd, dt), zoh)
+        return Ad, Bd, Cd, Dd
 
     def discrete_plant(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The ZOH-discretized plant (A, B, C, D): amplifier output [V] -> [x_m, i_sensor_a, i_act_a].

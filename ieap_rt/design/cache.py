@@ -36,6 +36,7 @@ import json
 import os
 from importlib.util import find_spec
 from pathlib import Path
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -46,7 +47,7 @@ if TYPE_CHECKING:
     from .controller_artifact import ControllerArtifact
     from .feedforward import FeedforwardConfig, FFDesign
 
-__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key", "write_atomic"]
+__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key", "write_atomic", "arrays"]
 
 _LIBS = ("numpy", "scipy", "control", "slycot")
 
@@ -180,6 +181,65 @@ def _read_checked(npz: Path, digest: Path) -> bytes | None:
     except (OSError, UnicodeDecodeError):
         return None
     return data if hashlib.sha256(data).hexdigest() == want else None
+
+
+# --------------------------------------------------------------------------------------------------
+# arrays computed from arrays (a run's Schur forms and its simulated plant's ZOH)
+
+
+def arrays(what: str, inputs: Sequence[Any], compute: Callable[[], Sequence[Any]]) -> tuple[np.ndarray, ...]:
+    """``compute()``'s arrays (setup), from the cache when an intact entry for ``what``, these
+    ``inputs`` (arrays and numbers) and the code is there, else computed and kept (``what``: the
+    computation, which must be a function of the inputs and of ieap_rt's code and libraries alone).
+    An entry is used only when its digest matches, it loads, holds as many arrays as it says and
+    every one is finite; a result with a non-finite value is returned, not kept; what ``compute``
+    raises propagates (nothing is kept)."""
+    import numpy as np
+
+    d = cache_dir()
+    if d is None:
+        return tuple(np.asarray(a) for a in compute())
+    h = hashlib.sha256(f"{what}\0".encode())
+    for x in inputs:
+        a = np.asarray(x)
+        part = repr((a.dtype.str, a.shape)).encode() + a.tobytes()
+        h.update(len(part).to_bytes(8, "little"))
+        h.update(part)
+    h.update(_code_digest())
+    npz, digest = d / f"{what}-{h.hexdigest()}.npz", d / f"{what}-{h.hexdigest()}.sha256"
+    data = _read_checked(npz, digest)
+    hit = None if data is None else _arrays_from(data)
+    if hit is not None:
+        return hit
+    out = tuple(np.asarray(a) for a in compute())
+    if all(a.dtype.kind in "biuf" and np.all(np.isfinite(a)) for a in out):
+        try:
+            buf = io.BytesIO()
+            members: dict[str, Any] = {f"a{i}": a for i, a in enumerate(out)}
+            np.savez(buf, n=np.array(len(out)), **members)
+            write_atomic(npz, buf.getvalue())
+            write_atomic(digest, (hashlib.sha256(buf.getvalue()).hexdigest() + "\n").encode("ascii"))
+        except OSError:
+            pass  # a cache that cannot be written: the run goes on
+    return out
+
+
+def _arrays_from(data: bytes) -> tuple[np.ndarray, ...] | None:
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            n = int(z["n"])
+            if sorted(z.files) != sorted(["n", *(f"a{i}" for i in range(n))]):
+                return None
+            out = tuple(z[f"a{i}"] for i in range(n))
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+        return None
+    if not all(a.dtype.kind in "biuf" and np.all(np.isfinite(a)) for a in out):
+        return None
+    return out
 
 
 # --------------------------------------------------------------------------------------------------

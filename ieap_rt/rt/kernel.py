@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ..design import cache
 from ..errors import DesignError
 
 __all__ = ["check_finite", "Fragments", "sparse_realization", "ss_fragments", "update_lines", "compile_source",
@@ -63,8 +64,8 @@ def sparse_realization(
     eye = np.eye(n)
     if n <= 1:
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
-    try:
-        Am, T, blocks = bdschur(A, condmax)
+    try:  # kept in the design cache: a warm run imports neither scipy.linalg nor slycot for it (~0.2 s)
+        Am, T, blocks = cache.arrays("bdschur", (A, condmax), lambda: bdschur(A, condmax))
     except Exception:  # slycot missing or the reduction failed: keep the dense form
         return A, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float), eye
     T = np.asarray(T, float)
