@@ -413,6 +413,16 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
     table = prep.plan.ff
     if table is None or not (ff.learning or ff.initial_table):
         return None
+    head_n = len(prep.plan.ref_head)
+    ramp_n = prep.plan.ramp_n if prep.plan.end_ramp_n is None else prep.plan.end_ramp_n
+    need_n = head_n + 3 * table.n + ramp_n  # learned from, the latency, played; the end ramp
+    if ff.learning and prep.plan.n_samples < need_n:
+        rate = cfg.rate_hz
+        raise ConfigError(
+            f"{cfg.source or 'config'}: feedforward.learning: a run of {prep.plan.n_samples / rate:g} s ends before a "
+            f"learned table plays a whole period (the feedforward's head of {head_n / rate:.4g} s, a period learned "
+            f"from, one of the update's latency, one played, the end ramp: {math.ceil(need_n / rate * 1e3) / 1e3:g} s); "
+            "lengthen duration_s to at least that, or leave learning out")
     model = table.active_cycle()
     key = learning_key(prep)
     first = model if not ff.initial_table else _initial_table(prep, key)
@@ -434,8 +444,8 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
             filt = design.filter(table.n, cfg.rate_hz)
         except DesignError as exc:
             raise DesignError(f"{cfg.source or 'config'}: feedforward.{exc}") from None
-    return LearningSetup(bool(ff.learning), design, filt, model, np.asarray(first, float), len(prep.plan.ref_head),
-                         key, str(ff.initial_table) if ff.initial_table else None)
+    return LearningSetup(bool(ff.learning), design, filt, model, np.asarray(first, float), head_n, key,
+                         str(ff.initial_table) if ff.initial_table else None)
 
 
 def record_learning(log: LearningLog, setup: LearningSetup) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -405,6 +405,8 @@ class _Learning:
 
 
 def _learning_line(log: Any, prep: Prepared) -> str:
+    if not log.verdict:  # stopped before the first period after the head ended
+        return "learning: no period completed (nothing learned)"
     counts = ", ".join(f"{n} {name}" for name, n in log.counts().items())
     rms = np.asarray(log.rms_laser_m, float)
     tail = rms[9:][np.isfinite(rms[9:])]

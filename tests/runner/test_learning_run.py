@@ -70,6 +70,28 @@ def test_a_learning_period_must_fit_twice_in_the_ring(tmp_path):
                                                           "period_s": 12.0}, duration_s=30.0, **{"record.ring_s": 24.0}))
 
 
+def test_a_run_too_short_for_a_learned_table_to_play_is_refused_at_check_and_run(tmp_path, capsys):
+    """A 3 Hz sine (3333 samples a period) from 0.1 s: the feedforward's head is 1000 samples of rest and
+    whole cycles until Q's start has died (its delay ~19 ms x 40: 3 cycles), then a period is learned
+    from, the next plays while the update is computed (the one-period latency), the third plays the learned
+    table, and the end ramp follows: a run shorter than that learned nothing and said 'learning: 0
+    periods (), gain now nan'. Refused in one line, exit 2, by `check` and by `run`."""
+    from ieap_rt import cli
+
+    p = _config(tmp_path, duration_s=2.0)
+    for argv in (["check", str(p)], ["run", str(p), "--sim", "--no-record"]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "feedforward.learning: a run of 2 s ends before a learned table plays" in err[0], err
+        need = float(err[0].split("the end ramp: ")[1].split(" s)")[0])
+    # as long as it says: a learned table plays a whole period, and that period is judged (not 'not used')
+    _, res = _run(_config(tmp_path, "long_enough", duration_s=need), tmp_path / "a")
+    assert res.completed, res.reason
+    with h5py.File(res.path, "r") as f:
+        played = [(int(t), int(v)) for t, v in zip(f["learning"]["table_id"][:], f["learning"]["verdict"][:])]
+    assert any(t >= 1 and v != LR.NOT_USED for t, v in played), played
+
+
 def _run(cfg_path: Path, out: Path, seed: int = 1):
     prep = prepare_run(load_experiment(cfg_path), sim=True, seed=seed, realtime=False)
     return prep, run_experiment(prep, out_dir=out, live=False)
