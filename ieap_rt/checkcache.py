@@ -13,8 +13,9 @@ is decided by, and beside it the files the check read, each with the SHA-256 of 
   on every check, the machine: the backend plugins installed (their entry points: whether a
   driver's options are checked), its physical memory (the ring's bound), its name and kernel, and
   the environment that chooses the numerical kernels (``OPENBLAS_*``, ``MKL_*``, ...);
-- the files: every file the check opened (:func:`recording`: Python's audit events), except the
-  interpreter's and the libraries' own (in the key) and the caches; and the file
+- the files (:func:`dependencies`): every file the check opened (:func:`recording`: Python's audit
+  events) but code and the interpreter's and the libraries' own files (in the key) and the caches,
+  so with the shipped configs (a shipped material, the rig file); and the file
   ``runs/controllers/<name>.npz`` a run would load, present or absent
   (:func:`~ieap_rt.design.build.default_artifact_path`).
 
@@ -37,7 +38,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["check_key", "lookup", "store", "recording", "Recorder"]
+__all__ = ["check_key", "lookup", "store", "recording", "Recorder", "dependencies"]
 
 _FORMAT = 1
 #: libraries whose version decides a check (their install is in the key)
@@ -208,19 +209,34 @@ def recording() -> Iterator[Recorder]:
         _ACTIVE.remove(rec)
 
 
-def _ignored_roots() -> list[str]:
-    """Where the files of the interpreter, the libraries, the package and the caches are (in the key,
-    or memos of it), and the kernel's pseudo-files."""
-    from .design.cache import cache_dir
+#: code: ieap_rt's is in the key (its source), the libraries' too (their installs)
+_CODE_SUFFIXES = (".py", ".pyc", ".so", ".pyd")
 
-    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, *(str(r) for r in _code_roots()), "/proc", "/sys", "/dev"}
+
+def _under(f: str, roots: list[str]) -> bool:
+    return any(f == r or f.startswith(r.rstrip("/") + "/") for r in roots)
+
+
+def dependencies(rec: Recorder) -> list[str]:
+    """The files of ``rec`` an entry lists: every file opened but code, the libraries' and the
+    interpreter's own files, the caches and the kernel's pseudo-files; with ieap_rt's own data files
+    (the shipped configs beside its code, wherever it is installed) and the probed files always."""
     import site
 
-    roots.update(site.getsitepackages() + [site.getusersitepackages()])
+    from .design.cache import cache_dir
+
+    ours = [str(r) for r in _code_roots()]
+    libs = [os.path.abspath(r) for r in {sys.prefix, sys.base_prefix, sys.exec_prefix, *site.getsitepackages(),
+                                          site.getusersitepackages()} if r]
     d = cache_dir()
-    if d is not None:
-        roots.add(str(d))
-    return [os.path.abspath(r) for r in roots if r]
+    user_caches = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")  # matplotlib's
+    skip = ["/proc", "/sys", "/dev", os.path.abspath(user_caches), *([os.path.abspath(d)] if d is not None else [])]
+    kept = set(rec.probed)
+    for f in rec.opened:
+        if f.endswith(_CODE_SUFFIXES) or _under(f, skip) or (_under(f, libs) and not _under(f, ours)):
+            continue
+        kept.add(f)
+    return sorted(kept)
 
 
 def store(path: str, summary: str, rec: Recorder) -> None:
@@ -234,10 +250,7 @@ def store(path: str, summary: str, rec: Recorder) -> None:
         if where is None:
             return
         key = check_key(path, raw)
-        ignored = _ignored_roots()
-        files = sorted(f for f in rec.opened | rec.probed if f in rec.probed or not (
-            f.endswith(".pyc") or any(f == r or f.startswith(r.rstrip("/") + "/") for r in ignored)))
-        body = {"key": key, "summary": summary, "files": [[f, _content(f)] for f in files]}
+        body = {"key": key, "summary": summary, "files": [[f, _content(f)] for f in dependencies(rec)]}
         text = json.dumps({"body": body, "sha256": hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()})
         from .design.cache import write_atomic
 

@@ -241,3 +241,23 @@ def test_a_hit_imports_neither_numpy_nor_yaml(tmp_path: Path) -> None:
     assert "numpy" in outs[0][1].split()
     loaded = set(outs[1][1].split())
     assert not {"numpy", "yaml", "ieap_rt.experiment_config"} & loaded
+
+
+def test_the_shipped_configs_are_listed_and_code_libraries_and_caches_are_not(tmp_path: Path,
+                                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """A shipped material or rig file lies beside the package's code (configs/, installed as
+    ieap_rt.configs): it decides the answer and is listed; code, the libraries' own files and the
+    caches are not."""
+    import site
+
+    from ieap_rt import materials
+
+    monkeypatch.setenv("IEAP_RT_CACHE_DIR", str(tmp_path / "cache"))
+    shipped = str((materials.path_of("ipmc2")).resolve())
+    lib = os.path.join(site.getsitepackages()[0], "matplotlib", "mpl-data", "matplotlibrc")
+    rec = checkcache.Recorder()
+    rec.opened |= {shipped, str(tmp_path / "m.yaml"), checkcmd.__file__, lib, "/proc/meminfo",
+                   str(tmp_path / "cache" / "ff-0.npz"), os.path.join(os.path.dirname(shipped), "__init__.pyc")}
+    rec.probe(tmp_path / "runs" / "controllers" / "absent.npz")
+    assert checkcache.dependencies(rec) == sorted([shipped, str(tmp_path / "m.yaml"),
+                                                   str(tmp_path / "runs" / "controllers" / "absent.npz")])
