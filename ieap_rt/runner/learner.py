@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -339,14 +339,27 @@ class LearningSetup:
     seeded_from: str | None  # the initial table's run file
 
 
+#: material fields that do not enter its model (a file's own words)
+_MATERIAL_TEXT = ("name", "description", "source")
+
+
 def learning_key(prep: Prepared) -> dict[str, Any]:
-    """What a learned table is valid for: the material, the feedback, the reference (without the run's
-    length), the rate and the period; the controller and estimator are compared by their matrices."""
+    """What a learned table is valid for: the material (its name and every value of its model, the input
+    curve included), the feedback, the reference (without the run's length), the rate and the period;
+    the controller and estimator are compared by their matrices."""
     ref = {k: v for k, v in prep.reference.definition.items() if k != "n_samples"}
     assert prep.plan.ff is not None
-    return {"material": prep.material.name, "feedback": prep.cfg.feedback, "controller": str(prep.controller.kind),
+    m = prep.material
+    values = {f.name: list(v) if isinstance(v, tuple) else v
+              for f in fields(m) if f.name not in _MATERIAL_TEXT for v in [getattr(m, f.name)]}
+    return {"material": m.name, "material_values": values, "feedback": prep.cfg.feedback,
+            "controller": str(prep.controller.kind),
             "estimator": prep.cfg.estimator.kind if prep.cfg.feedback == "ieap" else None, "reference": ref,
             "rate_hz": float(prep.cfg.rate_hz), "period_samples": int(prep.plan.ff.n)}
+
+
+#: keys a learned table's file may lack (written before they were recorded): compared where present
+_LATER_KEYS = ("material_values",)
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -361,6 +374,8 @@ def _same(a: Any, b: Any) -> bool:
 def _key_difference(theirs: dict[str, Any], ours: dict[str, Any]) -> str:
     """'' when the keys agree, else the first difference as 'NAME X (this run: Y)'."""
     for name, mine in ours.items():
+        if name in _LATER_KEYS and name not in theirs:
+            continue
         other = theirs.get(name)
         if isinstance(mine, dict) and isinstance(other, dict):
             for k in sorted(set(mine) | set(other)):

@@ -92,6 +92,41 @@ def test_a_run_too_short_for_a_learned_table_to_play_is_refused_at_check_and_run
     assert any(t >= 1 and v != LR.NOT_USED for t, v in played), played
 
 
+def _learned_file(path: Path, prep, table: np.ndarray) -> Path:
+    """A run file holding what `feedforward.initial_table` reads: the /learning group (its table and key) and
+    the run's controller matrices (datalog/learned.py's layout), written here with h5py."""
+    with h5py.File(path, "w", libver="latest") as f:
+        g = f.create_group("learning")
+        g["table_v"] = table
+        g.attrs["key"] = json.dumps(LR.learning_key(prep))
+        c = f.create_group("controller")
+        for k, m in zip("ABCD", (prep.controller.A, prep.controller.B, prep.controller.C, prep.controller.D)):
+            c[k] = np.asarray(m, float)
+    return path
+
+
+def test_a_table_learned_on_another_material_of_the_same_name_is_refused(tmp_path):
+    """The material is the model the feedforward and the learning filter are built from: a file named
+    ipmc2 with another damping ratio (a fixed-structure controller: the same matrices) learned another
+    table. It was accepted (only the name was compared); refused in one line naming the value."""
+    from ieap_rt.materials import path_of
+
+    prep = prepare_run(load_experiment(_config(tmp_path)), sim=True, seed=1, realtime=False)
+    learned = _learned_file(tmp_path / "learned.h5", prep, prep.learning.model_cycle * 0.9)
+    same = _config(tmp_path, "same", **{"feedforward.initial_table": str(learned)})
+    seeded = prepare_run(load_experiment(same), sim=True, seed=1, realtime=False)
+    np.testing.assert_array_equal(seeded.learning.first_cycle, prep.learning.model_cycle * 0.9)
+    other = tmp_path / "ipmc2_wetter.yaml"
+    other.write_text(path_of("ipmc2").read_text().replace("damping_ratio:              0.1 ",
+                                                          "damping_ratio:              0.12"))
+    assert "damping_ratio:              0.12" in other.read_text()
+    cfg = _config(tmp_path, "other", material=str(other), **{"feedforward.initial_table": str(learned)})
+    with pytest.raises(ConfigError) as exc:
+        prepare_run(load_experiment(cfg), sim=True, seed=1, realtime=False)
+    msg = str(exc.value)
+    assert "\n" not in msg and "was learned with material_values.damping_ratio 0.1 (this run: 0.12)" in msg, msg
+
+
 def _run(cfg_path: Path, out: Path, seed: int = 1):
     prep = prepare_run(load_experiment(cfg_path), sim=True, seed=seed, realtime=False)
     return prep, run_experiment(prep, out_dir=out, live=False)
