@@ -19,7 +19,8 @@ is decided by, and beside it the files the check read, each with the SHA-256 of 
   ``runs/controllers/<name>.npz`` a run would load, present or absent
   (:func:`~ieap_rt.design.build.default_artifact_path`).
 
-An entry is used only when it reads back whole (its digest), its key is the check's and every file
+A file modified within SETTLE_S (2 s) of the check's start may have changed while the check read
+it: that answer is not kept (the next check keeps it). An entry is used only when it reads back whole (its digest), its key is the check's and every file
 it lists still has the same content (or is still absent); anything else is a miss: the check runs
 in full and the entry is written anew. What a refusal is made of is never cached (a check that fails
 runs in full every time, so its line is the run's), nor a check that read a file through a C
@@ -33,7 +34,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -144,13 +147,36 @@ def _content(path: str) -> str | None:
         return None
 
 
+#: the largest config looked up (config.MAX_CONFIG_BYTES: a larger one the check refuses)
+_MAX_BYTES = 1 << 20
+
+
+def _config_bytes(path: str) -> bytes | None:
+    """The bytes of a regular file of at most _MAX_BYTES, else None (a FIFO is not waited on, a
+    device not read: the check itself says what is wrong with such a path)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except (OSError, ValueError):
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > _MAX_BYTES:
+            return None
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            raw = fh.read(_MAX_BYTES + 1)
+        return raw if len(raw) <= _MAX_BYTES else None
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
 def lookup(path: str) -> str | None:
     """The summary a passing check of ``path`` printed, when an intact entry for it holds (every
     file it lists unchanged); None: a miss (no entry, a damaged one, a changed input)."""
-    try:
-        raw = Path(path).read_bytes()
-    except (OSError, ValueError):
-        return None  # the check itself says what is wrong with the path
+    raw = _config_bytes(path)
+    if raw is None:
+        return None
     where = _entry_path(path, raw)
     if where is None:
         return None
@@ -174,6 +200,8 @@ class Recorder:
     """The files opened while it records (:func:`recording`)."""
 
     def __init__(self) -> None:
+        #: when it started recording (``time.time()``, the clock of file modification times)
+        self.started = time.time()
         self.opened: set[str] = set()
         self.probed: set[str] = set()
         #: the check says its answer may be kept (an experiment's: see the module doc)
@@ -239,18 +267,31 @@ def dependencies(rec: Recorder) -> list[str]:
     return sorted(kept)
 
 
+#: a file modified later than this before the check started may have changed while it was read: the
+#: answer is then not kept (file systems keep times to 1-2 s at worst; ccache's "too new" rule)
+SETTLE_S = 2.0
+
+
 def store(path: str, summary: str, rec: Recorder) -> None:
     """Keep the summary of a passing check of ``path`` with the files ``rec`` saw (see the module
-    doc); a check that read through a C library, or a cache that cannot be written, keeps nothing."""
+    doc); a check that read through a C library, one that read a file modified since
+    ``rec.started`` - SETTLE_S, or a cache that cannot be written, keeps nothing."""
     if any(m in sys.modules for m in _UNSEEN_READERS):
         return
     try:
-        raw = Path(path).read_bytes()
-        where = _entry_path(path, raw)
-        if where is None:
+        raw = _config_bytes(path)
+        where = None if raw is None else _entry_path(path, raw)
+        if raw is None or where is None:
             return
+        files = dependencies(rec)
+        for f in (path, *files):
+            try:
+                if os.stat(f).st_mtime >= rec.started - SETTLE_S:
+                    return
+            except FileNotFoundError:
+                pass
         key = check_key(path, raw)
-        body = {"key": key, "summary": summary, "files": [[f, _content(f)] for f in dependencies(rec)]}
+        body = {"key": key, "summary": summary, "files": [[f, _content(f)] for f in files]}
         text = json.dumps({"body": body, "sha256": hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()})
         from .design.cache import write_atomic
 

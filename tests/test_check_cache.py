@@ -21,6 +21,12 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = (REPO / "configs" / "pi_ipmc2.yaml").read_text()
 
 
+@pytest.fixture(autouse=True)
+def settled(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Files written by a test before a check count as settled (SETTLE_S is tested on its own)."""
+    monkeypatch.setattr(checkcache, "SETTLE_S", 0.0)
+
+
 @pytest.fixture()
 def full(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     """The list grows by the path of each check that ran in full."""
@@ -226,9 +232,40 @@ def test_a_check_that_read_through_a_c_library_is_not_kept(work: Path, full: lis
     assert len(full) == 2
 
 
+def test_a_file_modified_since_the_check_started_keeps_nothing(work: Path, full: list[str], capsys,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file written while (or just before) the check read it may not be the one it read: its
+    answer is not kept until the file has settled (mtimes set by hand: no sleeping)."""
+    monkeypatch.setattr(checkcache, "SETTLE_S", 2.0)
+    _check(capsys)
+    _check(capsys)
+    assert len(full) == 2  # the config was written just now
+    past = checkcache.time.time() - 10
+    os.utime(work / "pi_ipmc2.yaml", (past, past))
+    _check(capsys)
+    _check(capsys)
+    assert len(full) == 3
+    real = checkcmd.describe  # the counting wrapper
+
+    def touching(path, rec=None):  # the material changes while the check runs
+        out = real(path, rec)
+        (work / "m.yaml").write_text((REPO / "configs" / "materials" / "ipmc2.yaml").read_text() + "# edited\n")
+        return out
+
+    _write_material(work)
+    for f in ("m.yaml", "pi_ipmc2.yaml"):
+        os.utime(work / f, (past, past))
+    monkeypatch.setattr(checkcmd, "describe", touching)
+    _check(capsys)
+    where = checkcache._entry_path("pi_ipmc2.yaml", (work / "pi_ipmc2.yaml").read_bytes())
+    assert where is not None and not where.exists()
+
+
 def test_a_hit_imports_neither_numpy_nor_yaml(tmp_path: Path) -> None:
     """The observable form of a hit in a fresh interpreter: the check's setup never ran."""
     (tmp_path / "pi_ipmc2.yaml").write_text(CONFIG)
+    past = checkcache.time.time() - 10
+    os.utime(tmp_path / "pi_ipmc2.yaml", (past, past))
     code = ("import sys\nfrom ieap_rt import cli\nrc = cli.main(sys.argv[1:])\n"
             "print('MODULES', ' '.join(sorted(sys.modules)))\nsys.exit(rc or 0)\n")
     outs = []
