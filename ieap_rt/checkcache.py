@@ -131,10 +131,14 @@ def _entry_path(path: str, raw: bytes) -> Path | None:
     from .design.cache import cache_dir
 
     d = cache_dir()
+    try:
+        cwd = os.getcwd()
+    except OSError:  # a working directory removed under the command: no entry, the check runs in full
+        return None
     if d is None:
         return None
     h = hashlib.sha256(hashlib.sha256(raw).digest())
-    h.update("\0".join((path, os.getcwd())).encode("utf-8", "surrogateescape"))
+    h.update("\0".join((path, cwd)).encode("utf-8", "surrogateescape"))
     return d / f"check-{h.hexdigest()}.json"
 
 
