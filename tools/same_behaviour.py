@@ -72,6 +72,10 @@ VARIANTS: dict[str, dict[str, dict]] = {
                            "sim": {"profile": "rig"}},
     "rig-learning-3hz": {"reference": {**SINE_1HZ, "frequency_hz": 3.0}, "sim": {"profile": "rig"},
                          "feedforward": {"learning": True}},
+    # the material with a measured input curve (3 tanh(V/3) at 8 knots, the rig profile's knee), the
+    # plant the shipped material's: the path of docs/tracking.md's "identified curve" figures
+    "rig-curve-sine-3hz": {"input_curve": True, "reference": {**SINE_1HZ, "frequency_hz": 3.0},
+                           "sim": {"profile": "rig"}},
     "rig-open-step": {"controller": {"type": "open_loop", "open_loop": {"signal": "step", "amplitude_v": 1.5,
                                                                          "start_s": 0.5}},
                       "reference": None, "feedback": None, "sim": {"profile": "rig"}},
@@ -80,7 +84,9 @@ VARIANTS: dict[str, dict[str, dict]] = {
 VARIANT_CONFIGS = {"rig-sine-1hz": ("hinf_cpc1", "hinf_ipmc2", "hinf_ipmc3", "hinf_ipmc2_observer", "pi_ipmc2"),
                    "rig-random-0.1-4hz": ("hinf_ipmc2", "hinf_ipmc3"),
                    "rig-learning-3hz": ("hinf_ipmc2", "hinf_ipmc3"),
+                   "rig-curve-sine-3hz": ("hinf_ipmc3",),
                    "rig-open-step": ("hinf_ipmc2",)}
+CURVE_KNOTS_V = (0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5)
 CLI = "import sys; from ieap_rt.cli import main; sys.exit(main())"
 
 
@@ -92,14 +98,14 @@ def _die(message: str) -> None:
 class Tree:
     """One commit checked out and run with PYTHONPATH at it, in its own working directory."""
 
-    def __init__(self, rev: str, scratch: Path, made: list[Tree]) -> None:
+    def __init__(self, rev: str, role: str, scratch: Path, made: list[Tree]) -> None:
         sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
                              capture_output=True, text=True).stdout.strip()
         if not sha:
             _die(f"{rev}: not a commit of {ROOT}")
         self.rev, self.sha = rev, sha
         self.path = scratch / f"tree-{sha[:10]}"
-        self.work = scratch / f"work-{sha[:10]}"
+        self.work = scratch / f"{role}-{sha[:10]}"  # its own, also when BASE and HEAD are one commit
         if not self.path.exists():
             subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet", str(self.path), sha],
                            check=True)
@@ -145,15 +151,24 @@ def _variant(config: Path, label: str) -> Path:
     import yaml
 
     doc = yaml.safe_load(config.read_text())
+    folder = config.parent / "_same_behaviour"
+    folder.mkdir(exist_ok=True)
     for key, value in VARIANTS[label].items():
-        if value is None:
+        if key == "input_curve":
+            material = doc["material"]
+            text = (config.parent / "materials" / f"{material}.yaml").read_text()
+            n = [round(3.0 * math.tanh(v / 3.0), 6) for v in CURVE_KNOTS_V]
+            (folder / f"{material}_curve.yaml").write_text(
+                f"{text.rstrip()}\ninput_curve_v: {list(CURVE_KNOTS_V)}\ninput_curve_n_v: {n}\n")
+            doc["material"] = f"{material}_curve.yaml"
+            doc.setdefault("sim", {})["plant_material"] = material
+        elif value is None:
             doc.pop(key, None)
         elif isinstance(value, dict) and isinstance(doc.get(key), dict) and key not in ("reference", "controller"):
             doc[key] = {**doc[key], **value}
         else:
             doc[key] = value
-    path = config.parent / "_same_behaviour" / f"{config.stem}@{label}.yaml"
-    path.parent.mkdir(exist_ok=True)
+    path = folder / f"{config.stem}@{label}.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 
@@ -424,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
     scratch.mkdir(parents=True, exist_ok=True)
     trees: list[Tree] = []
     try:
-        base, head = Tree(args.base, scratch, trees), Tree(args.head, scratch, trees)
+        base, head = Tree(args.base, "base", scratch, trees), Tree(args.head, "head", scratch, trees)
         ca, cb = _configs(base.path), _configs(head.path)
         names = args.configs or sorted(set(ca) & set(cb))
         if args.variants is None:
