@@ -42,6 +42,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -435,6 +436,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not (0 < args.duration <= 600) or not (0 <= args.seed < 2**63):
         _die("--duration must be within (0, 600] s and --seed within 0..2**63-1")
+    # a SIGTERM or SIGHUP still removes the worktrees (the finally below), as Ctrl-C does
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda signum, _frame: sys.exit(128 + signum))
     scratch = args.scratch or Path(tempfile.mkdtemp(prefix="same_behaviour-"))
     scratch.mkdir(parents=True, exist_ok=True)
     trees: list[Tree] = []
