@@ -8,8 +8,9 @@ anti-windup, on the one interconnection (:func:`.interconnect.simulate`, u_ff ad
 limiter):
 
 - the RMS tracking error of 1 mm sines (1 Hz and 3 Hz by default) in % of the amplitude, over the
-  last whole period of a horizon of the feedforward's head and two periods (the periodic steady
-  state: the start is the run's business, not the controller's);
+  last whole period of a horizon of the feedforward's head and as many periods as the slowest loop of
+  the set needs for its start to decay to :data:`SETTLED` (at least two: the periodic steady
+  state; the start is the run's business, not the controller's);
 - the 1 mm step with the feedforward's shaped transition (step at 0.2 s, preview before it), its
   5 % settling time from the step and its overshoot, beside the robustness section's step without.
 """
@@ -34,6 +35,10 @@ __all__ = ["TrackingFigures", "TrackingReport", "evaluate_tracking", "tracking_s
 #: the sines of the robustness section (the paper's Table 4 range)
 TRACK_FREQS_HZ = (1.0, 3.0)
 STEP_AT_S = 0.2
+#: the sines are measured once the slowest stable loop's start has decayed to this fraction (its
+#: spectral radius to the samples simulated), and at most after this long
+SETTLED = 1e-4
+MAX_SETTLE_S = 20.0
 
 
 @dataclass(frozen=True)
@@ -82,8 +87,13 @@ def evaluate_tracking(ctrl: DiscreteSS, L: np.ndarray, m: Material, uset: Uncert
     perts = [NOMINAL] + uset.plants()
     G = perturbed_plants(m, perts, dt)
     loop = interconnect(G, ctrl, L=L, pre=prefilter)
-    stable = loop.radius() < 1.0
+    radius = loop.radius()
+    stable = radius < 1.0
     sl = loop.take(stable)
+    # the periodic steady state: the slowest stable loop's start decayed to SETTLED (a robust loop's
+    # slowest mode can take ~0.5 s: two periods after the head left several per cent of it), at most MAX_SETTLE_S
+    rho = float(np.max(radius[stable], initial=0.0))
+    settle_n = int(min(MAX_SETTLE_S * rate, math.ceil(math.log(SETTLED) / math.log(rho)) if 0.0 < rho < 1.0 else 0))
     Gm = actuation_tf(m, reduced=True)
     idx = np.flatnonzero(stable)
 
@@ -103,10 +113,11 @@ def evaluate_tracking(ctrl: DiscreteSS, L: np.ndarray, m: Material, uset: Uncert
         ref = build_reference(ReferenceConfig(kind="sine", amplitude_mm=1.0, frequency_hz=f, start_s=0.0), rate)
         d = design_table(Gm, ref, dt, ff, u_max_v)
         n = len(d.ref_cycle)
-        N = len(d.ref_head) + 2 * n
-        r = np.concatenate([d.ref_head, np.tile(d.ref_cycle, 2)])[:N]
-        rs = np.concatenate([d.shaped_head, np.tile(d.shaped_cycle, 2)])[:N]
-        uf = np.concatenate([d.ff_head, np.tile(d.ff_cycle, 2)])[:N]
+        cycles = max(2, -(-settle_n // n) + 1)  # the start settled, then the period measured
+        N = len(d.ref_head) + cycles * n
+        r = np.concatenate([d.ref_head, np.tile(d.ref_cycle, cycles)])[:N]
+        rs = np.concatenate([d.shaped_head, np.tile(d.shaped_cycle, cycles)])[:N]
+        uf = np.concatenate([d.ff_head, np.tile(d.ff_cycle, cycles)])[:N]
         with_ff = simulate(sl, rs, uf, u_max_v=u_max_v, outputs=("y", "u_sat"))
         without = simulate(sl, r, None, u_max_v=u_max_v, outputs=("y",))
         e_ff = spread(_rms_last_period(r, with_ff["y"], n))

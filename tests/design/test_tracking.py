@@ -44,3 +44,41 @@ def test_feedback_only_error_is_the_sensitivity_and_feedforward_removes_it_on_th
     assert np.isfinite(rep.step_worst_ts_s) and rep.step_worst_po_pct >= 0
     js = tracking_summary(rep)
     assert js["sines"][0]["worst_feedforward_pct"] == pytest.approx(s.worst_ff_pct)
+
+
+def test_the_figures_are_the_periodic_steady_state_even_of_a_slow_loop():
+    """A PI whose integral zero is slow (2 rad/s) leaves a closed-loop mode of ~0.5 s: over the
+    feedforward's head and two periods of a 3 Hz sine (1.7 s) its start has not died. The figures must
+    be the periodic steady state all the same: with and without feedforward, on every plant, the closed
+    form of the discrete loop u = u_ff + C (r_s - y), u_ff = z^d W r, r_s = G_zoh u_ff, at the sine's
+    frequency (python-control's responses of the ZOH plants and the controller, scipy's Bessel for Q):
+    feedback only |S| / sqrt(2), with feedforward |1 - P z^d W (1 + C G) S| / sqrt(2)."""
+    from scipy.signal import bessel, freqs
+
+    from ieap_rt.design.feedforward import FeedforwardConfig
+    from ieap_rt.models import NOMINAL, perturbed_actuation_tf
+
+    m = materials.load("ipmc2")
+    ctrl, Kd = _pi(kp=300.0, ki=600.0)
+    uset = UncertaintySet(gain=(0.8, 1.2), freq=(0.9, 0.9), damping=(0.7, 0.7), slow_pole=(1.0, 1.0), n_random=0)
+    tau = 0.01
+    rep = evaluate_tracking(ctrl, np.zeros((1, 1)), m, uset, 20.0, freqs_hz=(3.0,),
+                            ff=FeedforwardConfig(delay_s=tau, max_delay_s=tau))
+    s = rep.sines[0]
+    w = 2 * np.pi * s.frequency_hz
+    z = np.exp(1j * w * DT)
+    wa = 2 / DT * np.tan(w * DT / 2)
+    G = actuation_tf(m, reduced=True)
+    b, a = bessel(4, 1 / tau, analog=True, norm="delay")
+    W = freqs(b, a, [wa])[1][0] / complex(G(1j * wa)) * z ** round(tau / DT + 0.5)
+    g = complex(ct.sample_system(ct.ss(G), DT, method="zoh")(z))
+    C = complex(Kd(z))
+    fb, ff = [], []
+    for p in [NOMINAL] + uset.plants():
+        P = complex(ct.sample_system(ct.ss(perturbed_actuation_tf(m, p, True)), DT, method="zoh")(z))
+        S = 1 / (1 + P * C)
+        fb.append(100 * abs(S) / np.sqrt(2))
+        ff.append(100 * abs(1 - P * W * (1 + C * g) * S) / np.sqrt(2))
+    assert s.worst_fb_pct == pytest.approx(max(fb), rel=1e-3)
+    assert s.worst_ff_pct == pytest.approx(max(ff), rel=1e-3)
+    assert s.nominal_ff_pct == pytest.approx(ff[0], rel=1e-2, abs=1e-3)
