@@ -86,14 +86,9 @@ def describe(path: str | Path, rec: Recorder | None = None) -> str:
 def _check_reachable(cfgs, where: str) -> None:
     """A reference whose steady state needs more than u_max_v by the model is refused here, as
     ``run`` refuses it (unless its config accepts saturation): one line, exit 2."""
-    from .design.feedforward import unreachable
-    from .errors import ConfigError
-    from .experiment_config import material_of
+    from .design.feedforward import refuse_unreachable
 
-    for cfg in cfgs:
-        bad = unreachable(cfg, material_of(cfg))
-        if bad:
-            raise ConfigError(f"{where}: run {cfg.name}: {bad}" if len(cfgs) > 1 else f"{where}: {bad}")
+    refuse_unreachable(cfgs, where)
 
 
 def _check_backend_sections(cfg) -> None:

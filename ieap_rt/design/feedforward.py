@@ -49,7 +49,7 @@ if TYPE_CHECKING:
 
     from ..references import Reference
 
-__all__ = ["FeedforwardConfig", "FFDesign", "design_table", "reachability", "unreachable",
+__all__ = ["FeedforwardConfig", "FFDesign", "design_table", "reachability", "unreachable", "refuse_unreachable",
            "SETTLE_DELAYS", "LADDER_RATIO",
            "FADE_DELAYS"]
 
@@ -510,3 +510,17 @@ def unreachable(cfg: Any, material: Any, ref: "Reference | None" = None) -> str:
 
     return (f"reference: the {describe_reference(cfg.reference)} needs {need:.3g} V by the model of {material.name}, "
             f"beyond u_max_v ({cfg.u_max_v:g} V); set feedforward: {{accept_saturation: true}} to run it saturated")
+
+
+def refuse_unreachable(cfgs: list[Any], where: str, labels: list[str] | None = None) -> None:
+    """Raise the first unreachable reference of ``cfgs`` (a campaign's runs, or one config) as a one-line
+    :class:`~ieap_rt.errors.ConfigError`, as ``run`` refuses it: ``check`` and ``campaign`` say it before
+    any run starts. ``labels``: the runs' names in the message (default: the configs' names)."""
+    from ..errors import ConfigError
+    from ..experiment_config import material_of
+
+    for i, cfg in enumerate(cfgs):
+        bad = unreachable(cfg, material_of(cfg))
+        if bad:
+            name = labels[i] if labels is not None else cfg.name
+            raise ConfigError(f"{where}: run {name}: {bad}" if len(cfgs) > 1 else f"{where}: {bad}")

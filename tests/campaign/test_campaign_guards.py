@@ -257,3 +257,22 @@ def test_a_signal_stops_the_run_safely_records_it_and_exits_with_its_code(work, 
         assert r.end_reason == want and r.n_samples < 600 * 10_000
         assert np.asarray(r["u_v"][r.n_samples - 1 :])[0] == 0.0  # stopped at 0 V
     assert (out / "report.md").is_file()
+
+
+def test_an_unreachable_reference_is_refused_before_any_run(work, capsys) -> None:
+    """A reference whose steady state needs more than u_max_v by the model (a 5 mm step on ipmc2: ~11.7 V
+    for the level, level / G(0)) is refused by `campaign` as by `check` and `run`: one line naming the
+    run and the voltage, exit 2, nothing run (it was that run 'setup-failed', the others ran, exit 0)."""
+    text = _campaign("un").replace("amplitude_mm: 0.4", "amplitude_mm: 5.0")
+    (work / "un.yaml").write_text(text)
+    code, _, err = _cli(work, capsys, "campaign", "un.yaml", "--sim", "--out", "un-out")
+    assert code == 2 and err.count("\n") == 1, err
+    assert "run pi_ipmc2_laser_b" in err and "5 mm step needs" in err and "beyond u_max_v (3.5 V)" in err, err
+    assert not (work / "un-out").exists()
+    code, _, err = _cli(work, capsys, "check", "un.yaml")
+    assert code == 2 and "run pi_ipmc2_laser_b" in err, err
+    (work / "un_ok.yaml").write_text(text.replace("start_s: 0.1}}\n\"\"\"", "").replace(
+        "amplitude_mm: 5.0, start_s: 0.1}}", "amplitude_mm: 5.0, start_s: 0.1}, feedforward: {accept_saturation: true}}"))
+    assert "accept_saturation" in (work / "un_ok.yaml").read_text()
+    code, _, err = _cli(work, capsys, "check", "un_ok.yaml")
+    assert code == 0, err
