@@ -87,3 +87,28 @@ def test_without_feedforward_the_model_steady_state_is_refused_and_accepting_it_
                                  "watchdog: {saturation_window_s: 5}\n")
     p = ieap("check", str(accepted), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
+
+
+def test_a_shaping_delay_below_one_loop_period_is_refused_not_named_as_a_voltage(tmp_path):
+    """feedforward.delay_s below the loop's period puts Q's corner beyond Nyquist, where W = Q/G turns the
+    table's rounding into any voltage: a 1 mm sine at 1 Hz on ipmc2 was refused as needing 1.96e+08 V.
+    Refused in one line naming the key; at one loop period the need is the model's |r| / |G(j w)|."""
+    body = ("material: ipmc2\ncontroller: {type: pi}\nduration_s: 1\n"
+            "reference: {kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0, start_s: 0.0}\n")
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(body + "feedforward: {delay_s: 1.0e-9}\n")
+    p = ieap("check", str(cfg), cwd=tmp_path)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "feedforward.delay_s: 1e-09 s is shorter than one loop period" in p.stderr and " V by the model" not in p.stderr
+    from ieap_rt.design.feedforward import FeedforwardConfig, reachability
+    from ieap_rt.references import ReferenceConfig, build_reference
+
+    G = actuation_tf(materials.load("ipmc2"), reduced=True)
+    ref = build_reference(ReferenceConfig(kind="sine", amplitude_mm=1.0, frequency_hz=1.0, start_s=0.0), 1e4)
+    need = reachability(G, ref, 1e-4, FeedforwardConfig(delay_s=1e-4))
+    assert need == pytest.approx(1e-3 / abs(complex(G(2j * np.pi * 1.0))), rel=1e-3)
+    # the default 5 ms is not refused at a loop slower than 200 Hz: it is one loop period there
+    slow = tmp_path / "slow.yaml"
+    slow.write_text(body + "rate_hz: 100\n")
+    p = ieap("check", str(slow), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr

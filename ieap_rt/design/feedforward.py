@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from ..config import FieldError, param
+from ..config import FieldError, param, written
 from ..errors import DesignError
 from .discretize import discretize
 
@@ -352,8 +352,23 @@ def transition_delay_s(cfg: FeedforwardConfig, den: np.ndarray) -> float:
     return max(cfg.delay_s, TRANSITION_PER_WN / float(abs(p)))
 
 
-def _ladder(cfg: FeedforwardConfig, start_s: float | None = None) -> list[float]:
-    out = [cfg.delay_s if start_s is None else max(cfg.delay_s, start_s)]
+def fastest_delay_s(cfg: FeedforwardConfig, dt_s: float) -> float:
+    """The ladder's first delay: ``delay_s``, at least one loop period. Shorter, Q's corner lies beyond
+    the Nyquist frequency, where W = Q/G turns the tables' rounding into any voltage (a 1 mm sine at 1 Hz
+    "needed" 1.96e8 V at 1 ns): a written ``delay_s`` below it is refused; the default (5 ms) is one
+    period of a loop slower than 200 Hz."""
+    if cfg.delay_s >= dt_s * (1 - 1e-9):
+        return float(cfg.delay_s)
+    if written(cfg, "delay_s"):
+        raise DesignError(f"feedforward.delay_s: {cfg.delay_s:g} s is shorter than one loop period ({dt_s:g} s): Q's "
+                          "corner would lie beyond the Nyquist frequency, where W = Q/G amplifies the tables' rounding "
+                          f"to any voltage; use at least {dt_s:g} s")
+    return float(dt_s)
+
+
+def _ladder(cfg: FeedforwardConfig, dt_s: float, start_s: float | None = None) -> list[float]:
+    fastest = fastest_delay_s(cfg, dt_s)
+    out = [fastest if start_s is None else max(fastest, start_s)]
     while out[-1] * LADDER_RATIO < cfg.max_delay_s * (1 + 1e-12):
         out.append(out[-1] * LADDER_RATIO)
     if out[-1] < cfg.max_delay_s:
@@ -396,7 +411,7 @@ def design_table(G: "ct.TransferFunction | tuple[np.ndarray, np.ndarray]", ref: 
     num, den = _model_checks(G)
     gmodes = _plant_modes(G, dt_s)
     levels = len(ref.cycle) == 1 and _one_level(ref.head)  # a step or a constant: only its transition is shaped
-    ladder = _ladder(cfg, transition_delay_s(cfg, den) if levels else None)
+    ladder = _ladder(cfg, dt_s, transition_delay_s(cfg, den) if levels else None)
     limit = cfg.peak_fraction * u_max_v
     base = None
     chosen = None
@@ -452,8 +467,9 @@ def reachability(G: "ct.TransferFunction | tuple[np.ndarray, np.ndarray]", ref: 
     without a period). A transition (a step's edge, a sine's start) is not counted: the ladder
     shapes it within the limit."""
     num, den = _model_checks(G)
-    wm = _w_modes(num, den, cfg.order, cfg.delay_s, dt_s)
-    _ext, u_head, u_cyc, d = _tables(ref, wm, dt_s, cfg.delay_s)
+    tau = fastest_delay_s(cfg, dt_s)
+    wm = _w_modes(num, den, cfg.order, tau, dt_s)
+    _ext, u_head, u_cyc, d = _tables(ref, wm, dt_s, tau)
     return _need(ref, u_head, u_cyc, d)
 
 
