@@ -210,6 +210,9 @@ class Recorder:
         self.probed: set[str] = set()
         #: the check says its answer may be kept (an experiment's: see the module doc)
         self.keep = False
+        #: the C readers imported before (in one process, several commands): the check tells itself
+        #: whether it read through one (``feedforward.initial_table``)
+        self.preloaded = {m for m in _UNSEEN_READERS if m in sys.modules}
 
     def probe(self, path: str | Path) -> None:
         """Add a file whose presence or absence decides the answer (it may never be opened)."""
@@ -278,9 +281,9 @@ SETTLE_S = 2.0
 
 def store(path: str, summary: str, rec: Recorder) -> None:
     """Keep the summary of a passing check of ``path`` with the files ``rec`` saw (see the module
-    doc); a check that read through a C library, one that read a file modified since
+    doc); a check that imported a C reader, one that read a file modified since
     ``rec.started`` - SETTLE_S, or a cache that cannot be written, keeps nothing."""
-    if any(m in sys.modules for m in _UNSEEN_READERS):
+    if any(m in sys.modules for m in _UNSEEN_READERS if m not in rec.preloaded):
         return
     try:
         raw = _config_bytes(path)

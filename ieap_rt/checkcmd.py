@@ -57,7 +57,7 @@ def describe(path: str | Path, rec: Recorder | None = None) -> str:
             from .design.build import default_artifact_path
 
             rec.probe(default_artifact_path(cfg))
-            rec.keep = True
+            rec.keep = not cfg.feedforward.initial_table  # a learned table is read by h5py: unseen by the recording
         ctl = cfg.controller.type + (f" from {cfg.controller.path}" if cfg.controller.path else "")
         ref_text = cfg.reference.of_kind.summary(cfg.reference)
         applied = kind.describe(cfg) if kind.describe is not None else None

@@ -225,11 +225,26 @@ def test_no_entry_without_a_cache_or_for_other_configs(work: Path, full: list[st
 
 def test_a_check_that_read_through_a_c_library_is_not_kept(work: Path, full: list[str], capsys,
                                                            monkeypatch: pytest.MonkeyPatch) -> None:
-    """h5py opens a learned table (feedforward.initial_table) in C, unseen by the audit events."""
-    monkeypatch.setitem(sys.modules, "h5py", sys.modules.get("h5py") or object())
-    _check(capsys)
-    _check(capsys)
+    """h5py opens a learned table (feedforward.initial_table) in C, unseen by the audit events: a
+    check during which it was imported keeps nothing (one before it, in the same process, does not
+    count: the check then says whether it read a table)."""
+    real = checkcmd.describe  # the counting wrapper
+
+    def importing(path, rec=None):
+        monkeypatch.setitem(sys.modules, "h5py_like", object())
+        return real(path, rec)
+
+    monkeypatch.setattr(checkcache, "_UNSEEN_READERS", ("h5py_like",))
+    monkeypatch.setattr(checkcmd, "describe", importing)
+    for _ in range(2):
+        _check(capsys)
+        del sys.modules["h5py_like"]
     assert len(full) == 2
+    monkeypatch.setattr(checkcmd, "describe", real)
+    monkeypatch.setitem(sys.modules, "h5py_like", object())
+    _check(capsys)  # imported before this check, which read no table: kept
+    _check(capsys)
+    assert len(full) == 3
 
 
 def test_a_file_modified_since_the_check_started_keeps_nothing(work: Path, full: list[str], capsys,
