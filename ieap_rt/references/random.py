@@ -98,8 +98,9 @@ def random_signal(cfg: ReferenceConfig, rate_hz: float, n_samples: int) -> Refer
         norm, target_m = float(np.max(np.abs(y))), cfg.peak_mm * 1e-3
     scale = target_m / norm if norm > 0 else 0.0
     table = (cfg.offset_mm * 1e-3 + scale * y).tolist()
-    if cfg.period_s is not None:
-        return Reference([], table, n / rate_hz, definition(cfg, table_samples=n, scale=scale))
+    if cfg.period_s is not None:  # (circular: the periodic steady state; a table learned on the earlier,
+        # once-filtered signal of the same keys lacks it and is refused as another reference)
+        return Reference([], table, n / rate_hz, definition(cfg, table_samples=n, scale=scale, circular=True))
     return Reference(table, [table[-1]], None, definition(cfg, table_samples=n, scale=scale))
 
 
