@@ -70,7 +70,7 @@ SINE_1HZ = {"kind": "sine", "amplitude_mm": 1.0, "frequency_hz": 1.0, "start_s":
 VARIANTS: dict[str, dict[str, dict]] = {
     "rig-sine-1hz": {"reference": SINE_1HZ, "sim": {"profile": "rig"}},
     "rig-random-0.1-4hz": {"reference": {"kind": "random", "band_hz": [0.1, 4.0], "peak_mm": 1.0, "seed": 2018},
-                           "sim": {"profile": "rig"}},
+                           "sim": {"profile": "rig"}, "feedforward": {"accept_saturation": True}},
     "rig-learning-3hz": {"reference": {**SINE_1HZ, "frequency_hz": 3.0}, "sim": {"profile": "rig"},
                          "feedforward": {"learning": True}},
     # the material with a measured input curve (3 tanh(V/3) at 8 knots, the rig profile's knee), the
@@ -339,6 +339,9 @@ def compare(base: Tree, head: Tree, name: str, pa: Path, pb: Path, args: argpars
                       "--duration", str(args.duration), "--out", str(out)])
         runs.append((t, proc, _run_file(out)))
     (_, pra, fa), (_, prb, fb) = runs
+    if fa is None and fb is None and pra.returncode == prb.returncode:
+        res["run"] = _diff_text(base.text(pra), head.text(prb))  # both refused it: what they said
+        return res
     if pra.returncode != prb.returncode or fa is None or fb is None:
         res["run"] = [f"exit {pra.returncode} -> {prb.returncode}; run file {fa is not None} -> {fb is not None}"]
         res["run"] += _diff_text(base.text(pra), head.text(prb))
