@@ -29,7 +29,7 @@ def describe(path: str | Path, rec: Recorder | None = None) -> str:
         from .campaign.config import load_campaign
 
         camp, runs = load_campaign(path)
-        _check_reachable([r.cfg for r in runs], str(path))
+        _check_reachable([r.exp for r in runs], str(path))
         kinds = sorted({r.cfg.reference.kind for r in runs})
         return (f"{path}: campaign {camp.name!r}: {len(runs)} runs in {len(camp.matrix)} blocks "
                 f"({', '.join(kinds)} references), {sum(r.duration_s for r in runs):g} s planned; "
@@ -39,16 +39,17 @@ def describe(path: str | Path, rec: Recorder | None = None) -> str:
 
         return describe_lab(load_lab(path), str(path))
     if "controller" in data or "feedback" in data or "reference" in data:
-        from .experiment_config import load_experiment
+        from .experiment_config import resolve_experiment
 
-        cfg = load_experiment(path)
+        exp = resolve_experiment(path)
+        cfg = exp.cfg
         _check_backend_sections(cfg)
         kind = cfg.controller.kind
         from .rt.setup import prepare
 
         # the run's own setup, up to the loop (nothing is started, no hardware asked): what `run`
         # refuses before its loop (reachability included), `check` refuses with the same line
-        prep = prepare(cfg, sim=True, pacing="free", seed=0, preflight=False, save_controller=False)
+        prep = prepare(exp, sim=True, pacing="free", seed=0, preflight=False, save_controller=False)
         if cfg.feedforward.learning or cfg.feedforward.initial_table:  # the learner's setup too: its table file
             from .runner.learner import prepare_learning
 
@@ -83,12 +84,12 @@ def describe(path: str | Path, rec: Recorder | None = None) -> str:
     )
 
 
-def _check_reachable(cfgs, where: str) -> None:
+def _check_reachable(exps, where: str) -> None:
     """A reference whose steady state needs more than u_max_v by the model is refused here, as
     ``run`` refuses it (unless its config accepts saturation): one line, exit 2."""
     from .design.feedforward import refuse_unreachable
 
-    refuse_unreachable(cfgs, where)
+    refuse_unreachable(exps, where)
 
 
 def _check_backend_sections(cfg) -> None:

@@ -55,10 +55,8 @@ __all__ = [
     "Experiment",
     "load_experiment",
     "resolve_experiment",
-    "resolved",
-    "material_of",
+    "resolve_config",
     "resolve_material",
-    "replace_config",
     "merge_overrides",
 ]
 
@@ -263,7 +261,7 @@ class ExperimentConfig:
         """A copy with top-level fields replaced (CLI overrides such as --duration), validated as the
         file is: an override cannot pass what the same value in the file would not. ``why`` names the
         override in the message (``"--duration 0.5"``)."""
-        cfg = replace_config(self, **changes)
+        cfg = dataclasses.replace(self, **changes)
         try:
             cfg.validate()
         except FieldError as exc:
@@ -341,10 +339,15 @@ def merge_overrides(data: dict, overrides: Mapping[str, object]) -> dict:
 class Experiment:
     """An experiment config resolved: the config, its material read and checked (its models build),
     its rig file (``cfg.lab``) and its kinds. What design, setup and the loop take; made once per
-    command by :func:`resolve_experiment`."""
+    command by :func:`resolve_experiment` (a material file is then read and checked once)."""
 
     cfg: ExperimentConfig
     material: Any  # ieap_rt.materials.Material, checked by ieap_rt.models.load_material
+
+    @property
+    def lab(self) -> LabConfig:
+        """The rig file's values, with the config's single-value overrides."""
+        return self.cfg.lab
 
     @property
     def controller_kind(self) -> Any:
@@ -363,55 +366,48 @@ class Experiment:
         """The :class:`~ieap_rt.references.ReferenceKind` of ``reference.kind``."""
         return self.cfg.reference.of_kind
 
+    def replace(self, *, materials: dict[str, Any] | None = None, **changes: Any) -> "Experiment":
+        """``dataclasses.replace(cfg, **changes)`` resolved: the material kept, or, when ``material``
+        changes, the new one resolved (:func:`resolve_material`, with ``materials``)."""
+        cfg = dataclasses.replace(self.cfg, **changes)
+        return Experiment(cfg, self._material_for(cfg, materials))
 
-#: the instance attribute of a config that holds its resolved material (not a field: a config is
-#: what its file says; a copy by ``dataclasses.replace`` reads the material again, once)
-_MATERIAL = "_resolved_material"
+    def with_changes(self, *, why: str = "", **changes: Any) -> "Experiment":
+        """:meth:`ExperimentConfig.with_changes` (validated as the file is), the material kept."""
+        cfg = self.cfg.with_changes(why=why, **changes)
+        return Experiment(cfg, self._material_for(cfg, None))
 
-
-def replace_config(cfg: ExperimentConfig, **changes: Any) -> ExperimentConfig:
-    """``dataclasses.replace(cfg, **changes)`` that keeps the resolved material (unless the material
-    changes): a copy made in a command (a campaign's run name, a profile) does not read it again."""
-    new = dataclasses.replace(cfg, **changes)
-    if "material" not in changes and _MATERIAL in cfg.__dict__:
-        object.__setattr__(new, _MATERIAL, cfg.__dict__[_MATERIAL])
-    return new
-
-
-def material_of(cfg: ExperimentConfig) -> Any:
-    """The material of ``cfg``, read and checked once: the one :func:`resolve_experiment` resolved
-    with it, else read now (and kept with ``cfg``)."""
-    mat = cfg.__dict__.get(_MATERIAL)
-    if mat is None:
-        from .models import load_material
-
-        mat = load_material(cfg.material)
-        object.__setattr__(cfg, _MATERIAL, mat)
-    return mat
+    def _material_for(self, cfg: ExperimentConfig, materials: dict[str, Any] | None) -> Any:
+        return self.material if cfg.material == self.cfg.material else resolve_material(cfg.material, materials)
 
 
-def resolved(cfg: ExperimentConfig) -> Experiment:
-    """``cfg`` resolved (its material read once, see :func:`material_of`)."""
-    return Experiment(cfg, material_of(cfg))
+def resolve_config(cfg: ExperimentConfig, materials: dict[str, Any] | None = None) -> Experiment:
+    """A config made in code (not read from a file: a tool's, a test's) resolved: its material read
+    and checked (:func:`resolve_material`)."""
+    return Experiment(cfg, resolve_material(cfg.material, materials))
 
 
 def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
                     materials: dict[str, Any] | None = None) -> ExperimentConfig:
-    """Load and validate an experiment config (:func:`resolve_experiment`'s config; it carries its
-    resolved material: :func:`material_of` does not read the file again)."""
+    """Load and validate an experiment config: :func:`resolve_experiment`'s config (for a command
+    that reads the config only; design and setup take the :class:`Experiment`)."""
     return resolve_experiment(path, overrides, materials=materials).cfg
 
 
 def resolve_material(name: str, materials: dict[str, Any] | None = None) -> Any:
     """The material ``name`` (a shipped name or a path) read and checked, once per ``materials``:
-    a command that resolves several configs (a campaign) passes one mapping to all of them."""
-    if materials is not None and name in materials:
-        return materials[name]
+    a command that resolves several configs (a campaign) passes one mapping to all of them. The
+    mapping is keyed by the file's real path, so two spellings of one file (a shipped name and its
+    path, a relative and an absolute path, a link) are one material, read once."""
+    from .materials import path_of
     from .models import load_material
 
+    key = os.path.realpath(path_of(name))
+    if materials is not None and key in materials:
+        return materials[key]
     mat = load_material(name)
     if materials is not None:
-        materials[name] = mat
+        materials[key] = mat
     return mat
 
 
@@ -469,7 +465,6 @@ def resolve_experiment(path: str | Path, overrides: Mapping[str, object] | None 
     bad = unreachable_reference(cfg, mat)
     if bad:
         raise ConfigError(f"{p}: reference.amplitude_mm: {bad}")
-    object.__setattr__(cfg, _MATERIAL, mat)
     return Experiment(cfg, mat)
 
 

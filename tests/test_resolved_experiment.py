@@ -1,6 +1,6 @@
 """A command resolves its config once: the material file is read and checked once per command
-(``check`` and ``run --sim`` alike), and the resolved material rides with the config to setup and
-design."""
+(``check`` and ``run --sim`` alike, a campaign for all its runs, whatever spelling of the file's path
+each uses), and the resolved experiment (config and material) is what setup and design take."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 from ieap_rt import materials, models
 from ieap_rt.cli import main
-from ieap_rt.experiment_config import material_of, resolve_experiment
+from ieap_rt.experiment_config import resolve_experiment
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -66,8 +66,9 @@ def test_the_material_is_read_and_checked_once_per_command(argv, tmp_path, monke
 
 def test_the_resolved_experiment_holds_its_material_and_kinds(tmp_path, reads):
     exp = resolve_experiment(_config(tmp_path))
-    assert exp.material.name == "ipmc2" and material_of(exp.cfg) is exp.material
-    assert material_of(exp.cfg.with_changes(duration_s=0.4)) is exp.material  # an override keeps it
+    assert exp.material.name == "ipmc2" and exp.lab is exp.cfg.lab
+    assert exp.with_changes(duration_s=0.4).material is exp.material  # an override keeps it
+    assert exp.replace(name="other").material is exp.material
     assert exp.controller_kind.name == "pi" and exp.estimator_kind.name == "inverse"
     assert exp.reference_kind.holds_level
     assert reads == {"opened": 1, "read": 1, "checked": 1}
@@ -85,3 +86,24 @@ def test_a_campaign_reads_each_material_once(reads, capsys):
         reads[key] = 0
     assert main(["check", str(path)]) == 0
     assert reads["opened"] == len(names), capsys.readouterr()
+
+
+def test_one_file_spelled_two_ways_is_read_once(tmp_path, reads, capsys):
+    """A campaign whose base names its material by one path and a block by another (``sub/../m.yaml``
+    and ``m.yaml``; a shipped name and the shipped file's path) reads and checks each file once."""
+    _config(tmp_path)  # m.yaml, of its own content
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "base.yaml").write_text("material: sub/../m.yaml\ncontroller: {type: pi, pi: {kp_v_per_m: 600, "
+                                        "ki_v_per_m_s: 9000}}\n")
+    shipped = REPO / "configs" / "materials" / "cpc1.yaml"
+    step = "{duration_s: 1, reference: {kind: step, amplitude_mm: 0.5, start_s: 0.1}}"
+    (tmp_path / "c.yaml").write_text(
+        "name: spellings\nbase: base.yaml\nmatrix:\n"
+        f"  - references: {{a: {step}}}\n"
+        f"  - materials: [m.yaml]\n    references: {{b: {step}}}\n"
+        f"  - materials: [cpc1]\n    references: {{c: {step}}}\n"
+        f"  - materials: [{shipped}]\n    references: {{d: {step}}}\n")
+    for key in reads:
+        reads[key] = 0
+    assert main(["check", str(tmp_path / "c.yaml")]) == 0, capsys.readouterr()
+    assert reads["opened"] == 2, capsys.readouterr()  # m.yaml and cpc1.yaml, once each

@@ -4,7 +4,7 @@ and the robustness check over the uncertainty set) for the shipped configs, in t
     python tools/bench_design.py                 # every shipped config, 3 repeats each
     python tools/bench_design.py hinf_ipmc2 --repeat 5
 
-Prints per config the wall time and the process CPU time of ``design(cfg)`` (best and median of the
+Prints per config the wall time and the process CPU time of ``design(exp)`` (best and median of the
 repeats; the first call also pays numpy/scipy warm-up) and how much of it the robustness check took.
 One BLAS thread, as the ``ieap-rt`` command sets it.
 """
@@ -22,7 +22,7 @@ import time
 from importlib import resources
 
 from ieap_rt.design import build
-from ieap_rt.experiment_config import load_experiment
+from ieap_rt.experiment_config import resolve_experiment
 
 CONFIGS = ("hinf_cpc1", "hinf_ipmc2", "hinf_ipmc3", "pi_cpc1", "pi_ipmc2", "pi_ipmc3")
 
@@ -44,12 +44,12 @@ def main() -> None:
 
     build.evaluate_robust = timed  # type: ignore[assignment]
     for name in a.configs:
-        cfg = load_experiment(str(resources.files("ieap_rt.configs") / f"{name}.yaml"))
+        exp = resolve_experiment(str(resources.files("ieap_rt.configs") / f"{name}.yaml"))
         walls, cpus, robs = [], [], []
         for _ in range(a.repeat):
             spent[0] = 0.0
             w0, c0 = time.perf_counter(), time.process_time()
-            build.design(cfg)
+            build.design(exp)
             walls.append(time.perf_counter() - w0)
             cpus.append(time.process_time() - c0)
             robs.append(spent[0])

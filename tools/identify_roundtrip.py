@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 
 from ieap_rt.config import parse  # noqa: E402
 from ieap_rt.design.build import design  # noqa: E402
-from ieap_rt.experiment_config import ExperimentConfig, load_experiment  # noqa: E402
+from ieap_rt.experiment_config import Experiment, ExperimentConfig, resolve_config, resolve_experiment  # noqa: E402
 from ieap_rt.metrics import step_metrics  # noqa: E402
 from ieap_rt.identify.command import fitted_material_text, format_fit, format_freeosc  # noqa: E402
 from ieap_rt.identify.fit import FITTED, fit_sweep, misfit_figures  # noqa: E402
@@ -74,9 +74,9 @@ CURVE_FREQS_HZ = (0.5, 2.0)
 CURVE_AMPS_V = (0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5)
 
 
-def _cfg(data: dict, name: str) -> ExperimentConfig:
+def _cfg(data: dict, name: str) -> Experiment:
     cfg = parse(ExperimentConfig, data, source=f"<roundtrip {name}>")
-    return dataclasses.replace(cfg, name=name, source=f"<roundtrip {name}>")
+    return resolve_config(dataclasses.replace(cfg, name=name, source=f"<roundtrip {name}>"))
 
 
 def knee_map(knee_v: float, shape: str = "tanh"):
@@ -254,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # 4. against the true plant over the swept band
     f = np.logspace(math.log10(sw.freqs_hz[0]), math.log10(sw.freqs_hz[-1]), 200)
-    Gt, Ht = true_responses(shipped, sim, f, scfg.rate_hz, sw.amplitude_v)
+    Gt, Ht = true_responses(shipped, sim, f, scfg.cfg.rate_hz, sw.amplitude_v)
     w = 2 * math.pi * f
     from ieap_rt.inputcurve import curve_of
 
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"   criterion: within {TOL_DB} dB and {TOL_DEG} deg: {'PASS' if ok_fit else 'FAIL'}")
 
     # 5. design on each material, a 1 mm step on the same plant
-    hinf = load_experiment(REPO / "configs" / f"hinf_{name}.yaml")
+    hinf = resolve_experiment(REPO / "configs" / f"hinf_{name}.yaml")
     # the same weights for both designs: the shipped material's defaults (a material of another name,
     # as the fitted one is, would otherwise get ipmc2's; see ieap_rt.design.controllers.weights.default_weights)
     from ieap_rt.design.controllers.weights import default_weights
@@ -282,15 +282,16 @@ def main(argv: list[str] | None = None) -> int:
     # the mixed-sensitivity design itself (the config's slot runs a fixed-structure controller, whose
     # numbers do not depend on the material file: it would be the same controller twice)
     we, wu = default_weights(name)
-    ctl = dataclasses.replace(hinf.controller, type="hinf", section=HinfConfig(we=we, wu=wu), path=None)
-    hinf = dataclasses.replace(hinf, controller=ctl)
-    run_cfg = dataclasses.replace(hinf, sim=sim, duration_s=4.0, name=f"{name}_step")
-    print(f"\n5. H-infinity designs ({hinf.source}), 1 mm step at {hinf.reference.start_s:g} s on the plant, laser feedback")
+    ctl = dataclasses.replace(hinf.cfg.controller, type="hinf", section=HinfConfig(we=we, wu=wu), path=None)
+    hinf = hinf.replace(controller=ctl)
+    run_exp = hinf.replace(sim=sim, duration_s=4.0, name=f"{name}_step")
+    print(f"\n5. H-infinity designs ({hinf.cfg.source}), 1 mm step at {hinf.cfg.reference.start_s:g} s on the plant, "
+          "laser feedback")
     results = {}
     for label, mat in (("Table 1", str(path_of(name))), ("fitted", str(fitted_path))):
-        d = design(dataclasses.replace(hinf, material=mat, name=f"{name}_{label.replace(' ', '')}"))
+        d = design(hinf.replace(material=mat, name=f"{name}_{label.replace(' ', '')}"))
         art = d.artifact
-        prep = prepare_run(run_cfg, sim=True, seed=args.seed)  # the plant's material; the controller swapped in
+        prep = prepare_run(run_exp, sim=True, seed=args.seed)  # the plant's material; the controller swapped in
         prep = dataclasses.replace(prep, controller=art)
         prep = replace_plan(prep, ctrl=(art.A, art.B, art.C, art.D), ctrl_L=np.asarray(art.L, float).reshape(-1, 1))
         rres, sm, peak = step_run(prep, out / "runs", label)

@@ -53,7 +53,7 @@ from ieap_rt.design.controllers.robust_structured import KIND as STRUCTURED
 from ieap_rt.design.controllers.robust_structured import feedback_tf, prefilter_tf
 from ieap_rt.errors import DesignError
 from ieap_rt.metrics import settling_times
-from ieap_rt.experiment_config import load_experiment
+from ieap_rt.experiment_config import load_experiment, resolve_experiment
 from ieap_rt.models import load_material
 from ieap_rt.models import NOMINAL, actuation_constants, perturbed_actuation_tf
 from ieap_rt.uncertainty import DEFAULT_SET, UncertaintySet
@@ -174,9 +174,9 @@ def main() -> int:
                   f"worst PM {pm:.1f} deg", flush=True)
 
     if a.check:
-        exp = load_experiment(a.check)
-        if exp.controller.kind is STRUCTURED:
-            verify(exp.controller.section)
+        exp = resolve_experiment(a.check)
+        if exp.controller_kind is STRUCTURED:
+            verify(exp.cfg.controller.section)
         else:
             verify(None, design(exp), T_s=4.0)
         return 0

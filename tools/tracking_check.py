@@ -19,8 +19,7 @@ import control as ct
 import numpy as np
 from scipy.signal import dlsim
 
-from ieap_rt.experiment_config import load_experiment
-from ieap_rt.materials import load as load_material
+from ieap_rt.experiment_config import resolve_experiment
 from ieap_rt.models import Perturbation, perturbed_actuation_tf
 from ieap_rt.rt.setup import prepare
 
@@ -40,8 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--damping", type=float, default=None)
     ap.add_argument("--slow-pole", type=float, default=None)
     a = ap.parse_args(argv)
-    cfg = load_experiment(a.config)
-    prep = prepare(cfg, sim=True, pacing="free", seed=1)
+    exp = resolve_experiment(a.config)
+    cfg = exp.cfg
+    prep = prepare(exp, sim=True, pacing="free", seed=1)
     attrs = prep.backend_cls(prep.backend_setup, prep.backend_options).run_attrs()  # the sim's own mismatch
 
     def factor(name: str, given: float | None) -> float:
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         rs, uff = r, np.zeros(n)
     dt = plan.dt_s
-    G = ct.sample_system(ct.ss(perturbed_actuation_tf(load_material(cfg.material), pert)), dt, method="zoh")
+    G = ct.sample_system(ct.ss(perturbed_actuation_tf(exp.material, pert)), dt, method="zoh")
     plant = ct.ss(G.A, G.B, G.C, G.D, dt, inputs=["u"], outputs=["y"])
     K = ct.ss(*plan.ctrl, dt, inputs=["e"], outputs=["uc"])
     err = ct.summing_junction(["rs", "-y"], "e", dt=dt)

@@ -181,7 +181,7 @@ def campaign_command(path: str, *, sim: bool, jobs: int | None, out: str | None,
     from ..design.feedforward import refuse_unreachable
 
     # as `check` and `run` refuse it: one line before any run (was: that run 'setup-failed', the rest ran, exit 0)
-    refuse_unreachable([r.cfg for r in runs], camp.source or path, [r.label for r in runs])
+    refuse_unreachable([r.exp for r in runs], camp.source or path, [r.label for r in runs])
     if not sim:  # the rig's hardware is there, or one line now (not every run "setup-failed" and exit 0)
         _preflight(runs)
     if profile is not None:

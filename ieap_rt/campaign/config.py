@@ -39,7 +39,7 @@ from typing import Any, Literal
 from ..config import dump_yaml, param, parse, read_yaml, written
 from ..design.feedforward import FeedforwardConfig
 from ..errors import ConfigError
-from ..experiment_config import ExperimentConfig, check_name, load_experiment, replace_config, resolve_material
+from ..experiment_config import Experiment, ExperimentConfig, check_name, resolve_experiment, resolve_material
 from ..references import ReferenceConfig
 
 __all__ = ["CampaignConfig", "BlockConfig", "RunSpec", "PlannedRun", "load_campaign"]
@@ -91,8 +91,12 @@ class PlannedRun:
     feedback: str
     reference_name: str
     axes: tuple[tuple[str, Any], ...]
-    cfg: ExperimentConfig
+    exp: Experiment  # its config resolved (its material read once for the whole campaign)
     design_name: str  # the name under which its controller is designed and cached
+
+    @property
+    def cfg(self) -> ExperimentConfig:
+        return self.exp.cfg
 
     @property
     def duration_s(self) -> float:
@@ -213,7 +217,8 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             axes = tuple((k, v) for (k, _), v in zip(extra, vals))
             ov.update(dict(axes))
             try:
-                cfg = load_experiment(base, ov, materials=materials)
+                exp = resolve_experiment(base, ov, materials=materials)
+                cfg = exp.cfg
                 if not cfg.record.enabled:
                     raise ConfigError(f"{base}: record.enabled: false, but a campaign records every run (its "
                                       "analysis reads the run files): remove it")
@@ -240,6 +245,6 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             if axes:
                 what = dump_yaml(cfg.controller) + repr((cfg.rate_hz, cfg.u_max_v))
                 design += f"-{zlib.crc32(what.encode()):08x}"
-            cfg = replace_config(cfg, name=label)
-            runs.append(PlannedRun(label, bi, str(mat), str(ctl), cfg.feedback, rname, axes, cfg, design))
+            exp = exp.replace(name=label)
+            runs.append(PlannedRun(label, bi, str(mat), str(ctl), cfg.feedback, rname, axes, exp, design))
     return camp, runs

@@ -33,7 +33,6 @@ from typing import Any, TextIO
 
 from ..config import dump_yaml
 from ..errors import IeapError, OutputError
-from ..experiment_config import replace_config
 from .config import PlannedRun
 
 __all__ = ["Outcome", "execute", "finished_file", "Progress", "Stopper", "fingerprint", "STOP_SIGNALS"]
@@ -76,7 +75,7 @@ def fingerprint(config_yaml: str, seed: int | None) -> str:
 
 def planned_fingerprint(run: PlannedRun, *, sim: bool, seed: int, profile: str | None) -> str:
     """The fingerprint a run file of ``run`` made now would have (as :func:`_prepare` sets it up)."""
-    return fingerprint(dump_yaml(_run_cfg(run, sim=sim, profile=profile)), run.seed(seed) if sim else None)
+    return fingerprint(dump_yaml(_run_exp(run, sim=sim, profile=profile).cfg), run.seed(seed) if sim else None)
 
 
 def _file_fingerprint(meta: dict[str, Any]) -> str:
@@ -149,12 +148,12 @@ class Stopper:
         return signal.Signals(self.signum).name if self.signum is not None else ""
 
 
-def _run_cfg(run: PlannedRun, *, sim: bool, profile: str | None):
-    """The config the run is made from (the campaign's plant profile applied)."""
-    cfg = run.cfg
+def _run_exp(run: PlannedRun, *, sim: bool, profile: str | None):
+    """The experiment the run is made from (the campaign's plant profile applied)."""
+    exp = run.exp
     if sim and profile is not None:
-        cfg = replace_config(cfg, sim={**cfg.sim, "profile": profile})
-    return cfg
+        exp = exp.replace(sim={**exp.cfg.sim, "profile": profile})
+    return exp
 
 
 def _prepare(run: PlannedRun, *, sim: bool, seed: int | None, profile: str | None):
@@ -162,11 +161,10 @@ def _prepare(run: PlannedRun, *, sim: bool, seed: int | None, profile: str | Non
     design name, then the config is given back its label (the run file's name)."""
     from ..runner import prepare_run
 
-    cfg = _run_cfg(run, sim=sim, profile=profile)
+    exp = _run_exp(run, sim=sim, profile=profile)
     # simulated: free-running (as fast as the machine goes); on the rig: paced by the hardware
-    prep = prepare_run(replace_config(cfg, name=run.design_name), sim=sim, seed=seed,
-                       realtime=None if not sim else False)
-    return dataclasses.replace(prep, cfg=cfg)
+    prep = prepare_run(exp.replace(name=run.design_name), sim=sim, seed=seed, realtime=None if not sim else False)
+    return dataclasses.replace(prep, cfg=exp.cfg)
 
 
 def _child(prep, out_dir: Path, wfd: int, control=None) -> None:

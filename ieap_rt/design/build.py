@@ -1,6 +1,6 @@
 """From an experiment config to a controller artifact: the kind's design, then the evaluation.
 
-``build_controller(cfg)`` is what the loop calls; ``design(cfg)`` also returns the report and the
+``build_controller(exp)`` is what the loop calls; ``design(exp)`` also returns the report and the
 figures ``ieap-rt design`` prints. Which controller is designed is the kind's business
 (:mod:`.controllers`: ``pi`` in :mod:`.controllers.pi`, ``hinf`` in :mod:`.controllers.hinf`, ...); this module evaluates any
 kind's discrete controller the same way (the model's step, margins, the robustness check) and has
@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import ArtifactError, ConfigError, DesignError
-from ..experiment_config import ExperimentConfig, material_of
+from ..experiment_config import Experiment, ExperimentConfig
 from ..materials import Material
 from ..models import actuation_tf
 from ..uncertainty import UncertaintySet
@@ -87,7 +87,7 @@ def evaluate(art: ControllerArtifact, m: Material, u_max_v: float, uset: Uncerta
     return Evaluation(plant, figs, lin, lim, u_max_v, rob)
 
 
-def with_tracking(cfg: ExperimentConfig, art: ControllerArtifact, ev: Evaluation) -> Evaluation:
+def with_tracking(exp: Experiment, art: ControllerArtifact, ev: Evaluation) -> Evaluation:
     """``ev`` with tracking over the uncertainty set, with and without the config's feedforward
     (:mod:`.tracking`; seconds: ``ieap-rt design`` adds it, a run does not wait for it)."""
     from .tracking import evaluate_tracking
@@ -97,14 +97,14 @@ def with_tracking(cfg: ExperimentConfig, art: ControllerArtifact, ev: Evaluation
     from ..inputcurve import linear_limit
 
     ctrl = DiscreteSS(art.A, art.B, art.C, art.D, art.dt_s)
-    m = material_of(cfg)
+    m = exp.material
     rep = evaluate_tracking(ctrl, art.L, m, ev.robust.uset, linear_limit(m, ev.u_max_v),
-                            ff=cfg.feedforward, prefilter=art.prefilter_ss())
+                            ff=exp.cfg.feedforward, prefilter=art.prefilter_ss())
     return dataclasses.replace(ev, tracking=rep)
 
 
-def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> DesignResult:
-    """Design the controller of ``cfg`` with its kind (:mod:`.controllers`), discretize it and evaluate it.
+def design(exp: Experiment, artifact_path: str | Path | None = None) -> DesignResult:
+    """Design the controller of the experiment with its kind (:mod:`.controllers`), discretize it and evaluate it.
 
     The report is rendered here, once, by :mod:`.report` (with the artifact's path when given).
 
@@ -118,13 +118,14 @@ def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> De
     from .report import report_text
     from .result import DesignResult
 
+    cfg = exp.cfg
     ctl = cfg.controller
     if ctl.path:
         raise DesignError("a controller given by path is loaded, not designed: use build_controller or load_artifact")
     kind = get_kind(ctl.type)
     if not kind.closed_loop:
         raise DesignError(f"{cfg.source or 'config'}: controller type {kind.name!r} has no feedback: nothing to design")
-    m = material_of(cfg)
+    m = exp.material
     src = cfg.source or "config"
     try:
         kd = kind.design(cfg, m, _plant(m))
@@ -136,22 +137,18 @@ def design(cfg: ExperimentConfig, artifact_path: str | Path | None = None) -> De
     F = kd.prefilter
     art = ControllerArtifact(
         A=kd.Kd.A.copy(), B=kd.Kd.B.copy(), C=kd.Kd.C.copy(), D=kd.Kd.D.copy(), L=np.asarray(kd.L, float),
-        dt_s=float(cfg.dt_s), kind=kind.name, material=m.name, report="", design_key=design_key(cfg),
+        dt_s=float(cfg.dt_s), kind=kind.name, material=m.name, report="", design_key=design_key(exp),
         prefilter=None if F is None else (F.A.copy(), F.B.copy(), F.C.copy(), F.D.copy()),
     )
     art.validate("designed controller")
     ev = evaluate(art, m, cfg.u_max_v, ctl.uncertainty) if kind.closed_loop else None
     res = DesignResult(art, ev, kd.deviation, kd.gamma, kd.details, kd.aw_text)
-    text = report_text(cfg, res, artifact_path=artifact_path)
+    text = report_text(exp, res, artifact_path=artifact_path)
     return dataclasses.replace(res, artifact=dataclasses.replace(art, report=text))
 
 
-def _material_name(cfg: ExperimentConfig) -> str:
-    return material_of(cfg).name
-
-
-def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
-    """The discrete controller the loop runs for ``cfg``: designed by its kind, built by a kind that
+def build_controller(exp: Experiment) -> ControllerArtifact:
+    """The discrete controller the loop runs for the experiment: designed by its kind, built by a kind that
     is not designed (open loop), or loaded (``controller.path``).
 
     Raises
@@ -162,6 +159,7 @@ def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
         ``controller.path``: the file is missing, unreadable, of the wrong shape, unstable, for another
         sample rate, another material or another kind than ``controller.type``.
     """
+    cfg = exp.cfg
     kind = get_kind(cfg.controller.type)
     if cfg.controller.path:
         path = cfg.controller.path
@@ -170,7 +168,7 @@ def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
             art = load_artifact(path, dt_s=cfg.dt_s)
         except ArtifactError as exc:
             raise ArtifactError(f"{src}: controller.path: {exc}") from None
-        name = _material_name(cfg)
+        name = exp.material.name
         if art.material != name:
             raise ArtifactError(f"{src}: controller.path: {path}: controller was designed for {art.material}, the "
                                 f"config's material is {name}")
@@ -179,11 +177,11 @@ def build_controller(cfg: ExperimentConfig) -> ControllerArtifact:
                                 f"is {kind.name}")
         return art
     if kind.artifact is not None:
-        return kind.artifact(cfg.dt_s, _material_name(cfg))
-    return design(cfg).artifact
+        return kind.artifact(cfg.dt_s, exp.material.name)
+    return design(exp).artifact
 
 
-def obtain_controller(cfg: ExperimentConfig, *, save: bool = True) -> tuple[ControllerArtifact, str]:
+def obtain_controller(exp: Experiment, *, save: bool = True) -> tuple[ControllerArtifact, str]:
     """The controller ``ieap-rt run`` uses, and where it came from (one line).
 
     ``controller.path``: that file. A kind that is not designed: what it builds. Otherwise the
@@ -193,13 +191,14 @@ def obtain_controller(cfg: ExperimentConfig, *, save: bool = True) -> tuple[Cont
     to save is not an error: the run goes on; ``save`` False: not saved there, for ``ieap-rt check``,
     which writes nothing but the cache).
     """
+    cfg = exp.cfg
     if cfg.controller.path:
-        return build_controller(cfg), f"loaded from {cfg.controller.path}"
+        return build_controller(exp), f"loaded from {cfg.controller.path}"
     kind = get_kind(cfg.controller.type)
     if kind.artifact is not None:
-        return build_controller(cfg), kind.origin
+        return build_controller(exp), kind.origin
     path = default_artifact_path(cfg)
-    key = design_key(cfg)
+    key = design_key(exp)
     if path.is_file():
         try:
             art = load_artifact(path, dt_s=cfg.dt_s)
@@ -209,12 +208,12 @@ def obtain_controller(cfg: ExperimentConfig, *, save: bool = True) -> tuple[Cont
             return art, f"loaded from {path} (designed for this config and this code)"
     from .artifact import save_artifact
 
-    ckey = cache_key(cfg, key)
+    ckey = cache_key(exp, key)
     hit = cached(cfg, key, ckey)
     if hit is not None:
         art, origin = hit, "loaded from the design cache"
     else:
-        art, origin = design(cfg, artifact_path=path).artifact, "designed now"
+        art, origin = design(exp, artifact_path=path).artifact, "designed now"
         store(art, ckey)
     if not save:
         return art, f"{origin} (not saved)"

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import numpy as np
 
-    from ..experiment_config import ExperimentConfig
+    from ..experiment_config import Experiment, ExperimentConfig
     from ..references import Reference
     from .controller_artifact import ControllerArtifact
     from .feedforward import FeedforwardConfig, FFDesign
@@ -73,16 +73,16 @@ def _code_digest() -> bytes:
     return h.digest()
 
 
-def design_key(cfg: ExperimentConfig) -> str:
+def design_key(exp: Experiment) -> str:
     """A hash of everything a design depends on: the material's parameters, the controller section,
     the loop rate and voltage limit, and the code (the package's source and the numerical libraries),
     so that a changed default weight, tuner or library never reuses a stale artifact."""
     from .. import __version__
     from ..config import dump_yaml
-    from ..experiment_config import material_of
 
+    cfg = exp.cfg
     h = hashlib.sha256()
-    for part in (__version__, dump_yaml(material_of(cfg)), dump_yaml(cfg.controller),
+    for part in (__version__, dump_yaml(exp.material), dump_yaml(cfg.controller),
                  repr((float(cfg.rate_hz), float(cfg.u_max_v)))):
         h.update(part.encode())
         h.update(b"\0")
@@ -90,13 +90,14 @@ def design_key(cfg: ExperimentConfig) -> str:
     return h.hexdigest()
 
 
-def cache_key(cfg: ExperimentConfig, key: str | None = None) -> str:
+def cache_key(exp: Experiment, key: str | None = None) -> str:
     """The cache entry's name: :func:`design_key` (``key``, when already computed) and what else the
     artifact's report prints (the config's name, feedback and feedforward section)."""
     from ..config import dump_yaml
 
     h = hashlib.sha256()
-    for part in (key or design_key(cfg), str(cfg.name), str(cfg.feedback), dump_yaml(cfg.feedforward)):
+    cfg = exp.cfg
+    for part in (key or design_key(exp), str(cfg.name), str(cfg.feedback), dump_yaml(cfg.feedforward)):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()

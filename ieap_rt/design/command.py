@@ -6,7 +6,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from ..experiment_config import load_experiment, material_of
+from ..experiment_config import resolve_experiment
 
 __all__ = ["design_command"]
 
@@ -30,10 +30,11 @@ def design_command(config: str, *, out: str | None = None, as_json: bool = False
 
     if out is not None:
         check_target(out)  # before the design's seconds, and never onto a device or a FIFO
-    cfg = load_experiment(config)
+    exp = resolve_experiment(config)
+    cfg = exp.cfg
     if cfg.controller.path:
-        art = build_controller(cfg)
-        ev = with_tracking(cfg, art, evaluate(art, material_of(cfg), cfg.u_max_v, cfg.controller.uncertainty))
+        art = build_controller(exp)
+        ev = with_tracking(exp, art, evaluate(art, exp.material, cfg.u_max_v, cfg.controller.uncertainty))
         path = Path(cfg.controller.path or "")
         if as_json:
             print(json.dumps(summary(art.kind, art.material, art.order, None, ev, str(path))))
@@ -45,10 +46,10 @@ def design_command(config: str, *, out: str | None = None, as_json: bool = False
         print(art.report)
         return 0
     path = Path(out) if out else default_artifact_path(cfg)
-    res = design(cfg, artifact_path=path)
+    res = design(exp, artifact_path=path)
     if res.evaluation is not None:  # the robustness section with tracking, with and without feedforward
-        res = dataclasses.replace(res, evaluation=with_tracking(cfg, res.artifact, res.evaluation))
-        res = dataclasses.replace(res, artifact=dataclasses.replace(res.artifact, report=report_text(cfg, res, path)))
+        res = dataclasses.replace(res, evaluation=with_tracking(exp, res.artifact, res.evaluation))
+        res = dataclasses.replace(res, artifact=dataclasses.replace(res.artifact, report=report_text(exp, res, path)))
     art = res.artifact
     save_artifact(art, path)
     if as_json:

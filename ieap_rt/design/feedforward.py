@@ -528,15 +528,15 @@ def unreachable(cfg: Any, material: Any, ref: "Reference | None" = None) -> str:
             f"beyond u_max_v ({cfg.u_max_v:g} V); set feedforward: {{accept_saturation: true}} to run it saturated")
 
 
-def refuse_unreachable(cfgs: list[Any], where: str, labels: list[str] | None = None) -> None:
-    """Raise the first unreachable reference of ``cfgs`` (a campaign's runs, or one config) as a one-line
+def refuse_unreachable(exps: list[Any], where: str, labels: list[str] | None = None) -> None:
+    """Raise the first unreachable reference of ``exps`` (resolved experiments,
+    :class:`ieap_rt.experiment_config.Experiment`: a campaign's runs, or one) as a one-line
     :class:`~ieap_rt.errors.ConfigError`, as ``run`` refuses it: ``check`` and ``campaign`` say it before
     any run starts. ``labels``: the runs' names in the message (default: the configs' names)."""
     from ..errors import ConfigError
-    from ..experiment_config import material_of
 
-    for i, cfg in enumerate(cfgs):
-        bad = unreachable(cfg, material_of(cfg))
+    for i, exp in enumerate(exps):
+        bad = unreachable(exp.cfg, exp.material)
         if bad:
-            name = labels[i] if labels is not None else cfg.name
-            raise ConfigError(f"{where}: run {name}: {bad}" if len(cfgs) > 1 else f"{where}: {bad}")
+            name = labels[i] if labels is not None else exp.cfg.name
+            raise ConfigError(f"{where}: run {name}: {bad}" if len(exps) > 1 else f"{where}: {bad}")

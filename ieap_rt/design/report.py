@@ -13,7 +13,7 @@ from .robust import robust_summary
 from .tracking import tracking_lines, tracking_summary
 
 if TYPE_CHECKING:
-    from ..experiment_config import ExperimentConfig
+    from ..experiment_config import Experiment
 
 __all__ = ["report_text", "summary", "step_table", "robust_lines"]
 
@@ -80,17 +80,17 @@ def _physics_note(material: str, u_max_v: float, ev: "Evaluation") -> str | None
     return f"  at a constant {u_max_v:g} V the model reaches 1 mm after {k[0] * plant.dt_s:.3f} s (bound on any controller)"
 
 
-def _feedforward_line(cfg: "ExperimentConfig") -> str:
+def _feedforward_line(exp: "Experiment") -> str:
     """What the loop adds to this controller's output (ieap_rt.design.feedforward)."""
+    cfg = exp.cfg
     ff = cfg.feedforward
     if not ff.enabled:
         return "  feedforward   off (feedforward.enabled: false): the feedback alone follows the reference"
-    from ..experiment_config import material_of
     from ..inputcurve import curve_of
     from ..models import actuation_tf
     from .feedforward import transition_delay_s
 
-    m = material_of(cfg)
+    m = exp.material
     den = actuation_tf(m, reduced=True).den[0][0]
     limit = f"{cfg.u_max_v:g} V" if curve_of(m) is None else f"N({cfg.u_max_v:g} V)"
     return (f"  feedforward   u_ff = advance(Q/G r) added before the limiter, r_s = G u_ff the error's reference; Q a "
@@ -132,8 +132,9 @@ def robust_lines(ev: "Evaluation") -> list[str]:
     return lines
 
 
-def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str | Path | None = None) -> str:
+def report_text(exp: "Experiment", res: "DesignResult", artifact_path: str | Path | None = None) -> str:
     """The whole report (without the artifact line unless ``artifact_path`` is given)."""
+    cfg = exp.cfg
     art, ev = res.artifact, res.evaluation
     lines = [
         f"design {cfg.name}: material {art.material}, {cfg.feedback} feedback, {cfg.rate_hz:g} Hz, |u| <= {cfg.u_max_v:g} V",
@@ -150,16 +151,15 @@ def report_text(cfg: "ExperimentConfig", res: "DesignResult", artifact_path: str
         )
     if res.deviation is not None:
         lines.append(f"  discretized   {res.deviation.text()}")
-    from ..experiment_config import material_of
     from ..inputcurve import curve_of
 
-    curve = curve_of(material_of(cfg))
+    curve = curve_of(exp.material)
     if curve is not None:
         lines.append(
             f"  input curve   {len(curve.knots_v)} knots to {curve.knots_v[-1]:g} V: the loop commands N's output v and "
             f"writes N^-1(v); every limited figure below is in v, |v| <= N({cfg.u_max_v:g} V) = "
             f"{curve.linear_limit(cfg.u_max_v):.3g} V")
-    lines.append(_feedforward_line(cfg))
+    lines.append(_feedforward_line(exp))
     if ev is None:
         lines.append("  open loop     no feedback on the position: no closed-loop figures")
         if artifact_path is not None:

@@ -47,7 +47,7 @@ import numpy as np
 from ..config import FieldError, param, parse, written
 from ..design.controllers.openloop import OpenLoopConfig, multisine_tones, played_frequency
 from ..errors import ConfigError, IdentifyError, RunAborted, UsageError
-from ..experiment_config import ExperimentConfig, load_experiment
+from ..experiment_config import Experiment, ExperimentConfig, resolve_experiment
 from .frf import block_responses, summarize, unwrap_deg
 from .materialfile import write_new
 from .sweepfile import SweepFile, SweepPoint, dump_sweep
@@ -295,14 +295,16 @@ def sweep_run_config(cfg: ExperimentConfig, sc: SweepConfig, run: SweepRun) -> E
                             controller=ctrl)
 
 
-def run_sweep(cfg: ExperimentConfig, *, sim: bool, out_dir: Path, seed: int | None, progress: bool = True,
+def run_sweep(exp: Experiment, *, sim: bool, out_dir: Path, seed: int | None, progress: bool = True,
               realtime: bool | None = None, control=None) -> tuple[SweepFile, list[Path]]:
-    """Run the sweep of ``cfg`` and return its measured responses (and the run files).
+    """Run the sweep of the resolved open-loop experiment ``exp`` and return its measured responses
+    (and the run files).
 
     ``control``: the sweep's registration (:class:`ieap_rt.view.control.Control`): a stop through it
     stops the running run (``stopped:remote``) and so the sweep (one line)."""
     from ..runner import run_config
 
+    cfg = exp.cfg
     sc = sweep_config(cfg)
     runs = plan_sweep(sc, cfg.rate_hz)
     total = sum(r.duration_s for r in runs)
@@ -318,8 +320,9 @@ def run_sweep(cfg: ExperimentConfig, *, sim: bool, out_dir: Path, seed: int | No
         if control is not None and control.poll():
             raise IdentifyError(f"sweep: stopped (stopped:remote) before {f0:.4g} Hz; the runs made so far are in "
                                 f"{runs_dir}")
-        cfg_r = sweep_run_config(cfg, sc, run)
-        res = run_config(cfg_r, sim=sim, out_dir=runs_dir,
+        # the run's signal, name and length; its material is the sweep's (resolved once)
+        exp_r = Experiment(sweep_run_config(cfg, sc, run), exp.material)
+        res = run_config(exp_r, sim=sim, out_dir=runs_dir,
                          seed=None if base_seed is None else base_seed + run.index, realtime=realtime, control=control)
         if base_seed is None:
             base_seed = None if res.seed is None else int(res.seed) - run.index
@@ -372,7 +375,8 @@ def sweep_command(config: str, *, sim: bool, out_dir: str | None, seed: int | No
 
     if view is not None:
         check_view_options(view)
-    cfg = load_experiment(config)
+    exp = resolve_experiment(config)
+    cfg = exp.cfg
     sc = sweep_config(cfg)
     out = Path(out_dir) if out_dir is not None else Path(cfg.record.out_dir) / "sweeps"
     target = sweep_path(cfg, out)
@@ -388,7 +392,7 @@ def sweep_command(config: str, *, sim: bool, out_dir: str | None, seed: int | No
     plan = [Planned(run_name(cfg, sc, r), out / "runs", f"*_{run_name(cfg, sc, r)}.h5", since=t0 - 1.0) for r in runs]
     page = None if view is None else start_view_of_runs(view, "sweep", cfg.name, plan, control)
     try:
-        sw, paths = run_sweep(cfg, sim=sim, out_dir=out, seed=seed, control=control)
+        sw, paths = run_sweep(exp, sim=sim, out_dir=out, seed=seed, control=control)
     finally:
         if page is not None:
             page.close()

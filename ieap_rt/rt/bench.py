@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..experiment_config import load_experiment
+from ..experiment_config import resolve_experiment
 from ..shm.ring import CH, Ring
 from .loop import build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
@@ -44,9 +44,9 @@ def bench(config: str | Path | None = None, steps: int = 200_000, seed: int = 0)
     """
     if not 1000 <= steps <= MAX_STEPS:
         raise ConfigError(f"--steps: must be between 1000 and {MAX_STEPS} (the ring keeps every sample), got {steps}")
-    cfg = load_experiment(config or default_config())
-    cfg = cfg.with_changes(duration_s=steps / cfg.rate_hz, why=f"--steps {steps}")
-    prep = prepare(cfg, sim=True, pacing="free", seed=seed)
+    exp = resolve_experiment(config or default_config())
+    exp = exp.with_changes(duration_s=steps / exp.cfg.rate_hz, why=f"--steps {steps}")
+    prep = prepare(exp, sim=True, pacing="free", seed=seed)
     # no watchdog may end the benchmark early: a 1 s saturation is part of the work measured
     prep = replace_plan(prep, sat_window=steps + 1)
     fn, _src = build_loop(prep.plan)
@@ -70,7 +70,7 @@ def bench(config: str | Path | None = None, steps: int = 200_000, seed: int = 0)
                     "max": round(float(ns.max()) / 1e3, 3)},
         "steps_per_s": round(samples / wall, 1),
         "steps": int(samples),
-        "config": str(cfg.source),
+        "config": str(exp.cfg.source),
         "backend": backend.describe(),
     }
 

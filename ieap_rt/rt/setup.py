@@ -19,7 +19,7 @@ import numpy as np
 
 from ..config import parse
 from ..errors import ConfigError, DesignError
-from ..experiment_config import ExperimentConfig, material_of
+from ..experiment_config import Experiment, ExperimentConfig
 from ..references import Reference, build_reference
 from ..materials import Material
 from ..design.estimators import DiscreteEstimator, build_estimator
@@ -58,6 +58,12 @@ class Prepared:
     #: the CPU the loop is pinned to (``realtime.cpu`` resolved at setup, :func:`ieap_rt.rt.realtime.loop_cpu`)
     loop_cpu: int | None = None
 
+    @property
+    def experiment(self) -> Experiment:
+        """The experiment this was prepared from, as resolved at setup (its config with what setup
+        chose, such as an observer's model noise)."""
+        return Experiment(self.cfg, self.material)
+
 
 def resolve_backend(cfg: ExperimentConfig, material: Material, sim: bool, seed: int | None):
     """The backend class, its setup and its parsed options (setup; raises DriverError/ConfigError)."""
@@ -80,7 +86,7 @@ def _check_range(ref: Reference, cfg: ExperimentConfig) -> None:
                           "it cannot be measured")
 
 
-def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None = None,
+def prepare(exp: Experiment, *, sim: bool, pacing: str, seed: int | None = None,
             preflight: bool = True, save_controller: bool = True) -> Prepared:
     """Build everything the loop needs (setup); every refusal of a run before its loop starts is
     made here, so ``ieap-rt check`` (``preflight=False``: the hardware is not asked) refuses what
@@ -88,8 +94,9 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
 
     Parameters
     ----------
-    cfg
-        The validated experiment config (overrides already applied).
+    exp
+        The resolved experiment (:func:`ieap_rt.experiment_config.resolve_experiment`; overrides
+        already applied): its config and its material, read and checked once.
     sim
         Use the ``sim`` backend instead of ``cfg.backend.driver``.
     pacing
@@ -103,7 +110,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
     """
     from ..design import obtain_controller  # the artifact `ieap-rt design` writes, or designed now
 
-    material = material_of(cfg)  # resolved with the config: not read again
+    cfg, material = exp.cfg, exp.material
     cls, bsetup, bopts = resolve_backend(cfg, material, sim, seed)
     if preflight:
         cls.preflight(bsetup, bopts)  # the hardware is there, or exit 2 now (not in the loop process)
@@ -118,7 +125,7 @@ def prepare(cfg: ExperimentConfig, *, sim: bool, pacing: str, seed: int | None =
     bad = unreachable(cfg, material, ref)  # before the controller's design: one line at once
     if bad:
         raise ConfigError(f"{cfg.source or 'config'}: {bad}")
-    art, art_where = obtain_controller(cfg, save=save_controller)
+    art, art_where = obtain_controller(exp, save=save_controller)
     if abs(float(art.dt_s) - cfg.dt_s) > 1e-12 * cfg.dt_s:
         raise ConfigError(
             f"{cfg.source}: controller: artifact is for dt = {art.dt_s:g} s, the loop runs at {cfg.dt_s:g} s"

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TextIO
 
 from ..errors import ConfigError, UsageError
-from ..experiment_config import load_experiment
+from ..experiment_config import resolve_experiment
 from ..view.attach import ViewOptions, check_view_options
 from .run import check_seed, prepare_run, run_experiment
 
@@ -43,15 +43,17 @@ def run_command(
         raise UsageError("--out: the path contains a NUL byte")
     if out_dir is not None and not record:
         raise UsageError("--out with --no-record: no run file is written, so --out has no effect (drop one of them)")
-    cfg = load_experiment(config)
+    exp = resolve_experiment(config)
+    cfg = exp.cfg
     if out_dir is not None and not cfg.record.enabled:
         raise ConfigError(f"{cfg.source}: record.enabled is false: no run file is written, so --out has no effect "
                           "(drop --out, or enable the record)")
     if duration_s is not None:
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ConfigError(f"--duration: must be a finite number > 0 s, got {duration_s:g}")
-        cfg = cfg.with_changes(duration_s=float(duration_s), why=f"--duration {duration_s:g}")
-    prep = prepare_run(cfg, sim=sim, seed=seed, realtime=realtime)
+        exp = exp.with_changes(duration_s=float(duration_s), why=f"--duration {duration_s:g}")
+        cfg = exp.cfg
+    prep = prepare_run(exp, sim=sim, seed=seed, realtime=realtime)
     seed = prep.backend_setup.seed
     if realtime is None:
         realtime = not sim

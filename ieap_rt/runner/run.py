@@ -51,7 +51,7 @@ from ..datalog.learned import write_learning
 from ..datalog.runfile import drop_spare, run_file_path
 from ..datalog.writer import writer_main
 from ..errors import IeapError, RecorderError, RunAborted, UsageError
-from ..experiment_config import ExperimentConfig
+from ..experiment_config import Experiment
 from ..outputs import write_file
 from ..rt.loop import build_loop, generate
 from ..rt.process import fork_child, loop_main
@@ -516,10 +516,10 @@ def check_seed(seed: object, what: str = "seed") -> int:
     return seed
 
 
-def prepare_run(cfg: ExperimentConfig, *, sim: bool, seed: int | None = None, realtime: bool | None = None) -> Prepared:
-    """Set up one run of ``cfg`` (setup only, nothing starts).
+def prepare_run(exp: Experiment, *, sim: bool, seed: int | None = None, realtime: bool | None = None) -> Prepared:
+    """Set up one run of the resolved experiment ``exp`` (setup only, nothing starts).
 
-    ``sim``: the simulated plant instead of ``cfg.backend.driver``; ``seed`` of its noise and drift
+    ``sim``: the simulated plant instead of ``backend.driver``; ``seed`` of its noise and drift
     (None: a fresh one, recorded in the run file); ``realtime`` paces at the loop rate (None: paced
     on the rig, free-running in simulation).
     """
@@ -530,13 +530,13 @@ def prepare_run(cfg: ExperimentConfig, *, sim: bool, seed: int | None = None, re
     if realtime is None:
         realtime = not sim
     pacing = ("hardware" if not sim else "clock") if realtime else "free"
-    prep = prepare(cfg, sim=sim, pacing=pacing, seed=seed)
+    prep = prepare(exp, sim=sim, pacing=pacing, seed=seed)
     prep.learning = prepare_learning(prep)
     return prep
 
 
 def run_config(
-    cfg: ExperimentConfig,
+    exp: Experiment,
     *,
     sim: bool,
     out_dir: Path | None,
@@ -551,5 +551,5 @@ def run_config(
     problem during the run is the result's ``reason``/``exit_code``. Safe to call from a process of
     a process pool (the run's processes are forked from the calling one, its main thread).
     """
-    return run_experiment(prepare_run(cfg, sim=sim, seed=seed, realtime=realtime), out_dir=out_dir, live=live,
+    return run_experiment(prepare_run(exp, sim=sim, seed=seed, realtime=realtime), out_dir=out_dir, live=live,
                           control=control)

@@ -35,8 +35,7 @@ matrix:
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory) -> Path:
-    """A directory with the campaign files; also the working directory (its runs/controllers cache
-    the PI design between the tests of this module)."""
+    """A directory with the campaign files; also the working directory of the campaign's commands."""
     d = tmp_path_factory.mktemp("campaign")
     (d / "base.yaml").write_text(BASE)
     (d / "t.yaml").write_text(CAMPAIGN)

@@ -12,7 +12,7 @@ from ieap_rt.cli import main
 from ieap_rt.config import parse
 from ieap_rt.design.controllers.openloop import OpenLoopConfig, build_voltage_signal, played_frequency
 from ieap_rt.errors import ConfigError
-from ieap_rt.experiment_config import ExperimentConfig
+from ieap_rt.experiment_config import ExperimentConfig, resolve_config
 from ieap_rt.rt.loop import END_FINISH, END_NONFINITE, END_RANGE, build_loop, run_plan
 from ieap_rt.rt.setup import prepare
 from ieap_rt.shm.ring import CH, FLAG_ENDING, FLAG_WATCHDOG, Ring
@@ -42,7 +42,7 @@ def _run(prep, backend=None):
 ])
 def test_open_loop_matches_dlsim_of_the_plant(signal):
     """The recorded position and current are the discrete plant's response to the voltage table."""
-    prep = prepare(_cfg(signal), sim=True, pacing="free", seed=1)
+    prep = prepare(resolve_config(_cfg(signal)), sim=True, pacing="free", seed=1)
     end, k, _, rec, be = _run(prep)
     assert end == END_FINISH and k == prep.plan.n_samples
     k = int(np.flatnonzero(rec[:, CH["flags"]].astype(int) & FLAG_ENDING)[0])  # before the closing ramp
@@ -64,7 +64,7 @@ def test_open_loop_matches_dlsim_of_the_plant(signal):
 def test_open_loop_keeps_the_range_watchdog():
     """A laser range of 0.1 mm: the sine's motion trips it and the command ramps to 0 V."""
     cfg = _cfg({"signal": "sine", "amplitude_v": 2.0, "frequency_hz": 2.0}, lab={"laser_range_m": 1e-4})
-    prep = prepare(cfg, sim=True, pacing="free", seed=1)
+    prep = prepare(resolve_config(cfg), sim=True, pacing="free", seed=1)
     end, k, trip_k, rec, _ = _run(prep)
     assert end == END_RANGE and 0 < trip_k < prep.plan.n_samples
     assert rec[-1, CH["u_v"]] == 0.0
@@ -74,7 +74,8 @@ def test_open_loop_keeps_the_range_watchdog():
 
 
 def test_open_loop_keeps_the_nonfinite_watchdog():
-    prep = prepare(_cfg({"signal": "sine", "amplitude_v": 1.0, "frequency_hz": 3.0}), sim=True, pacing="free", seed=1)
+    prep = prepare(resolve_config(_cfg({"signal": "sine", "amplitude_v": 1.0, "frequency_hz": 3.0})), sim=True,
+                   pacing="free", seed=1)
 
     class NaNAt:
         def __init__(self, inner, at):
@@ -101,7 +102,8 @@ def test_open_loop_keeps_the_nonfinite_watchdog():
 
 def test_a_signal_beyond_the_limit_is_refused_before_the_run(tmp_path, capsys):
     with pytest.raises(ConfigError, match=r"controller.open_loop.amplitude_v: the signal's peak 4 V is beyond u_max_v \(3.5 V\)"):
-        prepare(_cfg({"signal": "sine", "amplitude_v": 4.0, "frequency_hz": 1.0}), sim=True, pacing="free")
+        prepare(resolve_config(_cfg({"signal": "sine", "amplitude_v": 4.0, "frequency_hz": 1.0})), sim=True,
+                pacing="free")
     p = tmp_path / "ol.yaml"
     p.write_text("material: ipmc2\ncontroller: {type: open_loop, open_loop: {signal: step, amplitude_v: 5}}\n")
     assert main(["run", str(p), "--sim", "--out", str(tmp_path / "runs")]) == 2
