@@ -566,8 +566,7 @@ def stage_watchdogs(g: LoopGen) -> None:
             g.add_line(line, 4)
     g.add_line("if mode:", 3)
     g.add_line("trip_k = k", 4)
-    g.add_line(f"ramp_left = {ramp}", 4)
-    g.add_line(f"ramp_inv = {g.lit(1.0 / ramp, 'ramp')}", 4)
+    _start_ramp(g, ramp, "ramp", 4)
     g.add_line(f"if mode == {END_NONFINITE}:", 4)
     g.add_line("u_hold = u_prev", 5)
     g.add_line("else:", 4)
@@ -585,6 +584,13 @@ def stage_watchdogs(g: LoopGen) -> None:
     g.add_line(f"flags |= {FLAG_LASER_RANGE}", 4)
     g.add_line("ramp_left -= 1", 3)
     g.add_line("us = u_hold * ramp_left * ramp_inv", 3)
+
+
+def _start_ramp(g: LoopGen, n: int, name: str, indent: int) -> None:
+    """The lines that start the ramp to 0 V over ``n`` samples (a trip's and a completed run's end
+    alike; the command falls as ``u_hold * ramp_left / n``); ``name``: the literal's in the source."""
+    g.add_line(f"ramp_left = {n}", indent)
+    g.add_line(f"ramp_inv = {g.lit(1.0 / n, name)}", indent)
 
 
 def _end_ramp(g: LoopGen) -> int:
@@ -668,8 +674,7 @@ def stage_record(g: LoopGen) -> None:
     g.add_line("break", 4)
     g.add_line("elif k >= ramp_at:")
     g.add_line(f"mode = {END_FINISH}", 3)
-    g.add_line(f"ramp_left = {end_ramp}", 3)
-    g.add_line(f"ramp_inv = {g.lit(1.0 / end_ramp, 'end_ramp')}", 3)
+    _start_ramp(g, end_ramp, "end_ramp", 3)
     g.add_line("u_hold = us", 3)
 
 
