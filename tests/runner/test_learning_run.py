@@ -111,10 +111,10 @@ def test_a_table_learned_on_another_material_of_the_same_name_is_refused(tmp_pat
     table. It was accepted (only the name was compared); refused in one line naming the value."""
     from ieap_rt.materials import path_of
 
-    prep = prepare_run(load_experiment(_config(tmp_path)), sim=True, seed=1, realtime=False)
+    prep = prepare_run(resolve_experiment(_config(tmp_path)), sim=True, seed=1, realtime=False)
     learned = _learned_file(tmp_path / "learned.h5", prep, prep.learning.model_cycle * 0.9)
     same = _config(tmp_path, "same", **{"feedforward.initial_table": str(learned)})
-    seeded = prepare_run(load_experiment(same), sim=True, seed=1, realtime=False)
+    seeded = prepare_run(resolve_experiment(same), sim=True, seed=1, realtime=False)
     np.testing.assert_array_equal(seeded.learning.first_cycle, prep.learning.model_cycle * 0.9)
     other = tmp_path / "ipmc2_wetter.yaml"
     other.write_text(path_of("ipmc2").read_text().replace("damping_ratio:              0.1 ",
@@ -122,7 +122,7 @@ def test_a_table_learned_on_another_material_of_the_same_name_is_refused(tmp_pat
     assert "damping_ratio:              0.12" in other.read_text()
     cfg = _config(tmp_path, "other", material=str(other), **{"feedforward.initial_table": str(learned)})
     with pytest.raises(ConfigError) as exc:
-        prepare_run(load_experiment(cfg), sim=True, seed=1, realtime=False)
+        prepare_run(resolve_experiment(cfg), sim=True, seed=1, realtime=False)
     msg = str(exc.value)
     assert "\n" not in msg and "was learned with material_values.damping_ratio 0.1 (this run: 0.12)" in msg, msg
 
