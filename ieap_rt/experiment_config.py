@@ -33,7 +33,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from .config import FieldError, param, parse, read_yaml, written
 from .design.config import ControllerConfig
@@ -43,6 +43,9 @@ from .errors import ConfigError
 from .references import ReferenceConfig, check_in_run
 from .rig import LabConfig, load_lab
 from .shm.ring import CHANNELS
+
+if TYPE_CHECKING:
+    from .materials import Material
 
 __all__ = [
     "ExperimentConfig",
@@ -342,7 +345,7 @@ class Experiment:
     command by :func:`resolve_experiment` (a material file is then read and checked once)."""
 
     cfg: ExperimentConfig
-    material: Any  # ieap_rt.materials.Material, checked by ieap_rt.models.load_material
+    material: Material  # checked by ieap_rt.models.load_material: its models build
 
     @property
     def lab(self) -> LabConfig:
@@ -366,7 +369,7 @@ class Experiment:
         """The :class:`~ieap_rt.references.ReferenceKind` of ``reference.kind``."""
         return self.cfg.reference.of_kind
 
-    def replace(self, *, materials: dict[str, Any] | None = None, **changes: Any) -> "Experiment":
+    def replace(self, *, materials: dict[str, Material] | None = None, **changes: Any) -> "Experiment":
         """``dataclasses.replace(cfg, **changes)`` resolved: the material kept, or, when ``material``
         changes, the new one resolved (:func:`resolve_material`, with ``materials``)."""
         cfg = dataclasses.replace(self.cfg, **changes)
@@ -377,24 +380,24 @@ class Experiment:
         cfg = self.cfg.with_changes(why=why, **changes)
         return Experiment(cfg, self._material_for(cfg, None))
 
-    def _material_for(self, cfg: ExperimentConfig, materials: dict[str, Any] | None) -> Any:
+    def _material_for(self, cfg: ExperimentConfig, materials: dict[str, Material] | None) -> Material:
         return self.material if cfg.material == self.cfg.material else resolve_material(cfg.material, materials)
 
 
-def resolve_config(cfg: ExperimentConfig, materials: dict[str, Any] | None = None) -> Experiment:
+def resolve_config(cfg: ExperimentConfig, materials: dict[str, Material] | None = None) -> Experiment:
     """A config made in code (not read from a file: a tool's, a test's) resolved: its material read
     and checked (:func:`resolve_material`)."""
     return Experiment(cfg, resolve_material(cfg.material, materials))
 
 
 def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
-                    materials: dict[str, Any] | None = None) -> ExperimentConfig:
+                    materials: dict[str, Material] | None = None) -> ExperimentConfig:
     """Load and validate an experiment config: :func:`resolve_experiment`'s config (for a command
     that reads the config only; design and setup take the :class:`Experiment`)."""
     return resolve_experiment(path, overrides, materials=materials).cfg
 
 
-def resolve_material(name: str, materials: dict[str, Any] | None = None) -> Any:
+def resolve_material(name: str, materials: dict[str, Material] | None = None) -> Material:
     """The material ``name`` (a shipped name or a path) read and checked, once per ``materials``:
     a command that resolves several configs (a campaign) passes one mapping to all of them. The
     mapping is keyed by the file's real path, so two spellings of one file (a shipped name and its
@@ -412,7 +415,7 @@ def resolve_material(name: str, materials: dict[str, Any] | None = None) -> Any:
 
 
 def resolve_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
-                       materials: dict[str, Any] | None = None) -> Experiment:
+                       materials: dict[str, Material] | None = None) -> Experiment:
     """Load, validate and resolve an experiment config; the material path is resolved against the
     file, the material read and checked once (``materials``: the ones this command has resolved
     already, by name or path, see :func:`resolve_material`).
