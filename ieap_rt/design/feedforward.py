@@ -21,8 +21,10 @@ cycle and the discrete frequency responses of W and G_d), so the cycle repeats s
 head is simulated from rest over the reference's head extended by whole cycles until Q's start
 transient has died (:data:`SETTLE_DELAYS` delays), where it meets the cycle; the reference's head is
 extended by the same samples (the signal is unchanged). A step's or a sine's start therefore is a
-smooth transition within the voltage limit. Nothing before t = 0 can be previewed: a reference that
-does not start at rest is faded in over :data:`FADE_DELAYS` delays (the tip starts at rest).
+smooth transition within the voltage limit. Nothing before t = 0 can be previewed (the tip starts at
+rest): a step's or a constant's change within the first d samples is previewed as far as it can be
+(its shaped transition starts at t = 0, from 0 V), and a signal that moves at t = 0 (a sine from 0 s)
+is faded in over :data:`FADE_DELAYS` delays.
 
 The delay is the smallest of a geometric ladder from ``delay_s`` to ``max_delay_s`` whose table stays
 within ``peak_fraction x u_max_v`` (the rest is the feedback's). A step's (or a constant's) ladder
@@ -58,8 +60,8 @@ __all__ = ["FeedforwardConfig", "FFDesign", "design_table", "reachability", "unr
 SETTLE_DELAYS = 40
 #: ratio of consecutive delays of the ladder
 LADDER_RATIO = 1.25
-#: a reference that does not start at rest (nonzero, or moving, at t = 0: nothing before it can be
-#: previewed) is faded in over this many delays (a raised cosine from 0 at t = 0)
+#: a signal that moves at t = 0 (nothing before it can be previewed) is faded in over this many delays
+#: (a raised cosine from 0 at t = 0)
 FADE_DELAYS = 5
 
 
@@ -388,12 +390,20 @@ def _tables(ref: "Reference", wmodes, dt_s: float, delay_s: float):
     # the head's u_ff: W from rest over the head, the cycles that follow it and the advance
     reps = -(-(m * n + d + 1) // n) + 1
     r_long = np.concatenate([head, np.tile(cyc, m + reps)])
-    if r_long[0] != 0.0 or (r_long.size > 1 and r_long[1] != r_long[0]):
+    # nothing before t = 0 can be previewed: where r leaves rest within the first d samples, u_ff[0] would
+    # be W's response already under way (a voltage jump at t = 0)
+    a = d
+    if n == 1 and _one_level(ref.head):  # a step or a constant: the head ends in the cycle's one level
+        # a change at k1 < d is previewed as far as it can be (k1 samples: its shaped transition starts at t = 0
+        # from 0 V, d - k1 samples late); the head meets the cycle at a constant, so its own advance does not show
+        moving = np.flatnonzero(r_long[:d + 1] != 0.0)
+        a = int(moving[0]) if moving.size else d
+    elif r_long[0] != 0.0 or (r_long.size > 1 and r_long[1] != r_long[0]):  # a signal moving at t = 0: faded in
         nf = min(max(2, int(round(FADE_DELAYS * delay_s / dt_s))), ext.size)
         fade = np.ones(r_long.size)
         fade[:nf] = 0.5 - 0.5 * np.cos(np.pi * np.arange(nf) / nf)
         r_long = r_long * fade
-    u_head = _response(wmodes, r_long)[d:d + ext.size]
+    u_head = _response(wmodes, r_long)[a:a + ext.size]
     u_cyc = _periodic(wmodes, cyc, advance=d)
     return ext, u_head, u_cyc, d
 

@@ -111,3 +111,29 @@ def test_every_order_the_schema_allows_builds_w_as_its_closed_form(order):
     assert abs(got - want) <= 1e-9 * abs(want)
     at = FeedforwardConfig(order=order, delay_s=d.delay_s)  # the need is the cycle's at the fastest shaping
     assert reachability(G, ref, DT, at) == pytest.approx(float(np.max(np.abs(d.ff_cycle))), rel=1e-9)
+
+
+@pytest.mark.parametrize("start_s", [0.0, 0.05, 0.1])
+def test_a_step_within_the_preview_starts_its_shaped_transition_at_t0_from_0_v(start_s):
+    """A step the table cannot preview whole (at t < d dt: nothing before t = 0 can be played) is
+    previewed as far as it goes: r_s is the Bessel's own step response from t = 0 (scipy's bessel, norm
+    delay; the Tustin and the hold's half sample aside), and u_ff starts at 0 V. It was faded in over
+    5 delays (a step at 0 s reached 95 % after 0.80 s, six times the feedback's own t_s), or, at 0.05 s,
+    began with a 1.3 V jump at t = 0."""
+    from scipy.signal import bessel, step as step_response
+
+    G = actuation_tf(materials.load("ipmc2"), reduced=True)
+    ref = build_reference(ReferenceConfig(kind="step", amplitude_mm=1.0, start_s=start_s), 1 / DT, 20_000)
+    d = design_table(G, ref, DT, FeedforwardConfig(), 3.5)
+    assert d.advance_samples > start_s / DT  # the step lies within the preview
+    u = np.asarray(d.ff_head)
+    assert abs(u[0]) <= 1e-3 * float(d.ff_cycle[0])
+    full = design_table(G, build_reference(ReferenceConfig(kind="step", amplitude_mm=1.0, start_s=0.5), 1 / DT, 20_000),
+                        DT, FeedforwardConfig(), 3.5)
+    assert np.max(np.abs(np.diff(u))) <= 1.01 * np.max(np.abs(np.diff(full.ff_head)))  # as smooth as a whole preview
+    b, a = bessel(4, 1 / d.delay_s, analog=True, norm="delay")
+    k = np.arange(8000)
+    _, q = step_response((b, a), T=(k + 0.5) * DT)
+    rs = np.asarray(d.shaped_head)[:8000]
+    assert np.max(np.abs(rs - 1e-3 * q)) <= 2e-3 * 1e-3
+    assert np.argmax(rs >= 0.95e-3) * DT < 0.4  # (the fade: 0.80 s)
