@@ -49,7 +49,12 @@ def _mat_head(m: str) -> str:
 
 
 def _variant(o: Outcome) -> tuple:
-    return (o.run.reference_name, o.run.axes)
+    axes = o.run.axes
+    ff = o.run.cfg.feedforward
+    if ff.learning and not any(k in ("feedforward", "feedforward.learning") for k, _ in axes):
+        # the reference entry's own feedforward section: its tables say so, as an axis's would
+        axes = (*axes, ("feedforward.learning", True))
+    return (o.run.reference_name, axes)
 
 
 def _variant_text(v: tuple) -> str:

@@ -262,3 +262,21 @@ def test_the_report_says_which_sample_sets_ran_on_which_plant() -> None:
     items = [item("cpc1", rig1), item("ipmc3", rig2), item("configs/ipmc2.yaml", rig2), item("ipmc2", None)]
     assert plant_profiles(items) == [f"{rig1} for cpc1", f"{rig2} for ipmc2, ipmc3"]
     assert plant_profiles(items[1:]) == [rig2]  # one plant: nothing to tell apart
+
+
+def test_a_reference_entrys_learning_is_named_in_its_tables(work, capsys) -> None:
+    """A reference entry may hold a feedforward section (docs/tracking.md); one that learns across periods
+    is captioned as the learning axis is (`..., feedforward.learning = True`): its figures were shown as
+    if the model's feedforward alone gave them."""
+    d = work / "entry_learns"
+    d.mkdir()
+    (d / "base.yaml").write_text(BASE)
+    (d / "c.yaml").write_text(
+        "base: base.yaml\nmatrix:\n  - references:\n"
+        "      s: {duration_s: 2.2, reference: {kind: sine, amplitude_mm: 0.5, frequency_hz: 3.0, start_s: 0.0},"
+        " feedforward: {learning: true}}\n"
+        "      t: {duration_s: 0.4, reference: {kind: sine, amplitude_mm: 0.5, frequency_hz: 3.0, start_s: 0.0}}\n")
+    code, _, err = _cli(work, capsys, "campaign", "entry_learns/c.yaml", "--sim", "--out", "entry_learns/o")
+    assert code == 0, err
+    md = (d / "o" / "report.md").read_text()
+    assert "(`s`, feedforward.learning = True)" in md and "(`t`)" in md, md
