@@ -10,8 +10,8 @@ is decided by, and beside it the files the check read, each with the SHA-256 of 
   config's bytes, every ``IEAP_RT_*`` variable of the environment, the source of ``ieap_rt`` and of
   its drivers, where numpy, scipy, python-control, slycot, PyYAML and h5py are installed (path, size
   and time of each one's ``__init__``: an upgrade rewrites it), the Python version; and, asked again
-  on every check, the machine: the backend plugins installed (their entry points: whether a
-  driver's options are checked), its physical memory (the ring's bound), its name and kernel, and
+  on every check, the machine: the backend plugins that could be installed (every distribution's
+  ``entry_points.txt`` on ``sys.path``, read again: whether a driver's options are checked), its physical memory (the ring's bound), its name and kernel, and
   the environment that chooses the numerical kernels (``OPENBLAS_*``, ``MKL_*``, ...);
 - the files (:func:`dependencies`): every file the check opened (:func:`recording`: Python's audit
   events) but code and the interpreter's and the libraries' own files (in the key) and the caches,
@@ -86,12 +86,37 @@ def _libs() -> str:
     return "\n".join(out)
 
 
-def _plugins() -> str:
-    """The backend plugins installed now (their entry points): a driver installed or removed since
-    the entry was written decides whether its options are checked."""
-    from .rt.backend import installed_backends
+#: where a distribution's entry points are, by the name of its metadata directory's suffix
+_ENTRY_POINT_FILES = {".dist-info": "entry_points.txt", ".egg-info": "entry_points.txt",
+                      ".egg": os.path.join("EGG-INFO", "entry_points.txt")}
 
-    return "\n".join(f"{name}={value}" for name, value in installed_backends())
+
+def _plugins() -> str:
+    """The backend plugins that could be installed now, as the files they are declared in: every
+    distribution's entry points on ``sys.path`` (the path and content of each ``entry_points.txt``,
+    as ``importlib.metadata`` finds them; a directory without one counted too) and the import
+    finders that could declare others. A driver installed, removed or re-declared since the entry was
+    written changes it (the full check then looks the plugins up), without importing
+    ``importlib.metadata`` (~30 ms) on every check."""
+    h = hashlib.sha256(repr([type(f).__module__ + "." + type(f).__qualname__ for f in sys.meta_path]).encode())
+    for entry in sys.path:
+        where = entry or "."
+        try:
+            names = sorted(os.listdir(where))
+        except OSError:  # a zip, a missing directory: no distribution directory there
+            continue
+        for name in names:
+            suffix = next((x for x in _ENTRY_POINT_FILES if name.endswith(x)), None)
+            if suffix is None:
+                continue
+            p = os.path.join(where, name, _ENTRY_POINT_FILES[suffix])
+            try:
+                with open(p, "rb") as fh:
+                    data = fh.read()
+            except OSError:
+                data = b"\0none"
+            h.update(f"{os.path.abspath(p)}\0{len(data)}\0".encode("utf-8", "surrogateescape") + data)
+    return h.hexdigest()
 
 
 #: variables that choose the numerical kernels (a borderline verdict may depend on them)

@@ -313,3 +313,22 @@ def test_the_shipped_configs_are_listed_and_code_libraries_and_caches_are_not(tm
     rec.probe(tmp_path / "runs" / "controllers" / "absent.npz")
     assert checkcache.dependencies(rec) == sorted([shipped, str(tmp_path / "m.yaml"),
                                                    str(tmp_path / "runs" / "controllers" / "absent.npz")])
+
+
+def test_the_plugin_fingerprint_follows_every_entry_points_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A driver installed, re-declared or removed on sys.path changes the key (the full check then
+    looks the plugins up through importlib.metadata)."""
+    site_dir = tmp_path / "site"
+    dist = site_dir / "ieap_rt_thirdparty-1.0.dist-info"
+    dist.mkdir(parents=True)
+    monkeypatch.setattr(sys, "path", [*sys.path, str(site_dir)])
+    before = checkcache._plugins()
+    (dist / "entry_points.txt").write_text("[ieap_rt.drivers]\nthird = third.backend:Backend\n")
+    declared = checkcache._plugins()
+    (dist / "entry_points.txt").write_text("[ieap_rt.drivers]\nthird = third.other:Backend\n")
+    redeclared = checkcache._plugins()
+    (dist / "entry_points.txt").unlink()
+    dist.rmdir()
+    gone = checkcache._plugins()
+    assert len({before, declared, redeclared}) == 3 and gone != declared
+    assert checkcache._plugins() == gone  # the same installs: the same fingerprint

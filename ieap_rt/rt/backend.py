@@ -67,7 +67,7 @@ if TYPE_CHECKING:
     from ..experiment_config import LabConfig
     from ..materials import Material
 
-__all__ = ["Backend", "BackendSetup", "BackendState", "Teardown", "EmergencyStop", "unprepared_emergency_stop", "load_backend", "available_backends", "installed_backends", "ENTRY_POINT_GROUP"]
+__all__ = ["Backend", "BackendSetup", "BackendState", "Teardown", "EmergencyStop", "unprepared_emergency_stop", "load_backend", "available_backends", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "ieap_rt.drivers"
 
@@ -407,11 +407,6 @@ def unprepared_emergency_stop(cls: type[Backend], setup: BackendSetup, options: 
 def available_backends() -> list[str]:
     """Names of the installed backend plugins."""
     return sorted({ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
-
-
-def installed_backends() -> list[tuple[str, str]]:
-    """The installed backend plugins' entry points, (name, ``module:Class``), sorted."""
-    return sorted({(ep.name, ep.value) for ep in entry_points(group=ENTRY_POINT_GROUP)})
 
 
 def load_backend(name: str) -> type[Backend]:
