@@ -50,12 +50,6 @@ _LIBS = ("numpy", "scipy", "control", "slycot", "yaml", "h5py")
 _UNSEEN_READERS = ("h5py",)
 
 
-def _tree_digest(h: hashlib._Hash, root: Path) -> None:
-    for src in sorted(root.rglob("*.py")):
-        h.update(str(src.relative_to(root)).encode() + b"\0")
-        h.update(src.read_bytes())
-
-
 def _code_roots() -> list[Path]:
     """The package's directory and its drivers' (outside it in an editable install)."""
     from importlib.util import find_spec
@@ -72,18 +66,9 @@ def _code_roots() -> list[Path]:
 
 
 def _libs() -> str:
-    from importlib.util import find_spec
+    from .design.cache import installs
 
-    out = []
-    for name in _LIBS:
-        spec = find_spec(name)
-        origin = spec.origin if spec is not None else None
-        if origin is None:
-            out.append(f"{name}: absent")
-            continue
-        st = os.stat(origin)
-        out.append(f"{name}: {origin} {st.st_size} {st.st_mtime_ns}")
-    return "\n".join(out)
+    return "\n".join(installs(_LIBS))
 
 
 #: where a distribution's entry points are, by the name of its metadata directory's suffix
@@ -144,9 +129,11 @@ def check_key(path: str, raw: bytes) -> str:
                  _libs(), _plugins(), _machine()):
         h.update(part.encode("utf-8", "surrogateescape") + b"\0")
     h.update(hashlib.sha256(raw).digest())
+    from .design.cache import hash_sources
+
     for root in _code_roots():
         h.update(str(root).encode() + b"\0")
-        _tree_digest(h, root)
+        hash_sources(h, root)
     return h.hexdigest()
 
 

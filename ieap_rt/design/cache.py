@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from .controller_artifact import ControllerArtifact
     from .feedforward import FeedforwardConfig, FFDesign
 
-__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key", "write_atomic", "arrays"]
+__all__ = ["design_key", "cache_key", "cache_dir", "cached", "store", "table", "table_key", "write_atomic", "arrays", "hash_sources", "installs"]
 
 _LIBS = ("numpy", "scipy", "control", "slycot")
 
@@ -57,20 +57,33 @@ def _code_digest() -> bytes:
     """The source of every module of the package and where the numerical libraries are installed
     (path, size and modification time of each one's ``__init__``: an upgrade rewrites it)."""
     h = hashlib.sha256()
-    pkg = Path(__file__).resolve().parent.parent
-    for src in sorted(pkg.rglob("*.py")):
-        h.update(str(src.relative_to(pkg)).encode())
+    hash_sources(h, Path(__file__).resolve().parent.parent)
+    for line in installs(_LIBS):
+        h.update(f"{line}\0".encode())
+    return h.digest()
+
+
+def hash_sources(h: Any, root: Path) -> None:
+    """Feed ``h`` every ``*.py`` below ``root``: its path relative to ``root`` and its bytes, in order."""
+    for src in sorted(root.rglob("*.py")):
+        h.update(str(src.relative_to(root)).encode())
         h.update(b"\0")
         h.update(src.read_bytes())
-    for name in _LIBS:
+
+
+def installs(names: Sequence[str]) -> list[str]:
+    """Where each library is installed, one line each (``name: absent``, or the path, size and
+    modification time of its ``__init__``: an upgrade rewrites it), without importing it."""
+    out = []
+    for name in names:
         spec = find_spec(name)
         origin = spec.origin if spec is not None else None
         if origin is None:
-            h.update(f"{name}: absent\0".encode())
+            out.append(f"{name}: absent")
             continue
         st = os.stat(origin)
-        h.update(f"{name}: {origin} {st.st_size} {st.st_mtime_ns}\0".encode())
-    return h.digest()
+        out.append(f"{name}: {origin} {st.st_size} {st.st_mtime_ns}")
+    return out
 
 
 def design_key(exp: Experiment) -> str:
