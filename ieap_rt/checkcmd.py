@@ -39,9 +39,9 @@ def describe(path: str | Path, rec: Recorder | None = None) -> str:
 
         return describe_lab(load_lab(path), str(path))
     if "controller" in data or "feedback" in data or "reference" in data:
-        from .experiment_config import resolve_experiment
+        from .experiment_config import load_experiment
 
-        exp = resolve_experiment(path)
+        exp = load_experiment(path)
         cfg = exp.cfg
         _check_backend_sections(cfg)
         kind = cfg.controller.kind

@@ -57,7 +57,6 @@ __all__ = [
     "RecordConfig",
     "Experiment",
     "load_experiment",
-    "resolve_experiment",
     "resolve_config",
     "resolve_material",
     "merge_overrides",
@@ -342,7 +341,7 @@ def merge_overrides(data: dict, overrides: Mapping[str, object]) -> dict:
 class Experiment:
     """An experiment config resolved: the config, its material read and checked (its models build),
     its rig file (``cfg.lab``) and its kinds. What design, setup and the loop take; made once per
-    command by :func:`resolve_experiment` (a material file is then read and checked once)."""
+    command by :func:`load_experiment` (a material file is then read and checked once)."""
 
     cfg: ExperimentConfig
     material: Material  # checked by ieap_rt.models.load_material: its models build
@@ -390,13 +389,6 @@ def resolve_config(cfg: ExperimentConfig, materials: dict[str, Material] | None 
     return Experiment(cfg, resolve_material(cfg.material, materials))
 
 
-def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
-                    materials: dict[str, Material] | None = None) -> ExperimentConfig:
-    """Load and validate an experiment config: :func:`resolve_experiment`'s config (for a command
-    that reads the config only; design and setup take the :class:`Experiment`)."""
-    return resolve_experiment(path, overrides, materials=materials).cfg
-
-
 def resolve_material(name: str, materials: dict[str, Material] | None = None) -> Material:
     """The material ``name`` (a shipped name or a path) read and checked, once per ``materials``:
     a command that resolves several configs (a campaign) passes one mapping to all of them. The
@@ -414,8 +406,8 @@ def resolve_material(name: str, materials: dict[str, Material] | None = None) ->
     return mat
 
 
-def resolve_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
-                       materials: dict[str, Material] | None = None) -> Experiment:
+def load_experiment(path: str | Path, overrides: Mapping[str, object] | None = None, *,
+                    materials: dict[str, Material] | None = None) -> Experiment:
     """Load, validate and resolve an experiment config; the material path is resolved against the
     file, the material read and checked once (``materials``: the ones this command has resolved
     already, by name or path, see :func:`resolve_material`).

@@ -80,10 +80,10 @@ def _write_rig(work: Path, comment: str = "") -> None:
 def _write_controller(work: Path, note: str = "") -> None:
     from ieap_rt.design.artifact import save_artifact
     from ieap_rt.design.build import obtain_controller
-    from ieap_rt.experiment_config import resolve_experiment
+    from ieap_rt.experiment_config import load_experiment
 
     (work / "pi_ipmc2.yaml").write_text(CONFIG)
-    art, _ = obtain_controller(resolve_experiment(work / "pi_ipmc2.yaml"), save=False)
+    art, _ = obtain_controller(load_experiment(work / "pi_ipmc2.yaml"), save=False)
     save_artifact(dataclasses.replace(art, report=art.report + note), work / "ctl.npz")
     (work / "pi_ipmc2.yaml").write_text(CONFIG.replace("controller: {type: pi,", "controller: {type: pi, path: ctl.npz,"))
 
@@ -91,9 +91,9 @@ def _write_controller(work: Path, note: str = "") -> None:
 def _write_run_artifact(work: Path) -> None:
     from ieap_rt.design.artifact import save_artifact
     from ieap_rt.design.build import default_artifact_path, obtain_controller
-    from ieap_rt.experiment_config import resolve_experiment
+    from ieap_rt.experiment_config import load_experiment
 
-    exp = resolve_experiment(work / "pi_ipmc2.yaml")
+    exp = load_experiment(work / "pi_ipmc2.yaml")
     art, _ = obtain_controller(exp, save=False)
     save_artifact(art, default_artifact_path(exp.cfg))
 

@@ -194,7 +194,7 @@ def test_a_registered_kind_loads_builds_and_is_rebuilt_from_its_definition(tmp_p
     f = tmp_path / "x.yaml"
     f.write_text("material: ipmc2\ncontroller: {type: pi, pi: {kp_v_per_m: 600, ki_v_per_m_s: 9000}}\n"
                  "reference: {kind: ramp, amplitude_mm: 0.5, ramp_s: 0.002}\n")
-    cfg = load_experiment(f)
+    cfg = load_experiment(f).cfg
     r = build_reference(cfg.reference, RATE, 100)
     np.testing.assert_allclose(r.samples(25), [0.5e-3 * min(i, 20) / 20 for i in range(25)], rtol=0, atol=1e-18)
     assert cfg.reference.of_kind.summary(cfg.reference) == "ramp 0.5 mm"

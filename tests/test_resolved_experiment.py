@@ -11,7 +11,7 @@ import pytest
 
 from ieap_rt import materials, models
 from ieap_rt.cli import main
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -65,7 +65,7 @@ def test_the_material_is_read_and_checked_once_per_command(argv, tmp_path, monke
 
 
 def test_the_resolved_experiment_holds_its_material_and_kinds(tmp_path, reads):
-    exp = resolve_experiment(_config(tmp_path))
+    exp = load_experiment(_config(tmp_path))
     assert exp.material.name == "ipmc2" and exp.lab is exp.cfg.lab
     assert exp.with_changes(duration_s=0.4).material is exp.material  # an override keeps it
     assert exp.replace(name="other").material is exp.material

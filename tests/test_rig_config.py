@@ -24,7 +24,7 @@ def test_shipped_rig_file_is_the_documented_defaults():
 
 def test_every_shipped_experiment_uses_the_rig_file():
     for path in sorted((REPO / "configs").glob("*.yaml")):
-        cfg = load_experiment(path)
+        cfg = load_experiment(path).cfg
         assert cfg.rig == "lab" and cfg.lab == load_lab("lab"), path
 
 
@@ -50,7 +50,7 @@ def _experiment(tmp_path: Path, lab: dict | None = None, rig: str | None = None)
 
 
 def test_an_experiment_overrides_single_values(tmp_path):
-    cfg = load_experiment(_experiment(tmp_path, {"laser_offset_v": 0.12, "ai_laser": {"range_v": 5.0}}))
+    cfg = load_experiment(_experiment(tmp_path, {"laser_offset_v": 0.12, "ai_laser": {"range_v": 5.0}})).cfg
     assert cfg.lab.laser_offset_v == 0.12
     assert cfg.lab.ai_laser.range_v == 5.0 and cfg.lab.ai_laser.channel == "ai0", "the rest of the section stays"
     assert cfg.lab.device == "Dev1"

@@ -7,12 +7,12 @@ import dataclasses
 from importlib import resources
 
 from ieap_rt.datalog import open_run
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.runner import RunResult, run_config
 
 
 def test_run_config_runs_one_experiment_and_says_how_it_ended(tmp_path):
-    exp = resolve_experiment(str(resources.files("ieap_rt.configs") / "hinf_ipmc2.yaml"))
+    exp = load_experiment(str(resources.files("ieap_rt.configs") / "hinf_ipmc2.yaml"))
     exp = exp.with_changes(duration_s=0.05, reference=dataclasses.replace(exp.cfg.reference, start_s=0.01))
     cfg = exp.cfg
     res = run_config(exp, sim=True, out_dir=tmp_path, seed=7, realtime=False)

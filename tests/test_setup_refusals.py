@@ -287,10 +287,10 @@ def test_a_saturation_window_longer_than_the_run_is_held_to_a_finite_count():
     run, and its sample count stays an integer (was an OverflowError)."""
     import dataclasses
 
-    from ieap_rt.experiment_config import resolve_experiment
+    from ieap_rt.experiment_config import load_experiment
     from ieap_rt.rt.setup import prepare
 
-    exp = resolve_experiment(REPO / "configs" / "pi_ipmc2.yaml")
+    exp = load_experiment(REPO / "configs" / "pi_ipmc2.yaml")
     exp = exp.replace(duration_s=0.5, watchdog=dataclasses.replace(exp.cfg.watchdog, saturation_window_s=1e308))
     prep = prepare(exp, sim=True, pacing="free", seed=0, preflight=False, save_controller=False)
     assert prep.plan.sat_window == prep.plan.n_samples + 1

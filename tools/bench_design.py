@@ -22,7 +22,7 @@ import time
 from importlib import resources
 
 from ieap_rt.design import build
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 
 CONFIGS = ("hinf_cpc1", "hinf_ipmc2", "hinf_ipmc3", "pi_cpc1", "pi_ipmc2", "pi_ipmc3")
 
@@ -44,7 +44,7 @@ def main() -> None:
 
     build.evaluate_robust = timed  # type: ignore[assignment]
     for name in a.configs:
-        exp = resolve_experiment(str(resources.files("ieap_rt.configs") / f"{name}.yaml"))
+        exp = load_experiment(str(resources.files("ieap_rt.configs") / f"{name}.yaml"))
         walls, cpus, robs = [], [], []
         for _ in range(a.repeat):
             spent[0] = 0.0

@@ -106,14 +106,14 @@ def mismatch(gains=(0.9, 1.1), materials_=("cpc1", "ipmc2", "ipmc3")) -> None:
     (seed 1): the tip's offset at the end (mean of the last second) and RMS(estimate - laser)."""
     import dataclasses
 
-    from ieap_rt.experiment_config import resolve_experiment
+    from ieap_rt.experiment_config import load_experiment
     from ieap_rt.rt.loop import END_REASONS, build_loop, run_plan
     from ieap_rt.rt.setup import prepare
     from ieap_rt.shm.ring import CH, Ring
 
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
     for name in materials_:
-        prep = prepare(resolve_experiment(root / "configs" / f"hinf_{name}_observer.yaml"), sim=True, pacing="free",
+        prep = prepare(load_experiment(root / "configs" / f"hinf_{name}_observer.yaml"), sim=True, pacing="free",
                        seed=1)
         for g in gains:
             m = prep.material

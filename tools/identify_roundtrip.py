@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 
 from ieap_rt.config import parse  # noqa: E402
 from ieap_rt.design.build import design  # noqa: E402
-from ieap_rt.experiment_config import Experiment, ExperimentConfig, resolve_config, resolve_experiment  # noqa: E402
+from ieap_rt.experiment_config import Experiment, ExperimentConfig, resolve_config, load_experiment  # noqa: E402
 from ieap_rt.metrics import step_metrics  # noqa: E402
 from ieap_rt.identify.command import fitted_material_text, format_fit, format_freeosc  # noqa: E402
 from ieap_rt.identify.fit import FITTED, fit_sweep, misfit_figures  # noqa: E402
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"   criterion: within {TOL_DB} dB and {TOL_DEG} deg: {'PASS' if ok_fit else 'FAIL'}")
 
     # 5. design on each material, a 1 mm step on the same plant
-    hinf = resolve_experiment(REPO / "configs" / f"hinf_{name}.yaml")
+    hinf = load_experiment(REPO / "configs" / f"hinf_{name}.yaml")
     # the same weights for both designs: the shipped material's defaults (a material of another name,
     # as the fitted one is, would otherwise get ipmc2's; see ieap_rt.design.controllers.weights.default_weights)
     from ieap_rt.design.controllers.weights import default_weights

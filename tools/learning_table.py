@@ -30,7 +30,7 @@ import yaml
 from _plant_args import add_plant_args, plant_args
 
 from ieap_rt.errors import IeapError
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.runner.run import prepare_run, run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +75,7 @@ def run_one(out: Path, material: str, freq_hz: float, feedback: str, seed: int, 
     cfg_path = out / f"{label}.yaml"
     cfg_path.write_text(yaml.safe_dump(base))
     try:  # in this process, as `ieap-rt run CONFIG --sim --seed S --no-realtime --out DIR` does
-        exp = resolve_experiment(cfg_path)
+        exp = load_experiment(cfg_path)
         res_run = run_experiment(prepare_run(exp, sim=True, seed=seed, realtime=False),
                                  out_dir=out / "runs" / f"{label}_s{seed}", live=False)
     except IeapError as exc:

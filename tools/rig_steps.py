@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from ieap_rt.datalog import open_run
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.metrics import step_metrics
 from ieap_rt.runner import run_config
 
@@ -52,7 +52,7 @@ def paper_figures(kind: str, material: str) -> tuple[str, str]:
 
 
 def one(name: str, profile: str, seed: int, out: Path, duration_s: float | None) -> tuple[float, float, float, str]:
-    exp = resolve_experiment(str(resources.files("ieap_rt.configs") / f"{name}.yaml"))
+    exp = load_experiment(str(resources.files("ieap_rt.configs") / f"{name}.yaml"))
     sim = dict(exp.cfg.sim, profile=profile)
     exp = exp.with_changes(sim=sim, **({"duration_s": duration_s} if duration_s else {}))
     cfg = exp.cfg

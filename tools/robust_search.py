@@ -53,7 +53,7 @@ from ieap_rt.design.controllers.robust_structured import KIND as STRUCTURED
 from ieap_rt.design.controllers.robust_structured import feedback_tf, prefilter_tf
 from ieap_rt.errors import DesignError
 from ieap_rt.metrics import settling_times
-from ieap_rt.experiment_config import load_experiment, resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.models import load_material
 from ieap_rt.models import NOMINAL, actuation_constants, perturbed_actuation_tf
 from ieap_rt.uncertainty import DEFAULT_SET, UncertaintySet
@@ -174,7 +174,7 @@ def main() -> int:
                   f"worst PM {pm:.1f} deg", flush=True)
 
     if a.check:
-        exp = resolve_experiment(a.check)
+        exp = load_experiment(a.check)
         if exp.controller_kind is STRUCTURED:
             verify(exp.cfg.controller.section)
         else:
@@ -213,7 +213,7 @@ def main() -> int:
                      + 2 * max(0.0, r["upk"][0] - u_peak_max) + pen)
 
     if a.start:
-        start = load_experiment(a.start).controller
+        start = load_experiment(a.start).cfg.controller
         c0 = start.section if start.kind is STRUCTURED else None
         if c0 is None:
             print(f"{a.start}: no robust_structured section", file=sys.stderr)

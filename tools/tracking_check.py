@@ -19,7 +19,7 @@ import control as ct
 import numpy as np
 from scipy.signal import dlsim
 
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.models import Perturbation, perturbed_actuation_tf
 from ieap_rt.rt.setup import prepare
 
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--damping", type=float, default=None)
     ap.add_argument("--slow-pole", type=float, default=None)
     a = ap.parse_args(argv)
-    exp = resolve_experiment(a.config)
+    exp = load_experiment(a.config)
     cfg = exp.cfg
     prep = prepare(exp, sim=True, pacing="free", seed=1)
     attrs = prep.backend_cls(prep.backend_setup, prep.backend_options).run_attrs()  # the sim's own mismatch

@@ -39,7 +39,7 @@ from typing import Any, Literal
 from ..config import dump_yaml, param, parse, read_yaml, written
 from ..design.feedforward import FeedforwardConfig
 from ..errors import ConfigError
-from ..experiment_config import Experiment, ExperimentConfig, check_name, resolve_experiment, resolve_material
+from ..experiment_config import Experiment, ExperimentConfig, check_name, load_experiment, resolve_material
 from ..references import ReferenceConfig
 
 __all__ = ["CampaignConfig", "BlockConfig", "RunSpec", "PlannedRun", "load_campaign"]
@@ -217,7 +217,7 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, list[PlannedRun]]:
             axes = tuple((k, v) for (k, _), v in zip(extra, vals))
             ov.update(dict(axes))
             try:
-                exp = resolve_experiment(base, ov, materials=materials)
+                exp = load_experiment(base, ov, materials=materials)
                 cfg = exp.cfg
                 if not cfg.record.enabled:
                     raise ConfigError(f"{base}: record.enabled: false, but a campaign records every run (its "

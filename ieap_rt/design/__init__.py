@@ -2,7 +2,7 @@
 
 Public API (what the loop calls)::
 
-    build_controller(exp: Experiment) -> ControllerArtifact  # ieap_rt.experiment_config.resolve_experiment
+    build_controller(exp: Experiment) -> ControllerArtifact  # ieap_rt.experiment_config.load_experiment
     obtain_controller(exp) -> (ControllerArtifact, where)   # reuses `ieap-rt design`'s artifact
     save_artifact(art: ControllerArtifact, path) -> Path
     load_artifact(path, *, dt_s: float | None = None) -> ControllerArtifact

@@ -6,7 +6,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from ..experiment_config import resolve_experiment
+from ..experiment_config import load_experiment
 
 __all__ = ["design_command"]
 
@@ -30,7 +30,7 @@ def design_command(config: str, *, out: str | None = None, as_json: bool = False
 
     if out is not None:
         check_target(out)  # before the design's seconds, and never onto a device or a FIFO
-    exp = resolve_experiment(config)
+    exp = load_experiment(config)
     cfg = exp.cfg
     if cfg.controller.path:
         art = build_controller(exp)

@@ -47,7 +47,7 @@ import numpy as np
 from ..config import FieldError, param, parse, written
 from ..design.controllers.openloop import OpenLoopConfig, multisine_tones, played_frequency
 from ..errors import ConfigError, IdentifyError, RunAborted, UsageError
-from ..experiment_config import Experiment, ExperimentConfig, resolve_experiment
+from ..experiment_config import Experiment, ExperimentConfig, load_experiment
 from .frf import block_responses, summarize, unwrap_deg
 from .materialfile import write_new
 from .sweepfile import SweepFile, SweepPoint, dump_sweep
@@ -375,7 +375,7 @@ def sweep_command(config: str, *, sim: bool, out_dir: str | None, seed: int | No
 
     if view is not None:
         check_view_options(view)
-    exp = resolve_experiment(config)
+    exp = load_experiment(config)
     cfg = exp.cfg
     sc = sweep_config(cfg)
     out = Path(out_dir) if out_dir is not None else Path(cfg.record.out_dir) / "sweeps"

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..experiment_config import resolve_experiment
+from ..experiment_config import load_experiment
 from ..shm.ring import CH, Ring
 from .loop import build_loop, run_plan
 from .realtime import enter_realtime, leave_realtime
@@ -44,7 +44,7 @@ def bench(config: str | Path | None = None, steps: int = 200_000, seed: int = 0)
     """
     if not 1000 <= steps <= MAX_STEPS:
         raise ConfigError(f"--steps: must be between 1000 and {MAX_STEPS} (the ring keeps every sample), got {steps}")
-    exp = resolve_experiment(config or default_config())
+    exp = load_experiment(config or default_config())
     exp = exp.with_changes(duration_s=steps / exp.cfg.rate_hz, why=f"--steps {steps}")
     prep = prepare(exp, sim=True, pacing="free", seed=seed)
     # no watchdog may end the benchmark early: a 1 s saturation is part of the work measured

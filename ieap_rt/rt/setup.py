@@ -95,7 +95,7 @@ def prepare(exp: Experiment, *, sim: bool, pacing: str, seed: int | None = None,
     Parameters
     ----------
     exp
-        The resolved experiment (:func:`ieap_rt.experiment_config.resolve_experiment`; overrides
+        The resolved experiment (:func:`ieap_rt.experiment_config.load_experiment`; overrides
         already applied): its config and its material, read and checked once.
     sim
         Use the ``sim`` backend instead of ``cfg.backend.driver``.

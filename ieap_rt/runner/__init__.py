@@ -3,9 +3,9 @@
 Everything that starts runs (``ieap-rt run``, the campaign, the identification sweep) starts them
 here::
 
-    from ieap_rt.experiment_config import resolve_experiment
+    from ieap_rt.experiment_config import load_experiment
     from ieap_rt.runner import run_config
-    res = run_config(resolve_experiment("configs/hinf_ipmc2.yaml"), sim=True, out_dir=Path("runs"), seed=1)
+    res = run_config(load_experiment("configs/hinf_ipmc2.yaml"), sim=True, out_dir=Path("runs"), seed=1)
     res.reason, res.exit_code, res.path, res.rms_err_m
 
 Layers (each imports only downwards; ``tests/test_layers.py`` enforces it)::

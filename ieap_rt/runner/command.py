@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TextIO
 
 from ..errors import ConfigError, UsageError
-from ..experiment_config import resolve_experiment
+from ..experiment_config import load_experiment
 from ..view.attach import ViewOptions, check_view_options
 from .run import check_seed, prepare_run, run_experiment
 
@@ -43,7 +43,7 @@ def run_command(
         raise UsageError("--out: the path contains a NUL byte")
     if out_dir is not None and not record:
         raise UsageError("--out with --no-record: no run file is written, so --out has no effect (drop one of them)")
-    exp = resolve_experiment(config)
+    exp = load_experiment(config)
     cfg = exp.cfg
     if out_dir is not None and not cfg.record.enabled:
         raise ConfigError(f"{cfg.source}: record.enabled is false: no run file is written, so --out has no effect "

@@ -14,13 +14,13 @@ from ieap_rt.design.build import design
 from ieap_rt.design.discretize import DiscreteSS
 from ieap_rt.design.controllers.pi import PIConfig, design_pi
 from ieap_rt.errors import ConfigError
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 
 
 def _cfg(tmp_path, text):
     f = tmp_path / "x.yaml"
     f.write_text("material: ipmc2\nreference: {kind: step, amplitude_mm: 1.0}\n" + text)
-    return resolve_experiment(f)
+    return load_experiment(f)
 
 
 def test_unknown_kind_is_a_config_error_naming_the_known_ones(tmp_path):

@@ -11,7 +11,7 @@ import pytest
 
 from ieap_rt.design import cache
 from ieap_rt.design.build import design, obtain_controller
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 
 from .cache_damage import FILE_DAMAGE
 from .cache_damage import damage as spoil
@@ -44,7 +44,7 @@ def _cfg(d: Path, name: str = "c", *, material: str = "ipmc2", gm: float = 8, ra
          umax: float = 3.5):
     p = d / f"{name}.yaml"
     p.write_text(BASE.format(material=material, gm=gm, rate=rate, umax=umax))
-    return resolve_experiment(p)
+    return load_experiment(p)
 
 
 def _matrices(art) -> list[np.ndarray]:

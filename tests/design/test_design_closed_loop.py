@@ -17,7 +17,7 @@ from loop_truth import limited_response, open_limit
 from ieap_rt.cli import main
 from ieap_rt.design import build_controller, load_artifact, save_artifact
 from ieap_rt.design.build import design
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.metrics import step_metrics
 from ieap_rt.materials import load as load_material
 from ieap_rt.models import actuation_tf
@@ -28,7 +28,7 @@ NAMES = [f"{k}_{m}" for k in ("pi", "hinf") for m in ("cpc1", "ipmc2", "ipmc3")]
 
 @functools.lru_cache(maxsize=None)
 def _designed(name: str):
-    exp = resolve_experiment(CONFIGS / f"{name}.yaml")
+    exp = load_experiment(CONFIGS / f"{name}.yaml")
     return exp.cfg, design(exp)
 
 
@@ -120,7 +120,7 @@ def test_build_controller_loads_a_file_config(tmp_path: Path) -> None:
     save_artifact(res.artifact, tmp_path / "k.npz")
     f = tmp_path / "file.yaml"
     f.write_text("material: ipmc2\ncontroller: {type: hinf, path: k.npz}\n")
-    art = build_controller(resolve_experiment(f))
+    art = build_controller(load_experiment(f))
     np.testing.assert_array_equal(art.A, res.artifact.A)
     assert art.kind == "hinf" and art.material == "ipmc2" and "Table 3" in art.report
 

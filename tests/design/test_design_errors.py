@@ -15,7 +15,7 @@ from ieap_rt.design.controllers.weights import WeightConfig
 from ieap_rt.design.controllers.hinf import reduce_controller, synthesize
 from ieap_rt.design.controllers.weights import default_weights, weight_tf
 from ieap_rt.errors import ArtifactError, ConfigError, DesignError
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.materials import load as load_material
 from ieap_rt.models import actuation_tf
 
@@ -29,7 +29,7 @@ def _one_line(exc: BaseException) -> str:
 def _cfg(tmp_path: Path, body: str, name: str = "x.yaml"):
     p = tmp_path / name
     p.write_text(body)
-    return resolve_experiment(p)
+    return load_experiment(p)
 
 
 def _G(material: str = "ipmc2") -> ct.StateSpace:

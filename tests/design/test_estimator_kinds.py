@@ -38,7 +38,7 @@ def _cfg(tmp_path, estimator: str, feedback: str = "ieap"):
     f = tmp_path / "x.yaml"
     f.write_text(f"material: ipmc2\nfeedback: {feedback}\ncontroller: {{type: pi, pi: {{kp_v_per_m: 600, "
                  f"ki_v_per_m_s: 9000}}}}\nreference: {{kind: constant, amplitude_mm: 0.5}}\nestimator: {estimator}\n")
-    return load_experiment(f)
+    return load_experiment(f).cfg
 
 
 def test_a_registered_kind_parses_its_own_keys_and_builds(tmp_path, slow):

@@ -94,10 +94,10 @@ def test_where_the_condition_fails_the_simulation_diverges():
 
 
 def _design(feedback, uset, output="fb"):
-    from ieap_rt.experiment_config import resolve_experiment
+    from ieap_rt.experiment_config import load_experiment
     from ieap_rt.rt.setup import prepare
 
-    exp = resolve_experiment("configs/hinf_ipmc2.yaml" if feedback == "laser" else "configs/hinf_ipmc2_observer.yaml")
+    exp = load_experiment("configs/hinf_ipmc2.yaml" if feedback == "laser" else "configs/hinf_ipmc2_observer.yaml")
     cfg = exp.cfg
     prep = prepare(exp, sim=True, pacing="free", seed=1)
     art = prep.controller

@@ -21,7 +21,7 @@ import pytest
 from ieap_rt.design.build import design
 from ieap_rt.design.discretize import DiscreteSS
 from ieap_rt.design.interconnect import Plants, interconnect, step
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.materials import load as load_material
 from ieap_rt.metrics import settling_times
 from ieap_rt.models import NOMINAL, perturbed_actuation_tf
@@ -35,7 +35,7 @@ H = 1e-3
 
 @functools.lru_cache(maxsize=None)
 def _designed(name: str):
-    exp = resolve_experiment(CONFIGS / f"{name}.yaml")
+    exp = load_experiment(CONFIGS / f"{name}.yaml")
     return exp.cfg, design(exp)
 
 

@@ -13,7 +13,7 @@ from scipy import signal
 from ieap_rt.design.build import design
 from ieap_rt.design.controllers.robust_structured import RobustStructuredConfig
 from ieap_rt.design.controllers.robust_structured import feedback_tf, prefilter_tf
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.materials import load as load_material
 from ieap_rt.models import actuation_tf
 
@@ -43,7 +43,7 @@ def test_design_step_is_python_controls_two_dof_loop(tmp_path: Path) -> None:
     p = tmp_path / "s.yaml"
     fields = ", ".join(f"{k}: {v}" for k, v in vars(C).items())
     p.write_text(f"material: ipmc2\ncontroller: {{type: robust_structured, robust_structured: {{{fields}}}}}\n")
-    res = design(resolve_experiment(p))
+    res = design(load_experiment(p))
     y = res.evaluation.linear.y_m
     dt = 1e-4
     G = ct.c2d(ct.ss(actuation_tf(load_material("ipmc2"), reduced=True)), dt, "zoh")
@@ -65,7 +65,7 @@ def test_the_artifact_carries_the_prefilter_the_loop_applies(tmp_path: Path) -> 
     fields = ", ".join(f"{k}: {v}" for k, v in vars(C).items())
     p = tmp_path / "s.yaml"
     p.write_text(f"material: ipmc2\ncontroller: {{type: robust_structured, robust_structured: {{{fields}}}}}\n")
-    art = build_controller(resolve_experiment(p))
+    art = build_controller(load_experiment(p))
     assert art.prefilter is not None and art.prefilter[0].shape == (3, 3)
     F = ct.c2d(ct.ss(prefilter_tf(C)), 1e-4, "tustin")
     Fa = ct.ss(*art.prefilter, 1e-4)
@@ -74,5 +74,5 @@ def test_the_artifact_carries_the_prefilter_the_loop_applies(tmp_path: Path) -> 
         assert complex(Fa(z)) == pytest.approx(complex(F(z)), rel=1e-9)
     one = fields.replace("prefilter_order: 3", "prefilter_order: 0").replace(", prefilter_rad_s: 60.0", "")
     p.write_text(f"material: ipmc2\ncontroller: {{type: robust_structured, robust_structured: {{{one}}}}}\n")
-    art = build_controller(resolve_experiment(p))
+    art = build_controller(load_experiment(p))
     assert art.kind == "robust_structured" and art.order == 4 and "prefilter     none" in art.report

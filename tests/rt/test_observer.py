@@ -12,7 +12,7 @@ import pytest
 from ieap_rt import materials
 from ieap_rt.design.estimators.observer import ObserverConfig, kalman_gain, observer_estimator, observer_model
 from ieap_rt.errors import ConfigError, DesignError
-from ieap_rt.experiment_config import load_experiment, resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.references import ReferenceConfig
 from ieap_rt.rt.loop import END_ESTIMATE, END_FINISH, END_SATURATION, build_loop, run_plan
 from ieap_rt.shm.ring import CH, FLAG_WATCHDOG, Ring
@@ -179,11 +179,11 @@ def test_hinf_ieap_on_cpc1_is_accepted_with_the_observer(tmp_path, monkeypatch):
     from ieap_rt.rt.setup import prepare
 
     monkeypatch.chdir(tmp_path)
-    prep = prepare(resolve_experiment(_cfg(tmp_path, "cpc1", "hinf", "observer")), sim=True, pacing="free", seed=1)
+    prep = prepare(load_experiment(_cfg(tmp_path, "cpc1", "hinf", "observer")), sim=True, pacing="free", seed=1)
     assert prep.plan.est_inputs == ("sensor", "u_applied")
     assert not any("forgets a static deflection" in n for n in prep.notes), "the hold note is the inverse's"
     with pytest.raises(DesignError, match="does not stabilize the loop through the position estimator"):
-        prepare(resolve_experiment(_cfg(tmp_path, "cpc1", "hinf", "inverse")), sim=True, pacing="free", seed=1)
+        prepare(load_experiment(_cfg(tmp_path, "cpc1", "hinf", "inverse")), sim=True, pacing="free", seed=1)
 
 
 def test_unknown_estimator_kind_is_one_line(tmp_path):
@@ -221,7 +221,7 @@ def test_observer_error_is_tuned_faster_than_the_control_loop(material, tmp_path
     from ieap_rt.rt.setup import prepare
 
     monkeypatch.chdir(tmp_path)
-    exp = resolve_experiment(Path(__file__).resolve().parents[2] / "configs" / f"hinf_{material}_observer.yaml")
+    exp = load_experiment(Path(__file__).resolve().parents[2] / "configs" / f"hinf_{material}_observer.yaml")
     prep = prepare(exp, sim=True, pacing="free", seed=1)
     tau_c = _laser_loop_slowest_s(material, prep.controller)
     tau_e = _slowest_s(np.linalg.eigvals(prep.estimator.A))
@@ -247,7 +247,7 @@ def test_observer_slower_than_the_loop_is_refused_naming_the_key(tmp_path, monke
         "kind: observer", "kind: observer, model_noise_v_per_sqrt_hz: 0.03")
     (tmp_path / "c.yaml").write_text(p)
     with pytest.raises(DesignError) as info:
-        prepare(resolve_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
+        prepare(load_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
     msg = str(info.value)
     assert "estimator.model_noise_v_per_sqrt_hz: with 0.03" in msg and "\n" not in msg
     assert "not faster than the control loop's slowest mode" in msg
@@ -260,11 +260,11 @@ def test_observer_that_cannot_beat_the_loop_is_refused_unless_accepted(tmp_path,
 
     monkeypatch.chdir(tmp_path)
     with pytest.raises(DesignError, match=r"set estimator\.max_error_time_constant_s above it"):
-        prepare(resolve_experiment(_cfg(tmp_path, "cpc1", "pi", "observer")), sim=True, pacing="free", seed=1)
+        prepare(load_experiment(_cfg(tmp_path, "cpc1", "pi", "observer")), sim=True, pacing="free", seed=1)
     p = _cfg(tmp_path, "cpc1", "pi", "observer").read_text().replace(
         "kind: observer", "kind: observer, max_error_time_constant_s: 1.0")
     (tmp_path / "c.yaml").write_text(p)
-    prep = prepare(resolve_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
+    prep = prepare(load_experiment(tmp_path / "c.yaml"), sim=True, pacing="free", seed=1)
     tau_e = _slowest_s(np.linalg.eigvals(prep.estimator.A))
     assert _laser_loop_slowest_s("cpc1", prep.controller) < tau_e < 1.0
     assert prep.cfg.estimator.model_noise_v_per_sqrt_hz == 0.01  # the fastest the grid has for cpc1
@@ -277,11 +277,11 @@ def test_a_looser_acceptance_does_not_make_the_chosen_observer_slower(tmp_path, 
     from ieap_rt.rt.setup import prepare
 
     monkeypatch.chdir(tmp_path)
-    plain = prepare(resolve_experiment(_cfg(tmp_path, "ipmc3", "pi", "observer")), sim=True, pacing="free", seed=1)
+    plain = prepare(load_experiment(_cfg(tmp_path, "ipmc3", "pi", "observer")), sim=True, pacing="free", seed=1)
     p = tmp_path / "c.yaml"
     p.write_text(_cfg(tmp_path, "ipmc3", "pi", "observer").read_text().replace(
         "kind: observer", "kind: observer, max_error_time_constant_s: 1.0"))
-    loose = prepare(resolve_experiment(p), sim=True, pacing="free", seed=1)
+    loose = prepare(load_experiment(p), sim=True, pacing="free", seed=1)
     assert np.array_equal(loose.estimator.A, plain.estimator.A)
     assert loose.cfg.estimator.model_noise_v_per_sqrt_hz == plain.cfg.estimator.model_noise_v_per_sqrt_hz
 
@@ -304,7 +304,7 @@ def test_noise_intensities_whose_covariance_underflows_are_one_line_naming_the_k
     p.write_text(_cfg(tmp_path, "ipmc3", "pi", "observer").read_text().replace(
         "kind: observer", f"kind: observer, {key}: {value}"))
     with pytest.raises(DesignError) as info:
-        prepare(resolve_experiment(p), sim=True, pacing="free", seed=1)
+        prepare(load_experiment(p), sim=True, pacing="free", seed=1)
     msg = str(info.value)
     assert msg.startswith(f"{p}: estimator.{key}: {float(value):g} gives a covariance that underflows")
     assert "\n" not in msg
@@ -327,6 +327,6 @@ def test_with_laser_feedback_the_observer_is_only_recorded_and_not_held_to_the_l
     p = tmp_path / "c.yaml"
     p.write_text(_cfg(tmp_path, "ipmc3", "pi", "observer").read_text().replace(
         "kind: observer", "kind: observer, model_noise_v_per_sqrt_hz: 0.03").replace("feedback: ieap", "feedback: laser"))
-    prep = prepare(resolve_experiment(p), sim=True, pacing="free", seed=1)
+    prep = prepare(load_experiment(p), sim=True, pacing="free", seed=1)
     assert _slowest_s(np.linalg.eigvals(prep.estimator.A)) > 1.0  # slower than any loop here, and accepted
     assert not any(n.startswith("observer:") for n in prep.notes)

@@ -9,7 +9,7 @@ import pytest
 from ieap_rt import materials
 from ieap_rt.design.estimators.observer import ObserverConfig, observer_estimator
 from ieap_rt.errors import ConfigError
-from ieap_rt.experiment_config import load_experiment, resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.references import ReferenceConfig
 from ieap_rt.rt.loop import END_FINISH, build_loop, run_plan
 from ieap_rt.shm.ring import CH, Ring
@@ -206,5 +206,5 @@ def test_no_false_marginal_note_at_the_largest_relaxation_taken(tmp_path, monkey
     p = _write(tmp_path, "r.yaml", "material: ipmc2\nfeedback: ieap\ncontroller: {type: pi}\n"
                "estimator: {kind: observer, back_relaxation_fraction: 0.9, back_relaxation_tau_s: 600}\n"
                "reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}\nduration_s: 2\n")
-    prep = prepare(resolve_experiment(p), sim=True, pacing="free", seed=1)
+    prep = prepare(load_experiment(p), sim=True, pacing="free", seed=1)
     assert not any("marginally stable" in n for n in prep.notes), prep.notes

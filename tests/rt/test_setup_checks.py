@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ieap_rt.errors import DesignError
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.rt.setup import prepare
 
 
@@ -18,7 +18,7 @@ def _cfg(tmp_path, material, controller, feedback, estimator="inverse"):
     p.write_text(f"material: {material}\nfeedback: {feedback}\ncontroller: {{type: {controller}}}\n"
                  "reference: {kind: sine, amplitude_mm: 0.5, frequency_hz: 1.0}\n"
                  + ("" if estimator is None else f"estimator: {{kind: {estimator}}}\n"))
-    return resolve_experiment(p)
+    return load_experiment(p)
 
 
 def test_ieap_feedback_defaults_to_the_observer_which_runs_hinf_on_cpc1(tmp_path, monkeypatch):
@@ -76,7 +76,7 @@ def _step_cfg(tmp_path, feedback, duration_s, kind="step"):
            else "{kind: sine, amplitude_mm: 1.0, frequency_hz: 1.0}")
     p.write_text(f"material: ipmc2\nfeedback: {feedback}\ncontroller: {{type: hinf}}\nreference: {ref}\n"
                  f"duration_s: {duration_s}\nestimator: {{kind: inverse}}\n")
-    return resolve_experiment(p)
+    return load_experiment(p)
 
 
 def test_ieap_feedback_holding_a_step_says_when_it_saturates(tmp_path, monkeypatch):

@@ -17,7 +17,7 @@ from ieap_rt import models
 from ieap_rt.config import parse
 from ieap_rt.datalog import open_run
 from ieap_rt.errors import ConfigError
-from ieap_rt.experiment_config import LabConfig, resolve_experiment
+from ieap_rt.experiment_config import LabConfig, load_experiment
 from ieap_rt.materials import load as load_material
 from ieap_rt.models import NOMINAL, Perturbation
 from ieap_rt.rt.backend import BackendSetup, load_backend
@@ -174,7 +174,7 @@ def test_bad_options_are_one_line_errors(bad, match):
 def test_a_run_on_the_rig_profile_says_which_plant_it_had(tmp_path):
     from importlib import resources
 
-    exp = resolve_experiment(str(resources.files("ieap_rt.configs") / "hinf_ipmc2.yaml"))
+    exp = load_experiment(str(resources.files("ieap_rt.configs") / "hinf_ipmc2.yaml"))
     exp = exp.with_changes(duration_s=0.05, sim={"profile": "rig", "mismatch": {"draw": True}},
                            reference=dataclasses.replace(exp.cfg.reference, start_s=0.01))
     res = run_config(exp, sim=True, out_dir=tmp_path, seed=7, realtime=False)

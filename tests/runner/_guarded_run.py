@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from ieap_rt.drivers.sim import SimBackend
-from ieap_rt.experiment_config import resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.runner import prepare_run, run_experiment
 
 REPO = Path(__file__).resolve().parents[2]
@@ -60,7 +60,7 @@ def main() -> int:
     out, ao, evidence = sys.argv[1:4]
     os.environ["IEAP_TEST_AO"] = ao
     os.environ["IEAP_TEST_EVIDENCE"] = evidence
-    exp = resolve_experiment(REPO / "configs" / "hinf_ipmc2.yaml").with_changes(duration_s=3600.0)
+    exp = load_experiment(REPO / "configs" / "hinf_ipmc2.yaml").with_changes(duration_s=3600.0)
     prep = prepare_run(exp, sim=True, seed=3, realtime=False)
     prep.backend_cls = EvidenceSim
     print("started", flush=True)

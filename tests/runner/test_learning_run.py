@@ -17,7 +17,7 @@ import yaml
 
 from ieap_rt.datalog.learned import read_learned_table
 from ieap_rt.errors import ConfigError
-from ieap_rt.experiment_config import load_experiment, resolve_experiment
+from ieap_rt.experiment_config import load_experiment
 from ieap_rt.runner import learner as LR
 from ieap_rt.rt.setup import replace_plan
 from ieap_rt.runner.run import prepare_run, run_experiment
@@ -111,10 +111,10 @@ def test_a_table_learned_on_another_material_of_the_same_name_is_refused(tmp_pat
     table. It was accepted (only the name was compared); refused in one line naming the value."""
     from ieap_rt.materials import path_of
 
-    prep = prepare_run(resolve_experiment(_config(tmp_path)), sim=True, seed=1, realtime=False)
+    prep = prepare_run(load_experiment(_config(tmp_path)), sim=True, seed=1, realtime=False)
     learned = _learned_file(tmp_path / "learned.h5", prep, prep.learning.model_cycle * 0.9)
     same = _config(tmp_path, "same", **{"feedforward.initial_table": str(learned)})
-    seeded = prepare_run(resolve_experiment(same), sim=True, seed=1, realtime=False)
+    seeded = prepare_run(load_experiment(same), sim=True, seed=1, realtime=False)
     np.testing.assert_array_equal(seeded.learning.first_cycle, prep.learning.model_cycle * 0.9)
     other = tmp_path / "ipmc2_wetter.yaml"
     other.write_text(path_of("ipmc2").read_text().replace("damping_ratio:              0.1 ",
@@ -122,13 +122,13 @@ def test_a_table_learned_on_another_material_of_the_same_name_is_refused(tmp_pat
     assert "damping_ratio:              0.12" in other.read_text()
     cfg = _config(tmp_path, "other", material=str(other), **{"feedforward.initial_table": str(learned)})
     with pytest.raises(ConfigError) as exc:
-        prepare_run(resolve_experiment(cfg), sim=True, seed=1, realtime=False)
+        prepare_run(load_experiment(cfg), sim=True, seed=1, realtime=False)
     msg = str(exc.value)
     assert "\n" not in msg and "was learned with material_values.damping_ratio 0.1 (this run: 0.12)" in msg, msg
 
 
 def _run(cfg_path: Path, out: Path, seed: int = 1):
-    prep = prepare_run(resolve_experiment(cfg_path), sim=True, seed=seed, realtime=False)
+    prep = prepare_run(load_experiment(cfg_path), sim=True, seed=seed, realtime=False)
     return prep, run_experiment(prep, out_dir=out, live=False)
 
 
@@ -178,7 +178,7 @@ def test_learning_in_a_run_and_its_table_seeds_the_next(tmp_path):
     # a table learned for another reference is refused in one line, naming the key and the difference
     other = _config(tmp_path, "learn", **{"feedforward.initial_table": str(res.path), "reference.frequency_hz": 2.0})
     with pytest.raises(ConfigError) as exc:
-        prepare_run(resolve_experiment(other), sim=True, seed=1, realtime=False)
+        prepare_run(load_experiment(other), sim=True, seed=1, realtime=False)
     msg = str(exc.value)
     assert msg.startswith(f"{other}: feedforward.initial_table: {res.path} was learned with reference.frequency_hz 3.0")
     assert "(this run: 2.0)" in msg and "\n" not in msg
@@ -256,7 +256,7 @@ def test_a_learner_that_never_answers_ends_the_run_in_a_recorded_safe_stop(tmp_p
     """The loop waits for it boundedly (``hold_s``, here 0.3 s), then ramps to 0 V and ends
     ``error:learner-stalled``, recorded in the run file; the guardian did not take the wait for a hang."""
     monkeypatch.setattr(LR.Learner, "poll", lambda self, final=False: None)  # holds the loop, never answers
-    prep = prepare_run(resolve_experiment(_config(tmp_path, duration_s=4.0)), sim=True, seed=1, realtime=False)
+    prep = prepare_run(load_experiment(_config(tmp_path, duration_s=4.0)), sim=True, seed=1, realtime=False)
     prep = replace_plan(prep, hold_s=0.3)
     res = run_experiment(prep, out_dir=tmp_path / "d", live=False)
     assert res.reason == "error:learner-stalled" and res.exit_code == 1
@@ -282,7 +282,7 @@ def test_a_loop_stopped_while_it_waits_for_the_learner_is_still_the_guardians(tm
             os.kill(stopped[0], signal.SIGSTOP)
 
     monkeypatch.setattr(LR.Learner, "poll", poll)
-    prep = prepare_run(resolve_experiment(_config(tmp_path, duration_s=4.0)), sim=True, seed=1, realtime=False)
+    prep = prepare_run(load_experiment(_config(tmp_path, duration_s=4.0)), sim=True, seed=1, realtime=False)
     t0 = time.monotonic()
     res = run_experiment(prep, out_dir=tmp_path / "e", live=False)
     assert stopped and res.reason == "error:guardian: loop stopped (SIGSTOP or a debugger)"
