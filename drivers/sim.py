@@ -390,6 +390,15 @@ class SimBackend(Backend):
         noisy = (o.laser_noise_m > 0) or (o.sensor_noise_a > 0) or (self.drift_a_per_sqrt_s > 0)
         L: list[str] = []
         a = L.append
+
+        def clip(v: str, top: float, bot: float) -> None:
+            a(f"        if {v} > {top!r}: {v} = {top!r}")
+            a(f"        elif {v} < {bot!r}: {v} = {bot!r}")
+
+        def convert(v: str, top: float, bot: float, lsb: float) -> None:
+            """A converter: clipped to its range, then rounded to its step (an infinite input is full scale)."""
+            clip(v, top, bot)
+            a(f"        {v} = floor({v} * {1.0 / lsb!r} + 0.5) * {lsb!r}")
         a("def _plant(raw, mv, refill, floor, tanh):")
         for x in xs:
             a(f"    {x} = 0.0")
@@ -411,23 +420,19 @@ class SimBackend(Backend):
             a(f"        isen += drift + {o.sensor_noise_a!r} * mv[j + {_NOISE_BLOCK}]")
             a("        j += 1")
         edge = lab.laser_range_m * 1.02  # the meter saturates just beyond its range (before rounding: never inf)
-        a(f"        if xm > {edge!r}: xm = {edge!r}")
-        a(f"        elif xm < {-edge!r}: xm = {-edge!r}")
+        clip("xm", edge, -edge)
         if o.laser_quantize:
             res = lab.laser_resolution_m
             a(f"        xm = floor(xm * {1.0 / res!r} + 0.5) * {res!r}")
-            a(f"        if xm > {edge!r}: xm = {edge!r}")
-            a(f"        elif xm < {-edge!r}: xm = {-edge!r}")
+            clip("xm", edge, -edge)
         a(f"        v0 = {lab.laser_offset_v!r} + {lab.laser_v_per_m!r} * xm")
         a(f"        v1 = {lab.sensor_amp_gain_v_per_a!r} * isen")
         a(f"        v2 = {lab.current_monitor_v_per_a!r} * iact")
         if o.adc_quantize:
             top = (2 ** (lab.adc_bits - 1) - 1) * lsb_adc
             bot = -(2 ** (lab.adc_bits - 1)) * lsb_adc
-            for v in ("v0", "v1", "v2"):  # clipped, then rounded (an infinite input is full scale)
-                a(f"        if {v} > {top!r}: {v} = {top!r}")
-                a(f"        elif {v} < {bot!r}: {v} = {bot!r}")
-                a(f"        {v} = floor({v} * {1.0 / lsb_adc!r} + 0.5) * {lsb_adc!r}")
+            for v in ("v0", "v1", "v2"):
+                convert(v, top, bot, lsb_adc)
         a("        raw[0] = v0")
         a("        raw[1] = v1")
         a("        raw[2] = v2")
@@ -435,14 +440,11 @@ class SimBackend(Backend):
         if o.dac_quantize:
             top = (2 ** (lab.dac_bits - 1) - 1) * lsb_dac
             bot = -(2 ** (lab.dac_bits - 1)) * lsb_dac
-            a(f"        if ao > {top!r}: ao = {top!r}")
-            a(f"        elif ao < {bot!r}: ao = {bot!r}")
-            a(f"        ao = floor(ao * {1.0 / lsb_dac!r} + 0.5) * {lsb_dac!r}")
+            convert("ao", top, bot, lsb_dac)
         a(f"        V = {lab.amplifier_gain_v_per_v!r} * ao")
         if o.amplifier_saturation:
             lim = lab.amplifier_limit_v
-            a(f"        if V > {lim!r}: V = {lim!r}")
-            a(f"        elif V < {-lim!r}: V = {-lim!r}")
+            clip("V", lim, -lim)
         if knee > 0 and o.gain_knee_shape == "algebraic":
             a(f"        Vn = V / (1.0 + V * V * {1.0 / knee**2!r}) ** 0.5")
         elif knee > 0:
