@@ -21,7 +21,7 @@ import statistics
 import time
 from importlib import resources
 
-from ieap_rt.design import build
+from ieap_rt.design import build, robust
 from ieap_rt.experiment_config import load_experiment
 
 CONFIGS = ("hinf_cpc1", "hinf_ipmc2", "hinf_ipmc3", "pi_cpc1", "pi_ipmc2", "pi_ipmc3")
@@ -32,7 +32,7 @@ def main() -> None:
     ap.add_argument("configs", nargs="*", default=list(CONFIGS))
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
-    real = build.evaluate_robust
+    real = robust.evaluate_robust  # design() imports it from .robust when it runs
     spent = [0.0]
 
     def timed(*args, **kw):
@@ -42,7 +42,7 @@ def main() -> None:
         finally:
             spent[0] += time.perf_counter() - t0
 
-    build.evaluate_robust = timed  # type: ignore[assignment]
+    robust.evaluate_robust = timed
     for name in a.configs:
         exp = load_experiment(str(resources.files("ieap_rt.configs") / f"{name}.yaml"))
         walls, cpus, robs = [], [], []
