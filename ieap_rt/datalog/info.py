@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -62,11 +63,66 @@ def summarize(run: Run, block_rows: int = 1 << 20) -> dict[str, Any]:
         "rms_err_m": math.sqrt(sum_sq / n_err) if n_err else math.nan,
         "peak_u_v": peak_u if n else math.nan,
         "flag_counts": {FLAG_NAMES[b]: c for b, c in flag_counts.items()},
+        "feedforward": _feedforward(m.get("feedforward")),
+        "learning": _learning(run.learning),
     }
 
 
+def _feedforward(text: Any) -> str:
+    """One line of how the run's feedforward table was built (the ``feedforward`` attribute)."""
+    if text is None:
+        return "- (not recorded)"
+    try:
+        ff = json.loads(text)
+    except (TypeError, ValueError):
+        return "- (unreadable)"
+    if not isinstance(ff, dict) or ff.get("enabled") is False:
+        return "off"
+    parts = []
+    if isinstance(ff.get("order"), (int, float)):
+        parts.append(f"Bessel order {int(ff['order'])}")
+    if isinstance(ff.get("delay_s"), (int, float)):
+        parts.append(f"preview {float(ff['delay_s']) * 1e3:.1f} ms")
+    if isinstance(ff.get("peak_v"), (int, float)):
+        need = ff.get("need_v")
+        parts.append(f"table peak {float(ff['peak_v']):.3f} V"
+                     + (f" (the reference needs {float(need):.3f} V)" if isinstance(need, (int, float)) else ""))
+    if ff.get("input_curve"):
+        parts.append("the input curve's inverse")
+    return "on" + (": " + ", ".join(parts) if parts else "")
+
+
+def _learning(grp: dict[str, Any] | None) -> str | None:
+    """One line of what learning across periods did (the ``/learning`` group), or None: no learning."""
+    if grp is None:
+        return None
+    try:
+        return _learning_line(grp)
+    except (TypeError, ValueError, IndexError):  # a crafted or damaged group: say so, never a traceback
+        return "- (the /learning group is unreadable)"
+
+
+def _learning_line(grp: dict[str, Any]) -> str:
+    verdict = np.atleast_1d(np.asarray(grp.get("verdict", []), dtype=np.int64))
+    legend = {}
+    for item in str(grp.get("verdicts", "")).split(","):
+        code, _, name = item.strip().partition("=")
+        if code.strip().lstrip("-").isdigit():
+            legend[int(code)] = name.strip()
+    counts = ", ".join(f"{int(np.count_nonzero(verdict == c))} {legend.get(int(c), c)}" for c in np.unique(verdict))
+    rms = np.atleast_1d(np.asarray(grp.get("rms_laser_m", []), dtype=float))[9:]
+    rms = rms[np.isfinite(rms)]
+    gain = np.atleast_1d(np.asarray(grp.get("gain", []), dtype=float))
+    text = f"{verdict.size} periods ({counts or 'none'})"
+    if gain.size:
+        text += f", gain now {gain[-1]:g}"
+    if rms.size:
+        text += f"; ref - laser per period from the 10th: mean {rms.mean() * 1e3:.4f} mm, worst {rms.max() * 1e3:.4f} mm"
+    return text
+
+
 def format_summary(d: dict[str, Any]) -> str:
-    """The summary as text lines (at most ~15)."""
+    """The summary as text lines (at most ~17)."""
     end = d["end_reason"] if d["end_reason"] is not None else "absent: the run did not finish"
     if d["end_reason"] is not None and d["end_t_s"] is not None and math.isfinite(d["end_t_s"]):
         end += f" (at t = {d['end_t_s']:.4f} s)"
@@ -93,6 +149,8 @@ def format_summary(d: dict[str, Any]) -> str:
         ("RMS error", f"{d['rms_err_m'] * 1e3:.4f} mm (ref - laser)" if math.isfinite(d["rms_err_m"])
          else "- (no position reference: an open-loop run)"),
         ("peak |u|", f"{d['peak_u_v']:.3f} V"),
+        ("feedforward", d["feedforward"]),
+        *([("learning", d["learning"])] if d.get("learning") else []),
         ("flags", flags),
     ]
     return "\n".join(f"{k:<13}{v}" for k, v in rows)

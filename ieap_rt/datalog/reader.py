@@ -98,6 +98,9 @@ class Run:
         ``{channel: Column}`` in ring order; every column has :attr:`n_samples` rows.
     controller, estimator
         ``{"A", "B", "C", "D": ndarray, "dt_s": float, ...}`` or None when the run had none.
+    learning
+        The ``/learning`` group (:mod:`.learned`: per period its RMS error, verdict and gain; the
+        last good table), or None: no learning, or the run was killed before the learner wrote it.
     n_samples
         Samples in the file (for an unfinished file: up to the last completed flush).
     end_reason
@@ -121,6 +124,7 @@ class Run:
         self.meta, self.samples = upgrade(self.meta, samples, n, source=str(path))
         self.controller = _read_group(f, "controller")
         self.estimator = _read_group(f, "estimator")
+        self.learning = _read_group(f, "learning")
 
     @property
     def finished(self) -> bool:

@@ -64,3 +64,64 @@ def test_cli_prints_summary(tmp_path, capsys):
     _run_file(tmp_path / "r.h5")
     assert main(["info", str(tmp_path / "r.h5")]) == 0
     assert "watchdog:saturation" in capsys.readouterr().out
+
+
+def _lines(path):
+    out = io.StringIO()
+    info_command(str(path), out=out)
+    return {line[:13].strip(): line[13:] for line in out.getvalue().splitlines()}
+
+
+def test_feedforward_and_learning_are_summarized(tmp_path):
+    """The feedforward attribute (how its table was built) and the /learning group (docs/runfile.md)."""
+    import json
+
+    from ieap_rt.datalog.learned import write_learning
+    from ieap_rt.runner.learner import VERDICTS
+
+    ff = {"method": "u_ff = W r advanced", "order": 4, "delay_s": 0.0122, "peak_v": 2.687, "need_v": 2.459}
+    path = tmp_path / "r.h5"
+    w = RunFileWriter(path, meta(feedforward=json.dumps(ff)), controller(), None)
+    w.append(expected(0, 20_000))
+    w.finish("completed", 1.9999, 0)
+    lines = _lines(path)
+    assert lines["feedforward"] == "on: Bessel order 4, preview 12.2 ms, table peak 2.687 V (the reference needs 2.459 V)"
+    assert "learning" not in lines  # no /learning group: no line
+
+    rms = np.linspace(5e-5, 1.5e-5, 14)
+    rms[12] = 1.9e-5
+    verdict = np.array([0] * 12 + [1, 3])  # 12 learned, 1 grew, 1 not used
+    legend = ", ".join(f"{c}={name}" for c, name in VERDICTS.items())
+    write_learning(path, {"table_v": np.zeros(100), "start_sample": np.arange(14) * 100, "rms_m": rms,
+                          "rms_laser_m": rms, "verdict": verdict, "gain": [0.5] * 12 + [0.25, 0.25],
+                          "table_id": np.arange(14)}, {"verdicts": legend, "key": {}})
+    lines = _lines(path)
+    names = {c: n for c, n in VERDICTS.items()}
+    assert lines["learning"] == (
+        f"14 periods (12 {names[0]}, 1 {names[1]}, 1 {names[3]}), gain now 0.25; ref - laser per period from the "
+        f"10th: mean {rms[9:].mean() * 1e3:.4f} mm, worst {rms[9:].max() * 1e3:.4f} mm")
+
+
+def test_feedforward_off_and_absent(tmp_path):
+    import json
+
+    for attrs, want in (({"feedforward": json.dumps({"enabled": False})}, "off"), ({}, "- (not recorded)")):
+        path = tmp_path / f"r{len(attrs)}.h5"
+        w = RunFileWriter(path, meta(**attrs), controller(), None)
+        w.append(expected(0, 1000))
+        w.finish("completed", 0.0999, 0)
+        assert _lines(path)["feedforward"] == want
+
+
+def test_a_crafted_learning_group_is_one_line_not_a_traceback(tmp_path):
+    import h5py
+
+    path = tmp_path / "r.h5"
+    w = RunFileWriter(path, meta(), controller(), None)
+    w.append(expected(0, 1000))
+    w.finish("completed", 0.0999, 0)
+    with h5py.File(path, "a") as f:
+        g = f.create_group("learning")
+        g["verdict"] = np.array([b"x", b"y"])
+        g["gain"] = 0.5
+    assert _lines(path)["learning"] == "- (the /learning group is unreadable)"
