@@ -25,9 +25,9 @@ the OOM killer, a loop hung in a driver call, a SIGSTOPped loop. The guardian co
 A loop that is runnable but gets no CPU (a loaded machine) is not hung: the guardian waits up to
 :data:`STARVED_S` for it (a paced run's late watchdog covers that case from inside). Behind a
 simulated plant (``Backend.simulated``) nothing physical is at stake, so a runnable loop is given
-:data:`STARVED_S` even when the CPU it was charged says busy: on a shared VM a loop is
-charged CPU it never got while the host holds the vCPU, and a 2 h simulated run had been ended at
-6493 s as "hung" by one such stall (a run that is really hung busy still ends, after 1 s).
+:data:`STARVED_S` even when the CPU it was charged says busy: a free-running loop on a loaded or
+shared machine is stalled at any sample, and may be charged CPU it did not have (a loop that is
+really hung busy still ends, after :data:`STARVED_S`).
 Every catchable signal to the guardian itself is a safe stop of the run, as for the others.
 """
 
