@@ -50,10 +50,10 @@ class _Run:
     watchdog before the test acts; the recorder's side is the same either way, only faster.
     """
 
-    def __init__(self, out: Path, duration_s: float = 600.0) -> None:
+    def __init__(self, out: Path, duration_s: float = 600.0, config: str | Path = CFG) -> None:
         self.out = out
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "ieap_rt.cli", "run", CFG, "--sim", "--no-realtime", "--duration",
+            [sys.executable, "-m", "ieap_rt.cli", "run", str(config), "--sim", "--no-realtime", "--duration",
              str(duration_s), "--out", str(out)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
         )

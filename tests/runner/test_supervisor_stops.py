@@ -8,20 +8,23 @@ import os
 import signal
 import time
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 
 from ieap_rt.datalog import open_run
 
-from datalog.test_run_e2e import _check_samples, _Run  # tests/ is on sys.path (rootdir-relative packages)
+from datalog.test_run_e2e import CFG, _check_samples, _Run  # tests/ is on sys.path (rootdir-relative packages)
 
 
 @pytest.fixture
 def long_run(tmp_path):
     runs: list[_Run] = []
 
-    def start(duration_s: float = 600.0) -> _Run:
-        runs.append(_Run(tmp_path / f"runs{len(runs)}", duration_s))
+    def start(duration_s: float = 600.0, config: str | Path = CFG) -> _Run:
+        runs.append(_Run(tmp_path / f"runs{len(runs)}", duration_s, config))
         return runs[-1]
 
     yield start
@@ -37,10 +40,16 @@ def _guardian(r) -> int:
     return g
 
 
-def test_a_sigstopped_writer_is_killed_after_a_bounded_wait_and_the_file_gets_its_end_reason(long_run) -> None:
-    # 15 s: shorter than the 20 s ring (the loop completes into it), long enough that a free-running run on
-    # an idle machine is still writing when the test looks for its writer
-    r = long_run(15.0)
+def test_a_sigstopped_writer_is_killed_after_a_bounded_wait_and_the_file_gets_its_end_reason(long_run, tmp_path) -> None:
+    # shorter than the ring (the loop completes into it while the writer is stopped), and long enough that a
+    # free-running run is still writing when the test looks for its writer: 15 s in the shipped 20 s ring
+    # ran in ~0.5 s on an idle 2-core VM and had ended by then (a fresh clone's CI failed so); 120 s in a
+    # 130 s ring runs for ~3 s
+    cfg = yaml.safe_load(Path(CFG).read_text())
+    cfg["record"] = {**cfg.get("record", {}), "ring_s": 130.0}
+    config = tmp_path / "hinf_ipmc2.yaml"
+    config.write_text(yaml.safe_dump(cfg))
+    r = long_run(120.0, config)
     r.wait_recording()
     writer = r.writer_pid()
     os.kill(writer, signal.SIGSTOP)  # the loop runs on into the ring (20 s), completes, the writer never drains it
