@@ -116,6 +116,9 @@ def _learning_line(grp: dict[str, Any]) -> str:
     text = f"{verdict.size} periods ({counts or 'none'})"
     if gain.size:
         text += f", gain now {gain[-1]:g}"
+    c = grp.get("good_curve_c")
+    if c is not None and str(grp.get("curve", "")).startswith("curve: u"):  # the curve was learned
+        text += f", curve c {float(c):.4g}/V^2"
     if rms.size:
         text += f"; ref - laser per period from the 10th: mean {rms.mean() * 1e3:.4f} mm, worst {rms.max() * 1e3:.4f} mm"
     return text

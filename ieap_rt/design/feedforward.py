@@ -73,7 +73,8 @@ class FeedforwardConfig:
 
         feedforward: {enabled: true, learning: false, order: 4, delay_s: 0.005, max_delay_s: 0.4,
                       peak_fraction: 0.85, accept_saturation: false,
-                      learning_gain: 0.5, learning_corner_hz: null, initial_table: null}
+                      learning_gain: 0.5, learning_corner_hz: null, learning_curve: true,
+                      initial_table: null}
 
     The ``learning*`` keys and ``initial_table`` are the learner's (:mod:`ieap_rt.design.learning`,
     :mod:`ieap_rt.runner.learner`).
@@ -119,6 +120,12 @@ class FeedforwardConfig:
         None, gt=0, unit="Hz",
         doc="learning: the corner of the learning filter's zero-phase low-pass; null: the highest below the "
             "resonance with which learning converges over the controller's uncertainty set (checked either way)",
+    )
+    learning_curve: bool = param(
+        True,
+        doc="learning: also learn the actuator's static curve, a cubic predistortion u = v + c v^3 of the table, from "
+            "the harmonics above the learning filter's corner (a knee's third harmonic near the resonance, where the "
+            "table learns nothing); where the uncertainty set gives no sure sign of its step it is not learned",
     )
     learn_from: Literal["feedback", "laser"] = param(
         "feedback",

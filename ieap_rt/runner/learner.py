@@ -56,7 +56,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from ..design.learning import LearningDesign, LearningFilter, design_learning, process_sensitivities
+from ..design.learning import (
+    CurveStep, LearningDesign, LearningFilter, apply_curve, design_curve, design_learning, invert_curve,
+    process_sensitivities,
+)
 from ..errors import ConfigError, DesignError, RecorderError
 from ..shm.ring import (
     CH, FLAG_ENDING, FLAG_NONFINITE, FLAG_SATURATED, FLAG_STOPPING, FLAG_WATCHDOG, H_WRITE, Ring,
@@ -131,8 +134,10 @@ class LearningLog:
     verdict: list[int] = field(default_factory=list)
     gain: list[float] = field(default_factory=list)  # the gain after the period
     table_id: list[int] = field(default_factory=list)  # the table the period played (0: the run's first)
+    curve_c: list[float] = field(default_factory=list)  # the curve's c of the table the period played (nan: not known)
     good_table_v: np.ndarray = field(default_factory=lambda: np.zeros(0))
     good_table_id: int = 0
+    good_curve_c: float = 0.0
     published: int = 0
 
     def counts(self) -> dict[str, int]:
@@ -141,11 +146,16 @@ class LearningLog:
 
 @dataclass
 class _Candidate:
-    """A table the learner published: on trial in the first period it plays (``judged`` False)."""
+    """A table the learner published: on trial in the first period it plays (``judged`` False).
+
+    ``cycle`` is what the loop plays, ``v + c v^3`` of the table ``v`` in the linear model's input domain
+    (the one the table learning works in) and the curve's ``c`` (0 without curve learning)."""
 
     id: int
     cycle: np.ndarray
     generation: int  # the gain's generation it was computed with
+    v: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    c: float = 0.0
     parent_rms: float = math.inf  # the RMS error of the period it was learned from
     judged: bool = False
 
@@ -172,6 +182,10 @@ class Learner:
     position
         The ring channel of the position the error is taken from: ``fb_m`` (what the loop feeds back) or
         ``laser_m``.
+    curve
+        The curve's learning step (:func:`~ieap_rt.design.learning.design_curve`), or None: the table only.
+    first_c
+        The curve's c of ``first_cycle`` (an initial table learned with a curve).
     skip_first
         The first period teaches nothing (``not used``): the run starts from an initial table, and the
         loop jumps to it from the model's head at that period's start.
@@ -181,7 +195,8 @@ class Learner:
 
     def __init__(self, ring: Ring, table: Table, first_cycle: np.ndarray, model_cycle: np.ndarray,
                  filt: LearningFilter, head_n: int, gain: float, *, skip_first: bool = False,
-                 position: str = "fb_m", lockstep: bool = False) -> None:
+                 position: str = "fb_m", lockstep: bool = False, curve: CurveStep | None = None,
+                 first_c: float = 0.0) -> None:
         n = int(table.n)
         if filt.n != n or np.shape(first_cycle) != (n,) or np.shape(model_cycle) != (n,):
             raise ValueError(f"learner: the table, its cycles and the filter do not have the same period ({n})")
@@ -196,7 +211,9 @@ class Learner:
         self.gain0 = self.gain = float(gain)
         self.generation = 0
         self._next_id = 1
-        first = _Candidate(0, np.asarray(first_cycle, float).copy(), 0, judged=True)
+        self.curve = curve
+        cycle = np.asarray(first_cycle, float).copy()
+        first = _Candidate(0, cycle, 0, judged=True, v=invert_curve(cycle, float(first_c)), c=float(first_c))
         self._good = first
         #: (RMS error, table) of the last WINDOW periods that taught: the bar a new table is held to
         self._recent: deque[tuple[float, _Candidate]] = deque(maxlen=WINDOW)
@@ -206,7 +223,8 @@ class Learner:
         self.done = False
         self._skip = 1 if skip_first else 0
         self.position = position
-        self.log = LearningLog(good_table_v=first.cycle.copy())
+        self.log = LearningLog(good_table_v=first.cycle.copy(), good_curve_c=first.c)
+        self._c_newest = first.c
         self._ch = CH
         self.lockstep = bool(lockstep)
         if self.lockstep:
@@ -245,7 +263,7 @@ class Learner:
         rows = self.ring.peek(k0, k0 + self.n)
         intact = int(self.ring.header[H_WRITE]) - k0 < self.ring.capacity  # read after the copy
         if not intact:
-            self._record(k0, math.nan, math.nan, LOST, -1)
+            self._record(k0, math.nan, math.nan, LOST, None)
             return
         e = rows[:, ch["ref_raw_m"]] - rows[:, ch[self.position]]
         el = rows[:, ch["ref_raw_m"]] - rows[:, ch["laser_m"]]
@@ -254,16 +272,15 @@ class Learner:
         rms = float(np.sqrt(np.mean(e * e)))
         rms_l = float(np.sqrt(np.mean(el * el)))
         played = next((c for c in self._known if np.array_equal(c.cycle, u)), None)
-        tid = -1 if played is None else played.id
         if np.any(flags & _ENDS) or not math.isfinite(rms):
             self.done = True
-            self._record(k0, rms, rms_l, NOT_USED, tid)
+            self._record(k0, rms, rms_l, NOT_USED, played)
             return
         if played is None or p < self._skip:  # a table this learner does not know, or the jump to the initial one
-            self._record(k0, rms, rms_l, NOT_USED, tid)
+            self._record(k0, rms, rms_l, NOT_USED, played)
             return
         if played.generation < self.generation:  # learned before a failed table: superseded by the revert
-            self._record(k0, rms, rms_l, SUPERSEDED, tid)
+            self._record(k0, rms, rms_l, SUPERSEDED, played)
             return
         saturated = bool(np.any(flags & FLAG_SATURATED))
         fresh = not played.judged  # its first period: the table is on trial
@@ -277,7 +294,7 @@ class Learner:
                 self.generation += 1
                 self._good.generation = self.generation  # the revert starts the new gain's tables
                 self._publish(self._good)  # back to the last good table
-            self._record(k0, rms, rms_l, SATURATED if saturated else GREW, tid)
+            self._record(k0, rms, rms_l, SATURATED if saturated else GREW, played)
             return
         self._recent.append((rms, played))
         good = min(self._recent, key=lambda x: x[0])[1]
@@ -285,39 +302,47 @@ class Learner:
             self._good = good
             self.log.good_table_v = good.cycle.copy()
             self.log.good_table_id = good.id
+            self.log.good_curve_c = good.c
         if self.gain < GAIN_FLOOR * self.gain0:
-            self._record(k0, rms, rms_l, FROZEN, tid)
+            self._record(k0, rms, rms_l, FROZEN, played)
             return
         if not newest:
-            self._record(k0, rms, rms_l, LATE, tid)
+            self._record(k0, rms, rms_l, LATE, played)
             return
         # from any table judged good (a republished one too): every step contracts towards the same table
-        d = self.filt.update(u - self.u0, e, self.gain)
-        cand = _Candidate(self._next_id, self.u0 + d, self.generation, rms)
+        d = self.filt.update(played.v - self.u0, e, self.gain)
+        v = self.u0 + d
+        # the curve's c is one number for both learning chains: the step from this period's error goes on the
+        # newest c published (not the played one, a period older: the two chains would otherwise settle on
+        # two values of c, each the other's wrap transient's answer)
+        c = played.c if self.curve is None else self.curve.update(self._c_newest, played.v, e, self.gain / self.gain0)
+        cand = _Candidate(self._next_id, apply_curve(v, c), self.generation, v=v, c=c, parent_rms=rms)
         if self._publish(cand):
             self._next_id += 1
-            self._record(k0, rms, rms_l, LEARNED, tid)
+            self._record(k0, rms, rms_l, LEARNED, played)
         else:
-            self._record(k0, rms, rms_l, LATE, tid)
+            self._record(k0, rms, rms_l, LATE, played)
 
     def _publish(self, table: _Candidate) -> bool:
         """Hand the loop ``table`` unless the previous one is still waiting for its period boundary."""
         if not self.table.publish(table.cycle, timeout_s=0.0):
             return False
         self.log.published += 1
+        self._c_newest = table.c
         # the loop plays the one before it until the next boundary: keep the last KEEP published, and the good one
         recent = [c for c in self._known if c.id != table.id][-(KEEP - 1):] + [table]
         self._known = recent if any(c is self._good for c in recent) else [self._good] + recent
         return True
 
-    def _record(self, k0: int, rms: float, rms_l: float, verdict: int, tid: int) -> None:
+    def _record(self, k0: int, rms: float, rms_l: float, verdict: int, played: _Candidate | None) -> None:
         log = self.log
         log.start_sample.append(k0)
         log.rms_m.append(rms)
         log.rms_laser_m.append(rms_l)
         log.verdict.append(verdict)
         log.gain.append(self.gain)
-        log.table_id.append(tid)
+        log.table_id.append(-1 if played is None else played.id)
+        log.curve_c.append(math.nan if played is None else played.c)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -337,6 +362,9 @@ class LearningSetup:
     head_n: int
     key: dict[str, Any]
     seeded_from: str | None  # the initial table's run file
+    curve: CurveStep | None = None  # the curve's learning step (None: the table only)
+    curve_note: str = ""  # why the curve is not learned, where it could be
+    first_c: float = 0.0  # the curve's c of the first cycle (an initial table's)
 
 
 #: material fields that do not enter its model (a file's own words)
@@ -392,7 +420,7 @@ def _matrices_differ(theirs: dict[str, np.ndarray], ours: tuple) -> bool:
                for k, m in zip("ABCD", ours))
 
 
-def _initial_table(prep: Prepared, key: dict[str, Any]) -> np.ndarray:
+def _initial_table(prep: Prepared, key: dict[str, Any]) -> tuple[np.ndarray, float]:
     """The initial table of ``feedforward.initial_table``, refused in one line when it was learned for
     something else."""
     from ..datalog.learned import read_learned_table
@@ -413,7 +441,11 @@ def _initial_table(prep: Prepared, key: dict[str, Any]) -> np.ndarray:
     if diff:
         raise ConfigError(f"{where}: {lt.path} was learned with {diff}; a learned table seeds only a run of the same "
                           "config")
-    return lt.table_v
+    lo, hi = CurveStep.bounds(invert_curve(lt.table_v, lt.curve_c))
+    if not (math.isfinite(lt.curve_c) and lo <= lt.curve_c <= hi):
+        raise ConfigError(f"{where}: {lt.path}: its curve's c ({lt.curve_c:g} per V^2) is outside what its table allows "
+                          f"({lo:.3g} to {hi:.3g}): the file is damaged")
+    return lt.table_v, float(lt.curve_c)
 
 
 def prepare_learning(prep: Prepared) -> LearningSetup | None:
@@ -440,8 +472,10 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
             "lengthen duration_s to at least that, or leave learning out")
     model = table.active_cycle()
     key = learning_key(prep)
-    first = model if not ff.initial_table else _initial_table(prep, key)
+    first, first_c = (model, 0.0) if not ff.initial_table else _initial_table(prep, key)
     design = filt = None
+    curve: CurveStep | None = None
+    curve_note = ""
     if ff.learning:
         art = prep.controller
         est = cfg.estimator
@@ -457,16 +491,19 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
                                      resonance_hz=uset.freq[0] * prep.material.natural_frequency_hz,
                                      gamma=ff.learning_gain, corner_hz=ff.learning_corner_hz)
             filt = design.filter(table.n, cfg.rate_hz)
+            if ff.learning_curve:
+                curve, filt, curve_note = design_curve(design, p_set, filt, model)
         except DesignError as exc:
             raise DesignError(f"{cfg.source or 'config'}: feedforward.{exc}") from None
     return LearningSetup(bool(ff.learning), design, filt, model, np.asarray(first, float), head_n, key,
-                         str(ff.initial_table) if ff.initial_table else None)
+                         str(ff.initial_table) if ff.initial_table else None, curve, curve_note, first_c)
 
 
 def record_learning(log: LearningLog, setup: LearningSetup) -> tuple[dict[str, Any], dict[str, Any]]:
     """The ``/learning`` group's datasets and attributes (:mod:`ieap_rt.datalog.learned`)."""
     datasets = {"table_v": log.good_table_v, "start_sample": log.start_sample, "rms_m": log.rms_m,
-                "rms_laser_m": log.rms_laser_m, "verdict": log.verdict, "gain": log.gain, "table_id": log.table_id}
+                "rms_laser_m": log.rms_laser_m, "verdict": log.verdict, "gain": log.gain, "table_id": log.table_id,
+                "curve_c": log.curve_c}
     d = setup.design
     attrs: dict[str, Any] = {
         "key": setup.key, "verdicts": ", ".join(f"{c}={name}" for c, name in VERDICTS.items()),
@@ -474,5 +511,7 @@ def record_learning(log: LearningLog, setup: LearningSetup) -> tuple[dict[str, A
         "first_gain": float(d.gamma) if d else math.nan, "corner_hz": float(d.corner_hz) if d else math.nan,
         "worst_contraction": d.worst_rho if d else math.nan, "filter": d.describe() if d else "",
         "initial_table": setup.seeded_from or "",
+        "good_curve_c": float(log.good_curve_c),
+        "curve": setup.curve.describe() if setup.curve else setup.curve_note,
     }
     return datasets, attrs

@@ -417,7 +417,8 @@ def _learning_line(log: Any, prep: Prepared) -> str:
         if amp > 0:
             level += f" ({100 * tail.mean() / amp:.2f} / {100 * tail.max() / amp:.2f} % of the amplitude)"
     gain = log.gain[-1] if log.gain else math.nan
-    return f"learning: {len(log.verdict)} periods ({counts}), gain now {gain:g}{level}"
+    curve = f", curve c {log.good_curve_c:.4g}/V^2" if prep.learning is not None and prep.learning.curve else ""
+    return f"learning: {len(log.verdict)} periods ({counts}), gain now {gain:g}{curve}{level}"
 
 
 def _start_learning(prep: Prepared, ring: Ring) -> _Learning:
@@ -435,7 +436,7 @@ def _start_learning(prep: Prepared, ring: Ring) -> _Learning:
     return _Learning(prep, Learner(ring, table, setup.first_cycle, setup.model_cycle, setup.filt, setup.head_n,
                                    prep.cfg.feedforward.learning_gain, skip_first=setup.seeded_from is not None,
                                    position="laser_m" if prep.cfg.feedforward.learn_from == "laser" else "fb_m",
-                                   lockstep=prep.plan.pacing == "free"))
+                                   lockstep=prep.plan.pacing == "free", curve=setup.curve, first_c=setup.first_c))
 
 
 class _Stall:

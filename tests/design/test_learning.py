@@ -179,3 +179,96 @@ def test_the_filter_of_a_period_is_zero_phase_and_learns_below_the_corner():
     with pytest.raises(ValueError, match="takes 10000 samples"):
         filt.update(d1[:10], np.zeros(10), 0.5)
     assert materials.load("ipmc2").natural_frequency_hz == 8.7
+
+
+def test_the_curve_inverts_exactly_and_keeps_the_mean():
+    from ieap_rt.design.learning import CurveStep, apply_curve, invert_curve
+
+    rng = np.random.default_rng(3)
+    t = np.arange(777) / 777
+    v = 2.0 * np.sin(2 * np.pi * t) + 0.3 * np.sin(6 * np.pi * t + 0.4) + 0.05 * rng.standard_normal(t.size)
+    lo, hi = CurveStep.bounds(v)
+    for c in (lo * 0.99, -0.01, 0.0, 0.05, hi * 0.99):
+        u = apply_curve(v, c)
+        assert np.mean(u) == pytest.approx(np.mean(v), abs=1e-12)
+        np.testing.assert_allclose(u - v, c * (v ** 3 - np.mean(v ** 3)), atol=1e-12)
+        np.testing.assert_allclose(invert_curve(u, c), v, atol=1e-10)
+
+
+def _single_pole(f):
+    return 1.0 / (1.0 + 1j * np.asarray(f, float) / 5.0)
+
+
+def _curve_design(ratio):
+    """The table's learning filter (4 Hz corner) of a model, and a set whose plants are the model times
+    ``ratio`` (one complex number per plant): what the curve's step is checked over."""
+    from ieap_rt.design.learning import design_learning
+
+    ratio = np.asarray(ratio, complex)
+    design = design_learning(_single_pole, lambda f: _single_pole(f)[None, :], nyquist_hz=500.0, resonance_hz=40.0,
+                             gamma=0.5, corner_hz=4.0)
+    return design, (lambda f: ratio[:, None] * _single_pole(f)[None, :])
+
+
+def test_the_curve_step_is_gauss_newton_on_the_set():
+    """On a set whose plants are the model times r, a_p is r's real part (one plant: exactly); the step
+    is 0.5 / max a_p, and the factor per period the largest root of the delayed step z^2 - z + mu a_p
+    (each step on the newest c from the error of the c before it), below 1 on every plant."""
+    from ieap_rt.design.learning import design_curve
+
+    n, rate = 1000, 1000.0
+    cycle = np.sin(2 * np.pi * 3 * np.arange(n) / n)  # 3 Hz: its cube's 9 Hz above the 4 Hz corner
+    for ratio in ([1.0], [1.0, 1.5 * np.exp(0.5j), 0.6 * np.exp(-0.7j)], [2.5]):
+        design, p_set = _curve_design(ratio)
+        curve, filt, why = design_curve(design, p_set, design.filter(n, rate), cycle)
+        assert curve is not None, why
+        a = np.real(np.asarray(ratio, complex))
+        np.testing.assert_allclose(curve.a, a, rtol=1e-9)
+        assert curve.mu == pytest.approx(0.5 / a.max())
+        # the distance to the fixed point under x_{k+1} = x_k - mu a x_{k-1}, iterated: its decay per period
+        worst = 0.0
+        for ap in a:
+            x = [1.0, 1.0]
+            for _ in range(400):
+                x.append(x[-1] - curve.mu * ap * x[-2])
+            worst = max(worst, (abs(x[-1]) + abs(x[-2])) ** (1 / 400))
+        assert curve.contraction == pytest.approx(worst, abs=0.01)
+        assert curve.contraction < 1
+        assert np.all(filt.q[2::2] == 0) and np.all(filt.q[1::2] >= 0)
+    # a plant turned by more than 90 deg at the harmonics: no sure sign, no curve, the filter as it was
+    design, p_set = _curve_design([1.0, np.exp(1.8j)])
+    table_filter = design.filter(n, rate)
+    curve, filt, why = design_curve(design, p_set, table_filter, cycle)
+    assert curve is None and filt is table_filter and "no sure sign" in why
+
+
+def test_the_curve_is_learned_for_an_odd_cycle_only():
+    from ieap_rt.design.learning import design_curve
+
+    n, rate = 1000, 1000.0
+    design, p_set = _curve_design([1.0])
+    t = np.arange(n) / n
+    table_filter = design.filter(n, rate)
+    curve, filt, why = design_curve(design, p_set, table_filter, np.sin(2 * np.pi * 3 * t) + 0.1 * np.cos(2 * np.pi * 6 * t))
+    assert curve is None and filt is table_filter and "not odd" in why
+    curve, filt, why = design_curve(design, p_set, table_filter, np.sin(2 * np.pi * 3 * t))
+    assert curve is not None, why
+
+
+def test_a_curve_step_moves_c_to_cancel_a_cubic_harmonic():
+    """One step on a plant equal to the model, from the exact error a cubic term makes: c moves by mu
+    times the term's coefficient (Gauss-Newton on a linear problem)."""
+    from ieap_rt.design.learning import design_curve
+
+    n, rate = 1000, 1000.0
+    design, p_set = _curve_design([1.0])
+    t = np.arange(n) / n
+    v = 2.0 * np.sin(2 * np.pi * 3 * t)
+    curve, _, why = design_curve(design, p_set, design.filter(n, rate), v)
+    assert curve is not None, why
+    c_true = 0.03
+    # the error the model predicts from a missing predistortion c_true: the played table lacks
+    # c_true (v^3 - mean), which the plant (the model) turns into -P times that
+    f = np.arange(n // 2 + 1) * rate / n
+    e = np.fft.irfft(-_single_pole(f) * np.fft.rfft(-c_true * (v ** 3 - np.mean(v ** 3))), n)
+    assert curve.update(0.0, v, e) == pytest.approx(0.5 * c_true, rel=1e-6)

@@ -90,12 +90,16 @@ class PeriodicRun:
         self.rng = np.random.default_rng(seed)
         self.k = 0
 
-    def period(self, learner=None, polls: int = 4, saturate: bool = False):
-        """One period; the learner polls ``polls`` times within it (as the supervisor every 50 ms)."""
+    def _start(self, learner) -> np.ndarray:
+        """A period's start: the table's wrap, the learner's first look, the table the period plays."""
         self.table.wrap()
         if learner is not None:
             learner.poll()
-        uff = self.table.playing().copy()
+        return self.table.playing().copy()
+
+    def period(self, learner=None, polls: int = 4, saturate: bool = False):
+        """One period; the learner polls ``polls`` times within it (as the supervisor every 50 ms)."""
+        uff = self._start(learner)
         n = self.r.size
         w = np.stack([self.r, uff], axis=1)
         A, B, C, D, _ = self.sys
@@ -106,13 +110,19 @@ class PeriodicRun:
         flags = np.where(np.abs(u) > self.u_max_v, shm_ring.FLAG_SATURATED, 0)
         if saturate:
             flags[n // 2] |= shm_ring.FLAG_SATURATED
+        self._write(ym, u, uff, flags, learner, polls)
+        return float(np.sqrt(np.mean((self.r - y[:, 0]) ** 2)))
+
+    def _write(self, ym, u, uff, flags, learner, polls: int) -> None:
+        """The period's rows into the ring, the learner looking in after each chunk but the last: the loop
+        has taken its next table at the wrap before anyone outside can see that the period ended (the next
+        period's first poll does)."""
+        n = self.r.size
         rows = np.zeros((n, len(shm_ring.CHANNELS)))
         for name, v in (("t_s", (self.k + np.arange(n)) * DT), ("ref_m", self.r), ("ref_raw_m", self.r),
                         ("laser_m", ym), ("fb_m", ym), ("est_m", ym), ("u_v", u), ("u_ff_v", uff),
                         ("flags", flags)):
             rows[:, shm_ring.CH[name]] = v
-        # the learner looks in after each chunk but the last: the loop has taken its next table at the
-        # wrap before anyone outside can see that the period ended (the next period's first poll does)
         cuts = np.linspace(0, n, polls + 1).astype(int)
         for a, b in zip(cuts[:-1], cuts[1:]):
             self.ring.data[(self.k + np.arange(a, b)) % self.ring.capacity] = rows[a:b]
@@ -120,4 +130,34 @@ class PeriodicRun:
             if learner is not None and b < n:
                 learner.poll()
         self.k += n
-        return float(np.sqrt(np.mean((self.r - y[:, 0]) ** 2)))
+
+
+class HammersteinRun(PeriodicRun):
+    """:class:`PeriodicRun` with a static curve ``curve`` (a function of the volts) between the
+    controller's output and the plant, simulated sample by sample (dlsim cannot: the curve is not
+    linear). ``G`` and ``K`` are the discrete plant and controller (python-control), u = K (r - y) + u_ff."""
+
+    def __init__(self, G: ct.StateSpace, K: ct.StateSpace, curve, r_cycle, ring: shm_ring.Ring, table: Table, *,
+                 noise_m: float = 0.0, seed: int = 0):
+        super().__init__(closed_loop(G, K), r_cycle, ring, table, noise_m=noise_m, seed=seed)
+        self.g = [np.asarray(m, float) for m in (G.A, G.B, G.C, G.D)]
+        self.kk = [np.asarray(m, float) for m in (K.A, K.B, K.C, K.D)]
+        self.xg = np.zeros(self.g[0].shape[0])
+        self.xk = np.zeros(self.kk[0].shape[0])
+        self.curve = curve
+
+    def period(self, learner=None, polls: int = 4, saturate: bool = False):
+        uff = self._start(learner)
+        n = self.r.size
+        (Ag, Bg, Cg, _), (Ak, Bk, Ck, Dk) = self.g, self.kk
+        y = np.empty(n)
+        u = np.empty(n)
+        noise = self.noise_m * self.rng.standard_normal(n)
+        for i in range(n):
+            y[i] = float(Cg[0] @ self.xg)  # strictly proper (ZOH): no feedthrough
+            e = self.r[i] - (y[i] + noise[i])
+            u[i] = float(Ck[0] @ self.xk + Dk[0, 0] * e) + uff[i]
+            self.xk = Ak @ self.xk + Bk[:, 0] * e
+            self.xg = Ag @ self.xg + Bg[:, 0] * self.curve(u[i])
+        self._write(y + noise, u, uff, np.zeros(n), learner, polls)
+        return float(np.sqrt(np.mean((self.r - y) ** 2)))

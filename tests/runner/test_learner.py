@@ -156,3 +156,49 @@ def test_rows_overwritten_before_they_were_read_are_lost(filt):
 def test_a_period_must_fit_the_ring_twice(filt):
     with pytest.raises(ValueError, match="does not fit"):
         Learner(shm_ring.Ring(N + 10), Table(np.zeros(N)), np.zeros(N), np.zeros(N), filt, 0, 0.5)
+
+
+def test_the_curve_learned_takes_out_a_knees_harmonic_above_the_corner():
+    """A 3.3 Hz sine on the rig-like plant behind a tanh knee (an independent sample-by-sample simulation,
+    :class:`HammersteinRun`): its third harmonic, 10 Hz, is above the learning filter's corner (5.9 Hz),
+    where the table learns nothing. With the curve learned the error keeps falling to well below what
+    the table alone leaves, and c approaches the knee's cubic term 1 / (3 k^2)."""
+    from ieap_rt.design.learning import design_curve
+
+    from ._periodic import HammersteinRun
+
+    n = 300
+    K = pi_controller()
+    G0 = plant("ipmc2")
+    ps = [process_sensitivity(plant("ipmc2", p), K) for p in UncertaintySet(n_random=0).plants()]
+    p_set = lambda f: np.array([P(f) for P in ps])  # noqa: E731
+    design = design_learning(process_sensitivity(G0, K), p_set, nyquist_hz=0.5 / DT, resonance_hz=0.9 * 8.7, gamma=0.5)
+    table_filter = design.filter(n, 1.0 / DT)
+    assert 3 * (1.0 / (n * DT)) > design.corner_hz
+    # the model's feedforward of the sine: G0's inverse at the fundamental
+    g = complex(np.asarray(G0(np.exp(2j * np.pi * DT / (n * DT)))).ravel()[0])
+    t = np.arange(n)
+    r = AMP_M * np.sin(2 * np.pi * t / n)
+    u0 = AMP_M / abs(g) * np.sin(2 * np.pi * t / n - np.angle(g))
+    k = 1.5 * float(np.max(np.abs(u0)))
+    curve, odd_filter, why = design_curve(design, p_set, table_filter, u0)
+    assert curve is not None, why
+    assert 0 < curve.contraction < 1
+    assert np.all(odd_filter.q[2::2] == 0) and np.array_equal(odd_filter.q[1::2], table_filter.q[1::2])
+    true_rms = {}
+    learners = {}
+    for learn_curve in (True, False):
+        ring = shm_ring.Ring(4 * n)
+        table = Table(u0.copy())
+        run = HammersteinRun(plant("ipmc2", RIG_LIKE), K, lambda x: k * np.tanh(x / k), r, ring, table, noise_m=2e-6)
+        learner = Learner(ring, table, u0, u0, odd_filter if learn_curve else table_filter, 0, 0.5,
+                          curve=curve if learn_curve else None)
+        true_rms[learn_curve] = [run.period(learner) for _ in range(60)]
+        learners[learn_curve] = learner
+    with_curve, table_only = (np.mean(true_rms[x][-10:]) for x in (True, False))
+    assert table_only > 0.01 * AMP_M  # the knee's harmonic: the table alone leaves > 1 %
+    assert with_curve < 0.4 * table_only
+    assert all(v == LR.LEARNED for v in learners[True].log.verdict)
+    c = learners[True].log.good_curve_c
+    assert 0.7 < c * 3 * k * k < 1.8
+    assert learners[False].log.good_curve_c == 0.0 and all(x == 0.0 for x in learners[False].log.curve_c)
