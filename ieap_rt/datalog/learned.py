@@ -15,10 +15,12 @@ is added when the run's writer has closed the file (:func:`write_learning`, the 
         gain          float64 (P,)    the learning gain after the period
         table_id      int64   (P,)    the table the period played (0: the run's first, -1: not known)
         curve_c       float64 (P,)    the curve's c of that table [1/V^2] (nan: not known; 0: no curve)
+        table_linear_v float64 (n,)   the last good table before the curve: v in ``table_v = v + c B[v^3]``
 
-The table is what the loop played, ``v + c v^3`` of the table v that the learner keeps and the curve's
-c (the attribute ``good_curve_c``, 0 without curve learning; ``curve``: the curve step's line, or why
-it is not learned). A file written before the curve has neither: its c is 0.
+``table_v`` is what the loop played: the table v the learner keeps, in the linear model's input
+domain, predistorted by the curve's c (the attribute ``good_curve_c``, 0 without curve learning;
+``curve``: the curve step's line, or why it is not learned; :mod:`ieap_rt.design.learning`). A file
+written before the curve has neither: its table is v, its c 0.
 
 A run killed before the end has no ``/learning`` group; its ``u_ff_v`` still holds every table played.
 :func:`read_learned_table` gives the table and its key back, for ``feedforward.initial_table``.
@@ -45,14 +47,14 @@ __all__ = ["GROUP", "LearnedTable", "write_learning", "read_learned_table"]
 GROUP = "learning"
 _DTYPES = {"table_v": np.float64, "start_sample": np.int64, "rms_m": np.float64, "rms_laser_m": np.float64,
            "verdict": np.int8, "gain": np.float64, "table_id": np.int64,
-           "curve_c": np.float64}
+           "curve_c": np.float64, "table_linear_v": np.float64}
 
 
 @dataclass(frozen=True)
 class LearnedTable:
     """A learned table read back: one period [V], what it was learned for (``key``), and the run's
     controller and estimator matrices (``A, B, C, D``; empty when the file has none); ``curve_c`` the
-    curve's c the table holds (0: none)."""
+    curve's c the table holds and ``linear_v`` its table before the curve (None: a file without it)."""
 
     path: Path
     table_v: np.ndarray
@@ -60,6 +62,7 @@ class LearnedTable:
     controller: dict[str, np.ndarray]
     estimator: dict[str, np.ndarray]
     curve_c: float = 0.0
+    linear_v: np.ndarray | None = None
 
 
 def write_learning(path: str | os.PathLike, datasets: Mapping[str, Any], attrs: Mapping[str, Any]) -> None:
@@ -111,6 +114,7 @@ def read_learned_table(path: str | os.PathLike) -> LearnedTable:
             raw = g.attrs["key"]
             key = json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))
             curve_c = float(g.attrs.get("good_curve_c", 0.0))
+            linear_v = np.asarray(g["table_linear_v"][()], dtype=float) if "table_linear_v" in g else None
             mats = {name: {k: np.asarray(f[name][k][()], float) for k in "ABCD" if k in f.get(name, {})}
                     for name in ("controller", "estimator")}
     except RecorderError:
@@ -119,4 +123,7 @@ def read_learned_table(path: str | os.PathLike) -> LearnedTable:
         raise RecorderError(f"{p}: cannot read the learned table: {one_line(exc)}") from None
     if table.ndim != 1 or table.size < 2 or not np.all(np.isfinite(table)) or not isinstance(key, dict):
         raise RecorderError(f"{p}: the learned table is damaged (not one period of finite voltages)")
-    return LearnedTable(p, table, key, mats["controller"], mats["estimator"], curve_c)
+    if linear_v is not None and (linear_v.shape != table.shape or not np.all(np.isfinite(linear_v))):
+        raise RecorderError(f"{p}: the learned table is damaged (its table before the curve is not one period of "
+                            "finite voltages)")
+    return LearnedTable(p, table, key, mats["controller"], mats["estimator"], curve_c, linear_v)

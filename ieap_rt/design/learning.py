@@ -59,8 +59,6 @@ __all__ = [
     "GAMMA_DEFAULT",
     "CurveStep",
     "design_curve",
-    "apply_curve",
-    "invert_curve",
 ]
 
 #: Order of the Butterworth whose squared magnitude is Q: 4 falls to 1/257 an octave above the corner,
@@ -255,82 +253,50 @@ def design_learning(
 # actuator whose static curve N is not linear (the stiff #3's "strong nonlinear relation between input
 # voltage and output position") also makes odd harmonics of the reference: a 3 Hz sine's third harmonic
 # is at 9 Hz, on the lowest resonance of ipmc3's set, where the table learns nothing. There the learner
-# learns instead one number c of a predistortion of the table, u = v + c v^3 (v the table in the linear
-# model's input domain): N(v + c v^3) ~ v when c matches N's cubic term, whatever the plant's phase at the
-# harmonic. The step is Gauss-Newton on the model: the change of the error per unit of c is predicted as
-# -P(f) FFT(v^3)(f) per harmonic (P the model's process sensitivity), weighted by 1 - Q (what the table
-# does not learn), so
+# learns instead one number c of a predistortion of the table: N's inverse to third order,
+# N^-1(v) ~ v + c v^3, restricted to the band the table does not learn,
 #
-#     c_next = c + mu Re(sum_f w conj(S_f) E_f) / sum_f w |S_f|^2,    S_f = P(f) FFT(v^3)(f)
+#     u = v + c B[v^3],    B = 1 - Q per harmonic (zero-phase, on the period; 0 at DC),
 #
-# On a plant p with process sensitivity P_p = r_p P, the step sees the change of c scaled by
-# a_p = Re(sum_f w |S_f|^2 r_p(f)) / sum_f w |S_f|^2 (one real number per plant, a weighted mean of r_p
-# over the harmonics) and by the curve's slope N' in (0, 1]. c is one number for both learning chains:
-# each step goes on the newest c, from the error of a period that played the c before it (the one-period
-# latency), so the distance to the fixed point follows x_{k+1} = x_k - mu N' a_p x_{k-1}, whose roots
-# z^2 - z + mu N' a_p = 0 lie inside the unit circle for 0 < mu N' a_p < 1. That is a sign condition on
-# the phase of r_p at the harmonics (within +-90 deg), not the |1 - gamma r_p| < 1 of learning a whole
-# spectrum, which is why a curve can be learned where a table cannot. :func:`design_curve` checks a_p over
-# the set with the model's table (and turns the curve off where it does not hold), and takes
-# mu = CURVE_MU / max_p a_p: on the plant with the largest a_p the roots 1/2 +- j/2 (|z| = 0.71 per
-# period, half the bound of stability: room for what the set does not hold), on the others |z| =
-# sqrt(mu a_p) down to mu a_p = 1/4 (the double root 1/2), below that a monotone approach.
+# v the table in the linear model's input domain. Below the corner the cube's part (for a sine mostly a
+# gain on the fundamental) is the table's to learn anyway, so the two never learn the same harmonic and
+# c does not move the table's fundamental. The step is Gauss-Newton on the model: the change of the
+# error per unit of c is predicted as -S_f = -P(f) B(f) FFT(v^3)(f) (P the model's process sensitivity):
+#
+#     c_next = c + mu Re(sum_f conj(S_f) E_f) / sum_f |S_f|^2
+#
+# On a plant p with process sensitivity P_p = r_p P the step sees the change of c scaled by
+# a_p = Re(sum_f |S_f|^2 r_p(f)) / sum_f |S_f|^2 (one real number per plant: a weighted mean of r_p over
+# the cube's harmonics above the corner) and by the curve's slope N' in (0, 1]. c is one number for both
+# learning chains: each step goes on the newest c, from the error of a period that played the c before
+# it (the one-period latency), so the distance to the fixed point follows x_{k+1} = x_k - mu N' a_p x_{k-1},
+# whose roots z^2 - z + mu N' a_p = 0 lie inside the unit circle for 0 < mu N' a_p < 1. That is a sign
+# condition on the phase of r_p at the harmonics (within +-90 deg), not the |1 - gamma r_p| < 1 of
+# learning a whole spectrum, which is why a curve can be learned where a table cannot.
+# :func:`design_curve` checks a_p over the set with the model's table (and turns the curve off where
+# it does not hold), and takes mu = CURVE_MU / max_p a_p.
 
 #: A curve step's gain is this over max_p a_p: mu a_p <= 1/2 over the set, half the bound 1 of the delayed
-#: step's stability.
+#: step's stability (on the plant with the largest a_p the roots 1/2 +- j/2, |z| = 0.71 per period).
 CURVE_MU = 0.5
 #: Curve learning needs every plant's a_p at least this (a sure sign of the predicted change).
 CURVE_A_MIN = 0.1
-#: The curve's slope 1 + 3 c v^2 stays at least this over the table's range (u a bijection of v).
-CURVE_SLOPE_MIN = 0.5
-#: ... and its cubic term at the table's peak at most this fraction of the peak.
-CURVE_TERM_MAX = 1.0
-
-
-def apply_curve(v: np.ndarray, c: float) -> np.ndarray:
-    """The table played for a table ``v`` (one period, in the linear model's input domain):
-    u = v + c (v^3 - mean(v^3)) [V]. The predistortion leaves the table's mean alone: the constant part
-    is the integral action's (as Q(0) = 0 leaves it to the table learning), and a mean it moved would be
-    taken back by the integral action, whose offset the curve turns into even harmonics that the table
-    then learns, round and round (a slow drift it showed without this)."""
-    v = np.asarray(v, float)
-    if c == 0.0:
-        return v.copy()
-    v3 = v ** 3
-    return v + c * (v3 - np.mean(v3))
-
-
-def invert_curve(u: np.ndarray, c: float) -> np.ndarray:
-    """v with :func:`apply_curve` (v, c) = u (c within :meth:`CurveStep.bounds`: a bijection per sample):
-    Newton per sample for the mean of the previous iterate, until the mean is still."""
-    u = np.asarray(u, float)
-    if c == 0.0:
-        return u.copy()
-    v = u.copy()
-    scale = max(1.0, float(np.max(np.abs(u))) if u.size else 1.0)
-    for _ in range(200):
-        target = u + c * float(np.mean(v ** 3))
-        w = v
-        for _ in range(60):
-            step = (w + c * w ** 3 - target) / (1.0 + 3.0 * c * w * w)
-            w = w - step
-            if np.max(np.abs(step)) <= 1e-14 * scale:
-                break
-        done = np.max(np.abs(w - v)) <= 1e-13 * scale
-        v = w
-        if done:
-            break
-    return v
+#: c stays where the cube's term at the table's peak is within this fraction of the peak (either sign).
+CURVE_TERM_MAX = 0.5
+#: A cycle is odd (only odd harmonics: a sine, or any x(t + T/2) = -x(t)) when its even harmonics hold at
+#: most this fraction of its energy.
+ODD_TOLERANCE = 1e-12
 
 
 @dataclass(frozen=True)
 class CurveStep:
-    """The curve's learning step on one period of ``n`` samples: the model's P and the weight 1 - Q per
-    DFT bin; ``mu`` the step's gain, ``a`` (n_plants,) each plant's a_p with the model's table."""
+    """The curve on one period of ``n`` samples: ``band`` B = 1 - Q per DFT bin (``numpy.fft.rfft``),
+    ``p_bins`` the model's process sensitivity at the bins of the cube's harmonics above the corner (0
+    elsewhere), ``mu`` the step's gain and ``a`` (n_plants,) each plant's a_p with the model's table."""
 
     n: int
-    p_bins: np.ndarray  # (n // 2 + 1,) complex: the model's process sensitivity per bin (0 where w is 0)
-    w: np.ndarray  # (n // 2 + 1,) real in [0, 1]: 1 - Q, 0 at DC
+    band: np.ndarray
+    p_bins: np.ndarray
     mu: float
     a: np.ndarray
 
@@ -339,77 +305,75 @@ class CurveStep:
         """The curve's factor per period over the set (N' = 1): the largest root of z^2 - z + mu a_p."""
         return float(max(np.max(np.abs(np.roots([1.0, -1.0, self.mu * a]))) for a in self.a))
 
+    def term(self, v: np.ndarray) -> np.ndarray:
+        """B[v^3] of a table ``v`` [V^3]: the predistortion's shape (c times it is added)."""
+        return np.fft.irfft(self.band * np.fft.rfft(np.asarray(v, float) ** 3), self.n)
+
+    def apply(self, v: np.ndarray, c: float) -> np.ndarray:
+        """The table played for a table ``v`` (one period, in the linear model's input domain) [V]."""
+        v = np.asarray(v, float)
+        return v + c * self.term(v) if c != 0.0 else v.copy()
+
     @staticmethod
     def bounds(v: np.ndarray) -> tuple[float, float]:
-        """The c the table ``v`` allows: slope >= CURVE_SLOPE_MIN, cubic term <= CURVE_TERM_MAX x the peak."""
+        """The c a table ``v`` allows: the cube's term at the peak within CURVE_TERM_MAX of the peak."""
         peak = float(np.max(np.abs(v))) if np.size(v) else 0.0
         if peak <= 0.0:
             return 0.0, 0.0
-        return -(1.0 - CURVE_SLOPE_MIN) / (3.0 * peak * peak), CURVE_TERM_MAX / (peak * peak)
+        c = CURVE_TERM_MAX / (peak * peak)
+        return -c, c
 
     def update(self, c: float, v: np.ndarray, e: np.ndarray, scale: float = 1.0) -> float:
-        """The next c from the c and table ``v`` [V] a period played and its error ``e`` [m] (``scale``:
-        the learning gain's fraction left after cuts)."""
+        """The next c from ``c`` (the newest), the table ``v`` [V] and the error ``e`` [m] of a period
+        (``scale``: the learning gain's fraction left after cuts)."""
         v = np.asarray(v, float)
-        S = self.p_bins * np.fft.rfft(v ** 3)
-        den = float(np.sum(self.w * np.abs(S) ** 2))
+        S = self.p_bins * self.band * np.fft.rfft(v ** 3)
+        den = float(np.sum(np.abs(S) ** 2))
         if not den > 0.0:
             return float(c)
-        num = float(np.real(np.sum(self.w * np.conj(S) * np.fft.rfft(np.asarray(e, float)))))
+        num = float(np.real(np.sum(np.conj(S) * np.fft.rfft(np.asarray(e, float)))))
         lo, hi = self.bounds(v)
         return float(min(max(c + scale * self.mu * num / den, lo), hi))
 
     def describe(self) -> str:
-        return (f"curve: u = v + c (v^3 - mean) learned from the odd harmonics above the corner, step {self.mu:.3g}; "
+        return (f"curve: u = v + c (1 - Q)[v^3] learned from the odd harmonics above the corner, step {self.mu:.3g}; "
                 f"factor per period <= {self.contraction:.3f} over {self.a.size} plants of the set")
 
 
-#: A cycle is odd (only odd harmonics: a sine, or any x(t + T/2) = -x(t)) when its even harmonics hold at
-#: most this fraction of its energy.
-ODD_TOLERANCE = 1e-12
-
-
 def design_curve(design: LearningDesign, p_set: Callable[[np.ndarray], np.ndarray], filt: LearningFilter,
-                 cycle_v: np.ndarray) -> tuple[CurveStep | None, LearningFilter, str]:
-    """The curve's learning step for the model's table ``cycle_v``, and the table's filter beside it; or
-    None, the filter unchanged, and why not.
+                 cycle_v: np.ndarray) -> tuple[CurveStep | None, str]:
+    """The curve's learning step beside the table's filter ``filt``, for the model's table ``cycle_v``; or
+    None and why not.
 
-    The curve is learned for an odd cycle only. An odd curve of an odd cycle makes odd harmonics only, so
-    the curve and the table are learned on the odd harmonics, and the table's filter learns no even one:
-    even harmonics there are the laser's noise and asymmetries the model does not hold, and with the curve
-    they coupled with the integral action's offset into a slow drift (the curve and the even harmonics
-    growing together over minutes, measured on the rig profile; ``docs/tracking.md``). Not learned either
-    when the cube has nothing above the corner, or when some plant of the set gives no sure sign
+    The curve is learned for an odd cycle only (a sine; any x(t + T/2) = -x(t)): an odd curve, N's inverse
+    to third order, of an odd cycle makes odd harmonics, and the predistortion adds those only. Not learned
+    either when the cube has nothing above the corner, or when some plant of the set gives no sure sign
     (a_p < :data:`CURVE_A_MIN`).
     """
     n, rate = filt.n, filt.rate_hz
     f = np.arange(n // 2 + 1) * (rate / n)
     X = np.abs(np.fft.rfft(np.asarray(cycle_v, float))) ** 2
     X[0] = 0.0
-    if not float(np.sum(X[2::2])) <= ODD_TOLERANCE * float(np.sum(X)) or not np.sum(X) > 0:
-        return None, filt, "curve: not learned: the reference's cycle is not odd (it has even harmonics)"
-    q = filt.q.copy()
-    q[2::2] = 0.0
-    odd = LearningFilter(filt.n, filt.rate_hz, q, np.where(q > 0, filt.inv, 0.0))
-    w = np.where(f > 0, 1.0 - q, 0.0)
-    V3 = np.fft.rfft(np.asarray(cycle_v, float) ** 3)
-    mag = w * np.abs(V3)
-    mag[2::2] = 0.0
+    if not np.sum(X) > 0 or not float(np.sum(X[2::2])) <= ODD_TOLERANCE * float(np.sum(X)):
+        return None, "curve: not learned: the reference's cycle is not odd (it has even harmonics)"
+    band = np.where(f > 0, 1.0 - filt.q, 0.0)
+    band[2::2] = 0.0  # an odd cycle's cube has none: nothing to add there
+    V3 = band * np.fft.rfft(np.asarray(cycle_v, float) ** 3)
+    mag = np.abs(V3)
     live = mag > 1e-6 * float(np.max(mag)) if np.max(mag) > 0 else np.zeros(f.size, bool)
     if not np.any(live):
-        return None, filt, "curve: not learned: the table's cube has nothing above the corner"
+        return None, "curve: not learned: the table's cube has nothing above the corner"
     pm = np.zeros(f.size, complex)
     pm[live] = np.asarray(design.p_model(f[live]), complex)
     ps = np.asarray(p_set(f[live]), complex)
-    S2 = w[live] * np.abs(pm[live] * V3[live]) ** 2
+    S2 = np.abs(pm[live] * V3[live]) ** 2
     if not (np.all(np.isfinite(ps)) and np.all(np.isfinite(S2)) and np.sum(S2) > 0 and np.all(pm[live] != 0)):
-        return None, filt, "curve: not learned: the model's process sensitivity is zero or not finite at the cube's harmonics"
+        return None, "curve: not learned: the model's process sensitivity is zero or not finite at the cube's harmonics"
     a = np.real(np.sum(S2[None, :] * ps / pm[live][None, :], axis=1)) / float(np.sum(S2))
     if float(np.min(a)) < CURVE_A_MIN:
-        return None, filt, (f"curve: not learned: the set's phase at the cube's harmonics gives no sure sign "
+        return None, (f"curve: not learned: the set's phase at the cube's harmonics gives no sure sign "
                             f"(a plant's weighted mean ratio {float(np.min(a)):.2f} < {CURVE_A_MIN:g})")
-    mu = CURVE_MU / float(np.max(a))
-    return CurveStep(n, pm, np.where(live, w, 0.0), float(mu), a), odd, ""
+    return CurveStep(n, band, pm, float(CURVE_MU / float(np.max(a))), a), ""
 
 
 def _freqresp_batch(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -57,7 +57,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from ..design.learning import (
-    CurveStep, LearningDesign, LearningFilter, apply_curve, design_curve, design_learning, invert_curve,
+    CurveStep, LearningDesign, LearningFilter, design_curve, design_learning,
     process_sensitivities,
 )
 from ..errors import ConfigError, DesignError, RecorderError
@@ -138,6 +138,7 @@ class LearningLog:
     good_table_v: np.ndarray = field(default_factory=lambda: np.zeros(0))
     good_table_id: int = 0
     good_curve_c: float = 0.0
+    good_linear_v: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the good table before the curve
     published: int = 0
 
     def counts(self) -> dict[str, int]:
@@ -184,8 +185,9 @@ class Learner:
         ``laser_m``.
     curve
         The curve's learning step (:func:`~ieap_rt.design.learning.design_curve`), or None: the table only.
-    first_c
-        The curve's c of ``first_cycle`` (an initial table learned with a curve).
+    first_c, first_v
+        The curve's c of ``first_cycle``, and the table in the linear model's domain it was made of (an
+        initial table learned with a curve; None: ``first_cycle`` itself, c 0).
     skip_first
         The first period teaches nothing (``not used``): the run starts from an initial table, and the
         loop jumps to it from the model's head at that period's start.
@@ -196,7 +198,7 @@ class Learner:
     def __init__(self, ring: Ring, table: Table, first_cycle: np.ndarray, model_cycle: np.ndarray,
                  filt: LearningFilter, head_n: int, gain: float, *, skip_first: bool = False,
                  position: str = "fb_m", lockstep: bool = False, curve: CurveStep | None = None,
-                 first_c: float = 0.0) -> None:
+                 first_c: float = 0.0, first_v: np.ndarray | None = None) -> None:
         n = int(table.n)
         if filt.n != n or np.shape(first_cycle) != (n,) or np.shape(model_cycle) != (n,):
             raise ValueError(f"learner: the table, its cycles and the filter do not have the same period ({n})")
@@ -213,7 +215,8 @@ class Learner:
         self._next_id = 1
         self.curve = curve
         cycle = np.asarray(first_cycle, float).copy()
-        first = _Candidate(0, cycle, 0, judged=True, v=invert_curve(cycle, float(first_c)), c=float(first_c))
+        v0 = cycle.copy() if first_v is None else np.asarray(first_v, float).copy()
+        first = _Candidate(0, cycle, 0, judged=True, v=v0, c=float(first_c) if first_v is not None else 0.0)
         self._good = first
         #: (RMS error, table) of the last WINDOW periods that taught: the bar a new table is held to
         self._recent: deque[tuple[float, _Candidate]] = deque(maxlen=WINDOW)
@@ -223,7 +226,7 @@ class Learner:
         self.done = False
         self._skip = 1 if skip_first else 0
         self.position = position
-        self.log = LearningLog(good_table_v=first.cycle.copy(), good_curve_c=first.c)
+        self.log = LearningLog(good_table_v=first.cycle.copy(), good_curve_c=first.c, good_linear_v=first.v.copy())
         self._c_newest = first.c
         self._ch = CH
         self.lockstep = bool(lockstep)
@@ -303,6 +306,7 @@ class Learner:
             self.log.good_table_v = good.cycle.copy()
             self.log.good_table_id = good.id
             self.log.good_curve_c = good.c
+            self.log.good_linear_v = good.v.copy()
         if self.gain < GAIN_FLOOR * self.gain0:
             self._record(k0, rms, rms_l, FROZEN, played)
             return
@@ -316,7 +320,8 @@ class Learner:
         # newest c published (not the played one, a period older: the two chains would otherwise settle on
         # two values of c, each the other's wrap transient's answer)
         c = played.c if self.curve is None else self.curve.update(self._c_newest, played.v, e, self.gain / self.gain0)
-        cand = _Candidate(self._next_id, apply_curve(v, c), self.generation, v=v, c=c, parent_rms=rms)
+        cycle = v if self.curve is None else self.curve.apply(v, c)
+        cand = _Candidate(self._next_id, cycle, self.generation, v=v, c=c, parent_rms=rms)
         if self._publish(cand):
             self._next_id += 1
             self._record(k0, rms, rms_l, LEARNED, played)
@@ -365,6 +370,7 @@ class LearningSetup:
     curve: CurveStep | None = None  # the curve's learning step (None: the table only)
     curve_note: str = ""  # why the curve is not learned, where it could be
     first_c: float = 0.0  # the curve's c of the first cycle (an initial table's)
+    first_v: np.ndarray | None = None  # and the table in the linear model's domain it was made of
 
 
 #: material fields that do not enter its model (a file's own words)
@@ -420,7 +426,7 @@ def _matrices_differ(theirs: dict[str, np.ndarray], ours: tuple) -> bool:
                for k, m in zip("ABCD", ours))
 
 
-def _initial_table(prep: Prepared, key: dict[str, Any]) -> tuple[np.ndarray, float]:
+def _initial_table(prep: Prepared, key: dict[str, Any]) -> tuple[np.ndarray, float, np.ndarray | None]:
     """The initial table of ``feedforward.initial_table``, refused in one line when it was learned for
     something else."""
     from ..datalog.learned import read_learned_table
@@ -441,11 +447,13 @@ def _initial_table(prep: Prepared, key: dict[str, Any]) -> tuple[np.ndarray, flo
     if diff:
         raise ConfigError(f"{where}: {lt.path} was learned with {diff}; a learned table seeds only a run of the same "
                           "config")
-    lo, hi = CurveStep.bounds(invert_curve(lt.table_v, lt.curve_c))
-    if not (math.isfinite(lt.curve_c) and lo <= lt.curve_c <= hi):
-        raise ConfigError(f"{where}: {lt.path}: its curve's c ({lt.curve_c:g} per V^2) is outside what its table allows "
-                          f"({lo:.3g} to {hi:.3g}): the file is damaged")
-    return lt.table_v, float(lt.curve_c)
+    if lt.linear_v is None:
+        return lt.table_v, 0.0, None
+    lo, hi = CurveStep.bounds(lt.linear_v)
+    if lt.linear_v.shape != lt.table_v.shape or not (math.isfinite(lt.curve_c) and lo <= lt.curve_c <= hi):
+        raise ConfigError(f"{where}: {lt.path}: its curve (c {lt.curve_c:g} per V^2, table_linear_v) does not go with its "
+                          "table: the file is damaged")
+    return lt.table_v, float(lt.curve_c), lt.linear_v
 
 
 def prepare_learning(prep: Prepared) -> LearningSetup | None:
@@ -472,7 +480,7 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
             "lengthen duration_s to at least that, or leave learning out")
     model = table.active_cycle()
     key = learning_key(prep)
-    first, first_c = (model, 0.0) if not ff.initial_table else _initial_table(prep, key)
+    first, first_c, first_v = (model, 0.0, None) if not ff.initial_table else _initial_table(prep, key)
     design = filt = None
     curve: CurveStep | None = None
     curve_note = ""
@@ -492,18 +500,18 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
                                      gamma=ff.learning_gain, corner_hz=ff.learning_corner_hz)
             filt = design.filter(table.n, cfg.rate_hz)
             if ff.learning_curve:
-                curve, filt, curve_note = design_curve(design, p_set, filt, model)
+                curve, curve_note = design_curve(design, p_set, filt, model)
         except DesignError as exc:
             raise DesignError(f"{cfg.source or 'config'}: feedforward.{exc}") from None
     return LearningSetup(bool(ff.learning), design, filt, model, np.asarray(first, float), head_n, key,
-                         str(ff.initial_table) if ff.initial_table else None, curve, curve_note, first_c)
+                         str(ff.initial_table) if ff.initial_table else None, curve, curve_note, first_c, first_v)
 
 
 def record_learning(log: LearningLog, setup: LearningSetup) -> tuple[dict[str, Any], dict[str, Any]]:
     """The ``/learning`` group's datasets and attributes (:mod:`ieap_rt.datalog.learned`)."""
     datasets = {"table_v": log.good_table_v, "start_sample": log.start_sample, "rms_m": log.rms_m,
                 "rms_laser_m": log.rms_laser_m, "verdict": log.verdict, "gain": log.gain, "table_id": log.table_id,
-                "curve_c": log.curve_c}
+                "curve_c": log.curve_c, "table_linear_v": log.good_linear_v}
     d = setup.design
     attrs: dict[str, Any] = {
         "key": setup.key, "verdicts": ", ".join(f"{c}={name}" for c, name in VERDICTS.items()),

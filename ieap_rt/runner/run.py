@@ -436,7 +436,8 @@ def _start_learning(prep: Prepared, ring: Ring) -> _Learning:
     return _Learning(prep, Learner(ring, table, setup.first_cycle, setup.model_cycle, setup.filt, setup.head_n,
                                    prep.cfg.feedforward.learning_gain, skip_first=setup.seeded_from is not None,
                                    position="laser_m" if prep.cfg.feedforward.learn_from == "laser" else "fb_m",
-                                   lockstep=prep.plan.pacing == "free", curve=setup.curve, first_c=setup.first_c))
+                                   lockstep=prep.plan.pacing == "free", curve=setup.curve, first_c=setup.first_c,
+                                   first_v=setup.first_v))
 
 
 class _Stall:

@@ -102,7 +102,7 @@ def test_feedforward_and_learning_are_summarized(tmp_path):
         f"10th: mean {rms[9:].mean() * 1e3:.4f} mm, worst {rms[9:].max() * 1e3:.4f} mm")
     # with the curve learned (its line recorded), its c
     write_learning(path, {"table_v": np.zeros(100), "verdict": verdict, "gain": [0.5] * 14},
-                   {"verdicts": legend, "key": {}, "good_curve_c": 0.04883, "curve": "curve: u = v + c (v^3 - mean) ..."})
+                   {"verdicts": legend, "key": {}, "good_curve_c": 0.04883, "curve": "curve: u = v + c (1 - Q)[v^3] ..."})
     assert _lines(path)["learning"] == f"14 periods (12 {names[0]}, 1 {names[1]}, 1 {names[3]}), gain now 0.5, curve c 0.04883/V^2"
     write_learning(path, {"table_v": np.zeros(100), "verdict": verdict, "gain": [0.5] * 14},
                    {"verdicts": legend, "key": {}, "good_curve_c": 0.0, "curve": "curve: not learned: ..."})

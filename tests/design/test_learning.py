@@ -181,18 +181,29 @@ def test_the_filter_of_a_period_is_zero_phase_and_learns_below_the_corner():
     assert materials.load("ipmc2").natural_frequency_hz == 8.7
 
 
-def test_the_curve_inverts_exactly_and_keeps_the_mean():
-    from ieap_rt.design.learning import CurveStep, apply_curve, invert_curve
+def test_the_curve_adds_the_cube_above_the_corner_only():
+    """u = v + c (1 - Q)[v^3]: with the learning filter's Q per harmonic, the cube's part below the corner
+    (the fundamental's) is left to the table, the mean is unchanged, and above Q's span all of the cube is
+    added (checked against the cube's own spectrum, one harmonic at a time)."""
+    from ieap_rt.design.learning import design_curve
 
-    rng = np.random.default_rng(3)
-    t = np.arange(777) / 777
-    v = 2.0 * np.sin(2 * np.pi * t) + 0.3 * np.sin(6 * np.pi * t + 0.4) + 0.05 * rng.standard_normal(t.size)
-    lo, hi = CurveStep.bounds(v)
-    for c in (lo * 0.99, -0.01, 0.0, 0.05, hi * 0.99):
-        u = apply_curve(v, c)
-        assert np.mean(u) == pytest.approx(np.mean(v), abs=1e-12)
-        np.testing.assert_allclose(u - v, c * (v ** 3 - np.mean(v ** 3)), atol=1e-12)
-        np.testing.assert_allclose(invert_curve(u, c), v, atol=1e-10)
+    n, rate = 1000, 1000.0
+    design, p_set = _curve_design([1.0])
+    filt = design.filter(n, rate)
+    t = np.arange(n) / n
+    v = 2.0 * np.sin(2 * np.pi * 3 * t) + 0.2 * np.sin(2 * np.pi * 9 * t + 0.3)
+    curve, why = design_curve(design, p_set, filt, v)
+    assert curve is not None, why
+    c = 0.05
+    du = np.fft.rfft(curve.apply(v, c) - v)
+    cube = np.fft.rfft(v ** 3)
+    f = np.arange(n // 2 + 1) * rate / n
+    for h in (3, 9, 15, 21, 27):
+        k = int(round(h * n / rate))
+        np.testing.assert_allclose(du[k], c * (1 - filt.q[k]) * cube[k], rtol=1e-9, atol=1e-9)
+    assert abs(du[0]) < 1e-9  # the mean: the integral action's
+    assert np.max(np.abs(du[(f > 50)])) <= 1e-9 * np.max(np.abs(cube))  # nothing the cube does not have
+    assert curve.apply(v, 0.0) is not v and np.array_equal(curve.apply(v, 0.0), v)
 
 
 def _single_pole(f):
@@ -220,7 +231,7 @@ def test_the_curve_step_is_gauss_newton_on_the_set():
     cycle = np.sin(2 * np.pi * 3 * np.arange(n) / n)  # 3 Hz: its cube's 9 Hz above the 4 Hz corner
     for ratio in ([1.0], [1.0, 1.5 * np.exp(0.5j), 0.6 * np.exp(-0.7j)], [2.5]):
         design, p_set = _curve_design(ratio)
-        curve, filt, why = design_curve(design, p_set, design.filter(n, rate), cycle)
+        curve, why = design_curve(design, p_set, design.filter(n, rate), cycle)
         assert curve is not None, why
         a = np.real(np.asarray(ratio, complex))
         np.testing.assert_allclose(curve.a, a, rtol=1e-9)
@@ -234,12 +245,10 @@ def test_the_curve_step_is_gauss_newton_on_the_set():
             worst = max(worst, (abs(x[-1]) + abs(x[-2])) ** (1 / 400))
         assert curve.contraction == pytest.approx(worst, abs=0.01)
         assert curve.contraction < 1
-        assert np.all(filt.q[2::2] == 0) and np.all(filt.q[1::2] >= 0)
     # a plant turned by more than 90 deg at the harmonics: no sure sign, no curve, the filter as it was
     design, p_set = _curve_design([1.0, np.exp(1.8j)])
-    table_filter = design.filter(n, rate)
-    curve, filt, why = design_curve(design, p_set, table_filter, cycle)
-    assert curve is None and filt is table_filter and "no sure sign" in why
+    curve, why = design_curve(design, p_set, design.filter(n, rate), cycle)
+    assert curve is None and "no sure sign" in why
 
 
 def test_the_curve_is_learned_for_an_odd_cycle_only():
@@ -249,26 +258,26 @@ def test_the_curve_is_learned_for_an_odd_cycle_only():
     design, p_set = _curve_design([1.0])
     t = np.arange(n) / n
     table_filter = design.filter(n, rate)
-    curve, filt, why = design_curve(design, p_set, table_filter, np.sin(2 * np.pi * 3 * t) + 0.1 * np.cos(2 * np.pi * 6 * t))
-    assert curve is None and filt is table_filter and "not odd" in why
-    curve, filt, why = design_curve(design, p_set, table_filter, np.sin(2 * np.pi * 3 * t))
+    curve, why = design_curve(design, p_set, table_filter, np.sin(2 * np.pi * 3 * t) + 0.1 * np.cos(2 * np.pi * 6 * t))
+    assert curve is None and "not odd" in why
+    curve, why = design_curve(design, p_set, table_filter, np.sin(2 * np.pi * 3 * t))
     assert curve is not None, why
 
 
 def test_a_curve_step_moves_c_to_cancel_a_cubic_harmonic():
-    """One step on a plant equal to the model, from the exact error a cubic term makes: c moves by mu
-    times the term's coefficient (Gauss-Newton on a linear problem)."""
+    """One step on a plant equal to the model, from the exact error a missing predistortion makes: c moves
+    by mu times it (Gauss-Newton on a linear problem)."""
     from ieap_rt.design.learning import design_curve
 
     n, rate = 1000, 1000.0
     design, p_set = _curve_design([1.0])
     t = np.arange(n) / n
     v = 2.0 * np.sin(2 * np.pi * 3 * t)
-    curve, _, why = design_curve(design, p_set, design.filter(n, rate), v)
+    curve, why = design_curve(design, p_set, design.filter(n, rate), v)
     assert curve is not None, why
     c_true = 0.03
-    # the error the model predicts from a missing predistortion c_true: the played table lacks
-    # c_true (v^3 - mean), which the plant (the model) turns into -P times that
+    # the played table lacks c_true (1 - Q)[v^3], which the plant (the model) turns into -P times that
     f = np.arange(n // 2 + 1) * rate / n
-    e = np.fft.irfft(-_single_pole(f) * np.fft.rfft(-c_true * (v ** 3 - np.mean(v ** 3))), n)
-    assert curve.update(0.0, v, e) == pytest.approx(0.5 * c_true, rel=1e-6)
+    q = design.filter(n, rate).q
+    e = np.fft.irfft(_single_pole(f) * c_true * np.where(f > 0, 1 - q, 0) * np.fft.rfft(v ** 3), n)
+    assert curve.update(0.0, v, e) == pytest.approx(curve.mu * c_true, rel=1e-6)

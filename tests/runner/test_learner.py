@@ -181,18 +181,16 @@ def test_the_curve_learned_takes_out_a_knees_harmonic_above_the_corner():
     r = AMP_M * np.sin(2 * np.pi * t / n)
     u0 = AMP_M / abs(g) * np.sin(2 * np.pi * t / n - np.angle(g))
     k = 1.5 * float(np.max(np.abs(u0)))
-    curve, odd_filter, why = design_curve(design, p_set, table_filter, u0)
+    curve, why = design_curve(design, p_set, table_filter, u0)
     assert curve is not None, why
     assert 0 < curve.contraction < 1
-    assert np.all(odd_filter.q[2::2] == 0) and np.array_equal(odd_filter.q[1::2], table_filter.q[1::2])
     true_rms = {}
     learners = {}
     for learn_curve in (True, False):
         ring = shm_ring.Ring(4 * n)
         table = Table(u0.copy())
         run = HammersteinRun(plant("ipmc2", RIG_LIKE), K, lambda x: k * np.tanh(x / k), r, ring, table, noise_m=2e-6)
-        learner = Learner(ring, table, u0, u0, odd_filter if learn_curve else table_filter, 0, 0.5,
-                          curve=curve if learn_curve else None)
+        learner = Learner(ring, table, u0, u0, table_filter, 0, 0.5, curve=curve if learn_curve else None)
         true_rms[learn_curve] = [run.period(learner) for _ in range(60)]
         learners[learn_curve] = learner
     with_curve, table_only = (np.mean(true_rms[x][-10:]) for x in (True, False))
@@ -200,5 +198,5 @@ def test_the_curve_learned_takes_out_a_knees_harmonic_above_the_corner():
     assert with_curve < 0.4 * table_only
     assert all(v == LR.LEARNED for v in learners[True].log.verdict)
     c = learners[True].log.good_curve_c
-    assert 0.7 < c * 3 * k * k < 1.8
+    assert 0.5 < c * 3 * k * k < 2.0
     assert learners[False].log.good_curve_c == 0.0 and all(x == 0.0 for x in learners[False].log.curve_c)

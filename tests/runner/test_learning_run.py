@@ -168,8 +168,9 @@ def test_learning_in_a_run_and_its_table_seeds_the_next(tmp_path):
     lt = read_learned_table(res.path)
     np.testing.assert_array_equal(lt.table_v, good)
     # the curve's c is learned beside it (a sine is odd): recorded per period, the good table's with it
-    assert attrs["curve"].startswith("curve: u = v + c (v^3 - mean)")
+    assert attrs["curve"].startswith("curve: u = v + c (1 - Q)[v^3]")
     assert lt.curve_c == attrs["good_curve_c"] == ds["curve_c"][played[-1]]
+    assert lt.linear_v is not None and lt.linear_v.shape == good.shape
     # a later run of the same config, longer, starts from it: its first cycle plays the table, and is as good
     seeded = _config(tmp_path, "learn", **{"feedforward.initial_table": str(res.path), "duration_s": 4.0})
     prep2, res2 = _run(seeded, tmp_path / "b", seed=2)
@@ -177,7 +178,7 @@ def test_learning_in_a_run_and_its_table_seeds_the_next(tmp_path):
     _, rows2, ds2, _ = _periods(res2.path)
     np.testing.assert_array_equal(rows2[0][1], good)
     assert ds2["verdict"][0] == LR.NOT_USED  # the jump from the model's head to the table: a transient
-    assert ds2["curve_c"][0] == lt.curve_c  # its curve's c, taken back from the table and the file
+    assert ds2["curve_c"][0] == lt.curve_c  # its curve's c, taken back from the file with the table before it
     assert min(r for r, _ in rows2[1:4]) < 0.004 * amp < 0.05 * rms[1]  # as learned, not as the model's (rms[1])
     # a table learned for another reference is refused in one line, naming the key and the difference
     other = _config(tmp_path, "learn", **{"feedforward.initial_table": str(res.path), "reference.frequency_hz": 2.0})
