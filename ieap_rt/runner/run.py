@@ -417,7 +417,12 @@ def _learning_line(log: Any, prep: Prepared) -> str:
         if amp > 0:
             level += f" ({100 * tail.mean() / amp:.2f} / {100 * tail.max() / amp:.2f} % of the amplitude)"
     gain = log.gain[-1] if log.gain else math.nan
-    curve = f", curve c {log.good_curve_c:.4g}/V^2" if prep.learning is not None and prep.learning.curve else ""
+    setup = prep.learning
+    curve = ""
+    if setup is not None and setup.curve is not None:
+        curve = f", curve c {log.good_curve_c:.4g}/V^2"
+    elif setup is not None and setup.curve_note:
+        curve = f"; the curve {setup.curve_note.removeprefix('curve: ')}"
     return f"learning: {len(log.verdict)} periods ({counts}), gain now {gain:g}{curve}{level}"
 
 

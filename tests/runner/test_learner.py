@@ -200,3 +200,20 @@ def test_the_curve_learned_takes_out_a_knees_harmonic_above_the_corner():
     c = learners[True].log.good_curve_c
     assert 0.5 < c * 3 * k * k < 2.0
     assert learners[False].log.good_curve_c == 0.0 and all(x == 0.0 for x in learners[False].log.curve_c)
+
+
+def test_the_run_line_says_what_the_curve_did():
+    """The run's learning line: the learned c, or why the curve was not learned."""
+    from types import SimpleNamespace
+
+    from ieap_rt.runner.run import _learning_line
+
+    log = LR.LearningLog(verdict=[LR.LEARNED] * 3, gain=[0.5] * 3, rms_laser_m=[1e-5] * 3, good_curve_c=0.0412)
+    prep = SimpleNamespace(reference=SimpleNamespace(definition={"amplitude_mm": 1.0}),
+                           learning=SimpleNamespace(curve=object(), curve_note=""))
+    assert _learning_line(log, prep) == "learning: 3 periods (3 learned), gain now 0.5, curve c 0.0412/V^2"
+    prep.learning = SimpleNamespace(curve=None, curve_note="curve: not learned: the reference's cycle is not odd")
+    assert _learning_line(log, prep) == ("learning: 3 periods (3 learned), gain now 0.5; the curve not learned: the "
+                                         "reference's cycle is not odd")
+    prep.learning = SimpleNamespace(curve=None, curve_note="")  # learning_curve: false
+    assert _learning_line(log, prep) == "learning: 3 periods (3 learned), gain now 0.5"

@@ -180,6 +180,18 @@ def test_learning_in_a_run_and_its_table_seeds_the_next(tmp_path):
     assert ds2["verdict"][0] == LR.NOT_USED  # the jump from the model's head to the table: a transient
     assert ds2["curve_c"][0] == lt.curve_c  # its curve's c, taken back from the file with the table before it
     assert min(r for r, _ in rows2[1:4]) < 0.004 * amp < 0.05 * rms[1]  # as learned, not as the model's (rms[1])
+    # a file whose curve does not go with its table (a c beyond what its table allows) is refused in one line
+    import shutil
+
+    bad = tmp_path / "bad_c.h5"
+    shutil.copy(res.path, bad)
+    with h5py.File(bad, "r+") as f:
+        f["learning"].attrs["good_curve_c"] = 1e6
+    crafted = _config(tmp_path, "learn", **{"feedforward.initial_table": str(bad)})
+    with pytest.raises(ConfigError) as exc:
+        prepare_run(load_experiment(crafted), sim=True, seed=1, realtime=False)
+    assert str(exc.value) == (f"{crafted}: feedforward.initial_table: {bad}: its curve (c 1e+06 per V^2, table_linear_v) "
+                              "does not go with its table: the file is damaged")
     # a table learned for another reference is refused in one line, naming the key and the difference
     other = _config(tmp_path, "learn", **{"feedforward.initial_table": str(res.path), "reference.frequency_hz": 2.0})
     with pytest.raises(ConfigError) as exc:
