@@ -59,6 +59,7 @@ __all__ = [
     "GAMMA_DEFAULT",
     "CurveStep",
     "design_curve",
+    "CURVE_BAND_MIN",
 ]
 
 #: Order of the Butterworth whose squared magnitude is Q: 4 falls to 1/257 an octave above the corner,
@@ -265,9 +266,10 @@ def design_learning(
 #
 #     c_next = c + mu Re(sum_f conj(S_f) E_f) / sum_f |S_f|^2
 #
-# On a plant p with process sensitivity P_p = r_p P the step sees the change of c scaled by
+# the sums over the cube's odd harmonics where B >= CURVE_BAND_MIN (from 0.76 x the corner: where Q ~ 1
+# the harmonic is the table's alone). On a plant p with process sensitivity P_p = r_p P the step sees the change of c scaled by
 # a_p = Re(sum_f |S_f|^2 r_p(f)) / sum_f |S_f|^2 (one real number per plant: a weighted mean of r_p over
-# the cube's harmonics above the corner) and by the curve's slope N' in (0, 1]. c is one number for both
+# those harmonics) and by the curve's slope N' in (0, 1]. c is one number for both
 # learning chains: each step goes on the newest c, from the error of a period that played the c before
 # it (the one-period latency), so the distance to the fixed point follows x_{k+1} = x_k - mu N' a_p x_{k-1},
 # whose roots z^2 - z + mu N' a_p = 0 lie inside the unit circle for 0 < mu N' a_p < 1. That is a sign
@@ -286,13 +288,19 @@ CURVE_TERM_MAX = 0.5
 #: A cycle is odd (only odd harmonics: a sine, or any x(t + T/2) = -x(t)) when its even harmonics hold at
 #: most this fraction of its energy.
 ODD_TOLERANCE = 1e-12
+#: The step learns from the cube's harmonics where the band 1 - Q is at least this (Q <= 0.9: the table
+#: leaves a tenth there, the rule of Q_AT_RESONANCE). Where Q ~ 1 the table learns the same harmonic as an
+#: integrator does: c's effect there is the table's too (a direction neither error sees), and the Gauss-Newton
+#: step, normalized by |S|^2 ~ (1 - Q)^2, amplifies the noise by 1 / (1 - Q): ipmc3's 1 Hz sine (its cube's
+#: 3 Hz at 1 - Q = 0.0014) had c jump between its bounds +-0.157 /V^2 from period to period.
+CURVE_BAND_MIN = 0.1
 
 
 @dataclass(frozen=True)
 class CurveStep:
     """The curve on one period of ``n`` samples: ``band`` B = 1 - Q per DFT bin (``numpy.fft.rfft``),
-    ``p_bins`` the model's process sensitivity at the bins of the cube's harmonics above the corner (0
-    elsewhere), ``mu`` the step's gain and ``a`` (n_plants,) each plant's a_p with the model's table."""
+    ``p_bins`` the model's process sensitivity at the bins of the cube's harmonics the step learns from
+    (B >= :data:`CURVE_BAND_MIN`; 0 elsewhere), ``mu`` the step's gain and ``a`` (n_plants,) each plant's a_p with the model's table."""
 
     n: int
     band: np.ndarray
@@ -347,7 +355,8 @@ def design_curve(design: LearningDesign, p_set: Callable[[np.ndarray], np.ndarra
 
     The curve is learned for an odd cycle only (a sine; any x(t + T/2) = -x(t)): an odd curve, N's inverse
     to third order, of an odd cycle makes odd harmonics, and the predistortion adds those only. Not learned
-    either when the cube has nothing above the corner, or when some plant of the set gives no sure sign
+    either when the cube has nothing where B = 1 - Q >= :data:`CURVE_BAND_MIN` (from 0.76 x the corner: a
+    sine whose third harmonic is below that is the table's alone), or when some plant of the set gives no sure sign
     (a_p < :data:`CURVE_A_MIN`).
     """
     n, rate = filt.n, filt.rate_hz
@@ -360,9 +369,10 @@ def design_curve(design: LearningDesign, p_set: Callable[[np.ndarray], np.ndarra
     band[2::2] = 0.0  # an odd cycle's cube has none: nothing to add there
     V3 = band * np.fft.rfft(np.asarray(cycle_v, float) ** 3)
     mag = np.abs(V3)
-    live = mag > 1e-6 * float(np.max(mag)) if np.max(mag) > 0 else np.zeros(f.size, bool)
+    live = ((mag > 1e-6 * float(np.max(mag))) if np.max(mag) > 0 else np.zeros(f.size, bool)) & (band >= CURVE_BAND_MIN)
     if not np.any(live):
-        return None, "curve: not learned: the table's cube has nothing above the corner"
+        return None, (f"curve: not learned: the table's cube has nothing where the table does not learn "
+                      f"(1 - Q >= {CURVE_BAND_MIN:g}: from {_band_from_hz(design.corner_hz):.3g} Hz)")
     pm = np.zeros(f.size, complex)
     pm[live] = np.asarray(design.p_model(f[live]), complex)
     ps = np.asarray(p_set(f[live]), complex)
@@ -374,6 +384,11 @@ def design_curve(design: LearningDesign, p_set: Callable[[np.ndarray], np.ndarra
         return None, (f"curve: not learned: the set's phase at the cube's harmonics gives no sure sign "
                             f"(a plant's weighted mean ratio {float(np.min(a)):.2f} < {CURVE_A_MIN:g})")
     return CurveStep(n, band, pm, float(CURVE_MU / float(np.max(a))), a), ""
+
+
+def _band_from_hz(corner_hz: float) -> float:
+    """The lowest frequency where 1 - Q reaches CURVE_BAND_MIN [Hz]."""
+    return corner_hz * (1.0 / (1.0 - CURVE_BAND_MIN) - 1.0) ** (1.0 / (2 * Q_ORDER))
 
 
 def _freqresp_batch(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, z: np.ndarray) -> np.ndarray:

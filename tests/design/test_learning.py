@@ -281,3 +281,26 @@ def test_a_curve_step_moves_c_to_cancel_a_cubic_harmonic():
     q = design.filter(n, rate).q
     e = np.fft.irfft(_single_pole(f) * c_true * np.where(f > 0, 1 - q, 0) * np.fft.rfft(v ** 3), n)
     assert curve.update(0.0, v, e) == pytest.approx(curve.mu * c_true, rel=1e-6)
+
+
+def test_the_curve_is_not_learned_where_its_cube_is_the_tables():
+    """A sine's cube holds its fundamental and its third harmonic only (sin^3 x = (3 sin x - sin 3x) / 4). On a
+    4 Hz corner a 0.5 Hz sine's third harmonic, 1.5 Hz, is the table's (1 - Q = 3.9e-4): the curve is not
+    learned there (its c would be seen through 1 / (1 - Q), noise and all, on a harmonic the table learns
+    too); a 2 Hz sine's, 6 Hz (1 - Q = 0.96), is learned, from that harmonic alone."""
+    from ieap_rt.design.learning import design_curve
+
+    design, p_set = _curve_design([1.0])
+    rate = 1000.0
+    for f0, learned in ((0.5, False), (2.0, True)):
+        n = int(rate / f0)
+        filt = design.filter(n, rate)
+        cycle = 1.5 * np.sin(2 * np.pi * np.arange(n) / n)
+        curve, why = design_curve(design, p_set, filt, cycle)
+        if not learned:
+            assert curve is None and why.startswith("curve: not learned: the table's cube has nothing where"), why
+            continue
+        assert curve is not None, why
+        q3 = 1.0 / (1.0 + (3 * f0 / 4.0) ** 8)
+        assert 1 - q3 > 0.9
+        assert np.flatnonzero(curve.p_bins).tolist() == [3]  # the third harmonic's bin, not the fundamental's
