@@ -503,6 +503,14 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
                 curve, curve_note = design_curve(design, p_set, filt, model)
         except DesignError as exc:
             raise DesignError(f"{cfg.source or 'config'}: feedforward.{exc}") from None
+        if first_v is not None and first_c != 0.0 and curve is None:
+            # the learner would build on the table before the curve and play it without the curve: the curve's
+            # harmonics gone in the first step (ipmc3 3 Hz: 1.5 -> 6.5 %, four `grew`, learning frozen)
+            why = "learning_curve is false" if not ff.learning_curve else curve_note.removeprefix("curve: ")
+            raise ConfigError(
+                f"{cfg.source or 'config'}: feedforward.initial_table: {ff.initial_table} was learned with the actuator's "
+                f"curve (c {first_c:.4g} per V^2), which this run does not learn ({why}): its first learned table would "
+                "drop the curve; set learning_curve: true, or start from a run learned with learning_curve: false")
     return LearningSetup(bool(ff.learning), design, filt, model, np.asarray(first, float), head_n, key,
                          str(ff.initial_table) if ff.initial_table else None, curve, curve_note, first_c, first_v)
 

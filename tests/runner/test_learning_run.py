@@ -306,3 +306,35 @@ def test_a_loop_stopped_while_it_waits_for_the_learner_is_still_the_guardians(tm
     assert time.monotonic() - t0 < prep.plan.hold_s  # the guardian's verdict, not the wait's bound
     with h5py.File(res.path, "r") as f:
         assert f.attrs["guardian"].startswith("loop stopped (SIGSTOP or a debugger): killed the loop")
+
+
+def _curved_file(path: Path, prep, curve_c: float) -> Path:
+    """:func:`_learned_file` of the model's cycle as a run that learned with the curve writes it: its table
+    before the curve beside it, and the curve's ``curve_c``."""
+    cycle = prep.plan.ff.active_cycle()
+    _learned_file(path, prep, cycle)
+    with h5py.File(path, "a") as f:
+        f["learning"]["table_linear_v"] = cycle
+        f["learning"].attrs["good_curve_c"] = curve_c
+    return path
+
+def test_a_table_learned_with_the_curve_does_not_seed_a_run_without_it(tmp_path):
+    """A run that does not learn the curve would build on the table before the curve and play it without
+    the curve (its harmonics gone in the first step): refused in one line; with the curve learned it seeds
+    the run, its c with it."""
+    base = prepare_run(load_experiment(_config(tmp_path)), sim=True, seed=1, realtime=False)
+    table = tmp_path / "curved.h5"
+    _curved_file(table, base, 0.01)
+    off = _config(tmp_path, "off", **{"feedforward.initial_table": str(table), "feedforward.learning_curve": False})
+    with pytest.raises(ConfigError) as exc:
+        prepare_run(load_experiment(off), sim=True, seed=1, realtime=False)
+    assert str(exc.value) == (f"{off}: feedforward.initial_table: {table} was learned with the actuator's curve (c 0.01 "
+                              "per V^2), which this run does not learn (learning_curve is false): its first learned "
+                              "table would drop the curve; set learning_curve: true, or start from a run learned with "
+                              "learning_curve: false")
+    on = _config(tmp_path, "on", **{"feedforward.initial_table": str(table)})
+    prep = prepare_run(load_experiment(on), sim=True, seed=1, realtime=False)
+    assert prep.learning is not None and prep.learning.curve is not None and prep.learning.first_c == 0.01
+    # a table learned without the curve (c 0) seeds a run without it as before
+    _curved_file(table, base, 0.0)
+    assert prepare_run(load_experiment(off), sim=True, seed=1, realtime=False).learning.first_c == 0.0
