@@ -166,6 +166,19 @@ def _rho(f_hz: np.ndarray, growth: np.ndarray, corner_hz: float) -> np.ndarray:
     return np.max(q_shape(f_hz, corner_hz)[None, :] * growth, axis=1)
 
 
+def _too_low(gamma: float, f_hz: np.ndarray, ratio: np.ndarray, growth: np.ndarray, corner_hz: float) -> str:
+    """'' or, where the contraction fails at ``corner_hz`` because the gain is too low, why: at the worst point
+    (plant, frequency) of Q |1 - gamma r_p| a larger gamma gives less (d|1 - gamma r|^2 / d gamma < 0: gamma <
+    Re r / |r|^2; below the loop's bandwidth every plant's r is ~1, so a gain of 0.05 leaves 0.95 per step there
+    whatever the corner)."""
+    k = np.unravel_index(int(np.argmax(q_shape(f_hz, corner_hz)[None, :] * growth)), growth.shape)
+    r = complex(ratio[k])
+    if not (np.isfinite(r) and abs(r) > 0 and gamma < r.real / abs(r) ** 2):
+        return ""
+    return (f"a step leaves |1 - gain r| = {abs(1 - gamma * r):.4g} of the error at {float(f_hz[k[1]]):.3g} Hz on plant "
+            f"{int(k[0])}, less with a larger gain: raise feedforward.learning_gain")
+
+
 def design_learning(
     p_model: Callable[[np.ndarray], np.ndarray],
     p_set: Callable[[np.ndarray], np.ndarray],
@@ -230,7 +243,7 @@ def design_learning(
                    if not np.max(rho) <= rho_max else
                    f"it is above {limit_hz:.3g} Hz, where some plant's |1 - gamma L P| reaches 1")
             raise DesignError(f"learning: corner_hz {corner_hz:g} Hz does not make learning converge over the "
-                              f"uncertainty set: {why} (null chooses the corner)")
+                              f"uncertainty set: {why} ({_too_low(gamma, f, ratio, growth, corner_hz) or 'null chooses the corner'})")
         return LearningDesign(gamma, float(corner_hz), rho, rho_nom_fn(corner_hz), False, p_model, limit_hz)
     best = None
     fc = CORNER_MIN_HZ
@@ -242,7 +255,8 @@ def design_learning(
         raise DesignError(
             f"learning: no corner from {CORNER_MIN_HZ:g} Hz up makes learning converge over the uncertainty set "
             f"with gain {gamma:g}" + (f" (some plant's |1 - gamma L P| reaches 1 from {limit_hz:.3g} Hz)"
-                                      if math.isfinite(limit_hz) else "") + "; lower feedforward.learning_gain")
+                                      if math.isfinite(limit_hz) else "") + "; "
+            + (_too_low(gamma, f, ratio, growth, CORNER_MIN_HZ) or "lower feedforward.learning_gain"))
     return LearningDesign(gamma, float(best), _rho(f, growth, best), rho_nom_fn(best), True, p_model, limit_hz)
 
 

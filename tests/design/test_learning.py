@@ -304,3 +304,19 @@ def test_the_curve_is_not_learned_where_its_cube_is_the_tables():
         q3 = 1.0 / (1.0 + (3 * f0 / 4.0) ** 8)
         assert 1 - q3 > 0.9
         assert np.flatnonzero(curve.p_bins).tolist() == [3]  # the third harmonic's bin, not the fundamental's
+
+
+@pytest.mark.parametrize("gamma,advice", [(0.05, "raise"), (1.95, "lower")])
+def test_a_gain_no_corner_can_help_says_which_way_to_move_it(gamma, advice):
+    """On a set equal to the model (r = 1) a step leaves |1 - gamma| of the error wherever Q ~ 1: 0.95 for 0.05
+    and for 1.95, above RHO_MAX whatever the corner. A too small gain was told to be lowered."""
+    from ieap_rt.design.learning import design_learning
+    from ieap_rt.errors import DesignError
+
+    for corner in ((None, 4.0) if advice == "raise" else (None,)):  # a given corner's own line otherwise
+        with pytest.raises(DesignError) as exc:
+            design_learning(_single_pole, lambda f: _single_pole(f)[None, :], nyquist_hz=500.0, resonance_hz=40.0,
+                            gamma=gamma, corner_hz=corner)
+        msg = str(exc.value)
+        assert f"{advice} feedforward.learning_gain" in msg and "\n" not in msg, msg
+        assert ("raise" if advice == "lower" else "lower") + " feedforward.learning_gain" not in msg, msg
