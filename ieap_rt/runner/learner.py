@@ -450,7 +450,13 @@ def _initial_table(prep: Prepared, key: dict[str, Any]) -> tuple[np.ndarray, flo
     if lt.linear_v is None:
         return lt.table_v, 0.0, None
     lo, hi = CurveStep.bounds(lt.linear_v)
-    if lt.linear_v.shape != lt.table_v.shape or not (math.isfinite(lt.curve_c) and lo <= lt.curve_c <= hi):
+    # table_v = v + c B[v^3] with |B| <= 1 per harmonic (whatever the corner it was learned with): by Parseval
+    # the two tables differ by at most |c| ||v^3 - mean||
+    cube = lt.linear_v ** 3
+    apart = float(np.linalg.norm(lt.table_v - lt.linear_v)) if lt.linear_v.shape == lt.table_v.shape else math.inf
+    reach = abs(lt.curve_c) * float(np.linalg.norm(cube - cube.mean())) if math.isfinite(lt.curve_c) else math.inf
+    if (lt.linear_v.shape != lt.table_v.shape or not (math.isfinite(lt.curve_c) and lo <= lt.curve_c <= hi)
+            or not apart <= reach * (1 + 1e-9) + 1e-12 * float(np.linalg.norm(lt.table_v))):
         raise ConfigError(f"{where}: {lt.path}: its curve (c {lt.curve_c:g} per V^2, table_linear_v) does not go with its "
                           "table: the file is damaged")
     return lt.table_v, float(lt.curve_c), lt.linear_v
@@ -506,11 +512,16 @@ def prepare_learning(prep: Prepared) -> LearningSetup | None:
         if first_v is not None and first_c != 0.0 and curve is None:
             # the learner would build on the table before the curve and play it without the curve: the curve's
             # harmonics gone in the first step (ipmc3 3 Hz: 1.5 -> 6.5 %, four `grew`, learning frozen)
-            why = "learning_curve is false" if not ff.learning_curve else curve_note.removeprefix("curve: ")
+            if not ff.learning_curve:
+                why = "learning_curve is false"
+                advice = "set learning_curve: true, or start from a run learned with learning_curve: false"
+            else:
+                why = curve_note.removeprefix("curve: not learned: ")
+                advice = "start from a run learned without it, or play the table as it is (learning: false)"
             raise ConfigError(
                 f"{cfg.source or 'config'}: feedforward.initial_table: {ff.initial_table} was learned with the actuator's "
                 f"curve (c {first_c:.4g} per V^2), which this run does not learn ({why}): its first learned table would "
-                "drop the curve; set learning_curve: true, or start from a run learned with learning_curve: false")
+                f"drop the curve; {advice}")
     return LearningSetup(bool(ff.learning), design, filt, model, np.asarray(first, float), head_n, key,
                          str(ff.initial_table) if ff.initial_table else None, curve, curve_note, first_c, first_v)
 

@@ -308,13 +308,13 @@ def test_a_loop_stopped_while_it_waits_for_the_learner_is_still_the_guardians(tm
         assert f.attrs["guardian"].startswith("loop stopped (SIGSTOP or a debugger): killed the loop")
 
 
-def _curved_file(path: Path, prep, curve_c: float) -> Path:
+def _curved_file(path: Path, prep, curve_c: float, linear: float = 1.0) -> Path:
     """:func:`_learned_file` of the model's cycle as a run that learned with the curve writes it: its table
-    before the curve beside it, and the curve's ``curve_c``."""
+    before the curve beside it (``linear`` times the cycle), and the curve's ``curve_c``."""
     cycle = prep.plan.ff.active_cycle()
     _learned_file(path, prep, cycle)
     with h5py.File(path, "a") as f:
-        f["learning"]["table_linear_v"] = cycle
+        f["learning"]["table_linear_v"] = linear * cycle
         f["learning"].attrs["good_curve_c"] = curve_c
     return path
 
@@ -338,3 +338,18 @@ def test_a_table_learned_with_the_curve_does_not_seed_a_run_without_it(tmp_path)
     # a table learned without the curve (c 0) seeds a run without it as before
     _curved_file(table, base, 0.0)
     assert prepare_run(load_experiment(off), sim=True, seed=1, realtime=False).learning.first_c == 0.0
+
+
+def test_a_table_before_the_curve_that_does_not_make_the_table_is_refused(tmp_path):
+    """table_v = v + c B[v^3], |B| <= 1: the two differ by at most |c| ||v^3|| (Parseval). A file whose v is half
+    its table (c 0.01: its cube's part at most 0.01 x 27 V^3 at a 3 V peak) was accepted, and its learner built on
+    a table that was never played; refused in one line. The file's own v (linear 1, c 0.01) passes."""
+    base = prepare_run(load_experiment(_config(tmp_path)), sim=True, seed=1, realtime=False)
+    table = _curved_file(tmp_path / "half.h5", base, 0.01, linear=0.5)
+    cfg = _config(tmp_path, "seeded", **{"feedforward.initial_table": str(table)})
+    with pytest.raises(ConfigError) as exc:
+        prepare_run(load_experiment(cfg), sim=True, seed=1, realtime=False)
+    assert str(exc.value) == (f"{cfg}: feedforward.initial_table: {table}: its curve (c 0.01 per V^2, table_linear_v) "
+                              "does not go with its table: the file is damaged")
+    _curved_file(table, base, 0.01)
+    assert prepare_run(load_experiment(cfg), sim=True, seed=1, realtime=False).learning.first_c == 0.01
