@@ -186,8 +186,8 @@ def _read_group(f: h5py.File, name: str) -> dict[str, Any] | None:
         return None
     g = f[name]
     out: dict[str, Any] = {k: _py(v) for k, v in g.attrs.items()}
-    for k in g:
-        out[k] = g[k][()]
+    for k in g:  # a member that is not a dataset (a crafted file) reads as None: its reader says it is unreadable
+        out[k] = g[k][()] if isinstance(g[k], h5py.Dataset) else None
     return out
 
 

@@ -132,3 +132,7 @@ def test_a_crafted_learning_group_is_one_line_not_a_traceback(tmp_path):
         g["verdict"] = np.array([b"x", b"y"])
         g["gain"] = 0.5
     assert _lines(path)["learning"] == "- (the /learning group is unreadable)"
+    with h5py.File(path, "a") as f:  # a group where a dataset belongs: the same line (it was an internal TypeError)
+        del f["learning"]["verdict"]
+        f["learning"].create_group("verdict")
+    assert _lines(path)["learning"] == "- (the /learning group is unreadable)"
