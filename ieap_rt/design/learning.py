@@ -396,7 +396,7 @@ def design_curve(design: LearningDesign, p_set: Callable[[np.ndarray], np.ndarra
     a = np.real(np.sum(S2[None, :] * ps / pm[live][None, :], axis=1)) / float(np.sum(S2))
     if float(np.min(a)) < CURVE_A_MIN:
         return None, (f"curve: not learned: the set's phase at the cube's harmonics gives no sure sign "
-                            f"(a plant's weighted mean ratio {float(np.min(a)):.2f} < {CURVE_A_MIN:g})")
+                      f"(a plant's weighted mean ratio {float(np.min(a)):.2f} < {CURVE_A_MIN:g})")
     return CurveStep(n, band, pm, float(CURVE_MU / float(np.max(a))), a), ""
 
 

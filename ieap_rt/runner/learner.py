@@ -149,8 +149,9 @@ class LearningLog:
 class _Candidate:
     """A table the learner published: on trial in the first period it plays (``judged`` False).
 
-    ``cycle`` is what the loop plays, ``v + c v^3`` of the table ``v`` in the linear model's input domain
-    (the one the table learning works in) and the curve's ``c`` (0 without curve learning)."""
+    ``cycle`` is what the loop plays: the table ``v`` in the linear model's input domain (the one the table
+    learning works in), predistorted by the curve's ``c``, ``v + c (1 - Q)[v^3]``
+    (:meth:`~ieap_rt.design.learning.CurveStep.apply`; ``cycle`` is ``v`` without curve learning, c 0)."""
 
     id: int
     cycle: np.ndarray
