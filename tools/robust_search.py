@@ -21,7 +21,12 @@ reach the time domain) and added as penalties:
 - nominal ||S||inf <= ``--s-nom`` (default 2: GM >= 6 dB, PM >= 29 deg) and ||S||inf <= ``--s-set``
   (default 4) on every plant of the set;
 - the rms voltage from the laser's noise (10 um rms) and 40 um resolution (11.5 um rms), white at
-  10 kHz, through the nominal KS: <= ``--noise-v`` (default 0.05 V).
+  10 kHz, through the nominal KS: <= ``--noise-v`` (default 0.05 V);
+- with ``--track-pct P`` (off by default): the steady-state RMS error, in % of the amplitude, that a
+  sine at ``--track-hz`` (default 0.5 Hz) leaves with the model's feedforward on every plant of the
+  search set, |S_i (1 - G_i/G)| / sqrt(2), <= P. It is what the 2-DOF loop leaves of a plant's
+  error at that frequency (issue 19: e = S (1 - G/G_model) r); the bound trades the feedback's step
+  for the low-frequency gain that takes the model's error out of slow references.
 
 Search: ``--random`` uniform draws in a box scaled by the material's slow pole and resonance,
 those feasible in the frequency domain scored in the time domain, Nelder-Mead from the ``--starts``
@@ -70,11 +75,13 @@ class Plants:
     """The nominal model (index 0) and the plants of a set, discretized once per sample period, and
     their frequency responses."""
 
-    def __init__(self, material: str, uset: UncertaintySet, w: np.ndarray):
+    def __init__(self, material: str, uset: UncertaintySet, w: np.ndarray, track_hz: float = 0.5):
         m = load_material(material)
         self.sys = [ct.ss(perturbed_actuation_tf(m, p, reduced=True)) for p in [NOMINAL, *uset.plants()]]
         self.w = w
         self.G = np.array([freqresp(g, w) for g in self.sys])
+        self.w_track = 2 * math.pi * track_hz
+        self.G_track = np.array([complex(freqresp(g, np.array([self.w_track]))[0]) for g in self.sys])
         self._d: dict[float, DiscretePlants] = {}
 
     def discrete(self, dt_s: float) -> DiscretePlants:
@@ -114,7 +121,11 @@ def freq_figures(K: ct.StateSpace, plants: Plants) -> dict[str, float]:
     S = 1.0 / (1.0 + plants.G * Kw[None, :])
     ks2 = np.abs(Kw * S[0]) ** 2
     noise = SIGMA_M * math.sqrt(float(np.trapezoid(ks2, plants.w)) / plants.w[-1])
-    return {"S_nom": float(np.abs(S[0]).max()), "S_set": float(np.abs(S).max()), "noise_v": noise}
+    Kt = complex(freqresp(K, np.array([plants.w_track]))[0])
+    Gt = plants.G_track
+    track = 100 * np.abs((1 - Gt / Gt[0]) / (1 + Gt * Kt)) / math.sqrt(2)
+    return {"S_nom": float(np.abs(S[0]).max()), "S_set": float(np.abs(S).max()), "noise_v": noise,
+            "track_pct": float(track.max())}
 
 
 def _ss_or_none(F: ct.TransferFunction | None) -> ct.StateSpace | None:
@@ -148,12 +159,16 @@ def main() -> int:
     ap.add_argument("--search-random", type=int, default=30, help="random plants of the search set")
     ap.add_argument("--band-search", type=float, default=0.05, help="settling band of the search (the figures: 0.05)")
     ap.add_argument("--start", metavar="CONFIG", help="refine this config's robust_structured section (no random draws)")
+    ap.add_argument("--track-hz", type=float, default=0.5, help="frequency of the tracking bound [Hz]")
+    ap.add_argument("--track-pct", type=float, default=None,
+                    help="bound on the worst steady-state RMS error [%% of amplitude] of a --track-hz sine with the "
+                         "model's feedforward over the search set (default: no bound)")
     a = ap.parse_args()
     mat = a.material
     c = actuation_constants(load_material(mat))
     ws, wn = -c.slow_pole_rad_s, 2 * math.pi * load_material(mat).natural_frequency_hz
     w = np.logspace(-1, math.log10(math.pi * 1e4 * 0.999), 600)
-    search = Plants(mat, replace(SEARCH_SET, n_random=a.search_random), w)
+    search = Plants(mat, replace(SEARCH_SET, n_random=a.search_random), w, a.track_hz)
     u_peak_max = math.inf if mat == "cpc1" else 3.4
 
     def verify(cfg: RobustStructuredConfig | None, art: DesignResult | None = None, T_s: float = 1.5) -> None:
@@ -165,13 +180,15 @@ def main() -> int:
             a_ = art.artifact
             K, F, L_aw = DiscreteSS(a_.A, a_.B, a_.C, a_.D, a_.dt_s), a_.prefilter_ss(), a_.L
         for name, uset in (("default", DEFAULT_SET), ("wide", WIDE_SET)):
-            pl = Plants(mat, uset, w)
+            pl = Plants(mat, uset, w, a.track_hz)
             r = step_batch(K, F, pl, 1e-4, T_s, L_aw=L_aw)
             gm, pm = margins_over(K, pl)
+            track = (f", worst {a.track_hz:g} Hz error with feedforward {freq_figures(K, pl)['track_pct']:.2f} %"
+                     if art is None else "")
             print(f"{name:8s} set at 10 kHz ({r['ts'].size} plants with the nominal): stable {r['stable'].mean():.3f}, "
                   f"t_s nominal {r['ts'][0]:.3f} worst {r['ts'].max():.3f} s, PO nominal {r['po'][0]:.2f} "
                   f"worst {r['po'].max():.2f} %, nominal peak |u| {r['upk'][0]:.2f} V, worst GM {gm:.2f} dB, "
-                  f"worst PM {pm:.1f} deg", flush=True)
+                  f"worst PM {pm:.1f} deg{track}", flush=True)
 
     if a.check:
         exp = load_experiment(a.check)
@@ -192,8 +209,9 @@ def main() -> int:
         return ct.ss(feedback_tf(replace(cfg, k_v_per_m=k))), _ss_or_none(prefilter_tf(cfg))
 
     def penalty(f: dict[str, float]) -> float:
+        track = 0.0 if a.track_pct is None else 20 * max(0.0, f["track_pct"] / a.track_pct - 1)
         return (20 * max(0.0, f["S_nom"] - a.s_nom) + 5 * max(0.0, f["S_set"] - a.s_set)
-                + 10 * max(0.0, f["noise_v"] / a.noise_v - 1))
+                + 10 * max(0.0, f["noise_v"] / a.noise_v - 1) + track)
 
     def cost(x: np.ndarray) -> float:
         try:
