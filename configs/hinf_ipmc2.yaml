@@ -8,13 +8,19 @@ feedback: laser
 #   nice -n 10 python3 tools/robust_search.py ipmc2 --order 0 --s-set 3 --random 2000 --starts 2 --maxfev 400
 # then refined (its worst plant crept along the 5 % band's edge) by
 #   nice -n 10 python3 tools/robust_search.py ipmc2 --start configs/hinf_ipmc2.yaml --order 0 --s-set 3 --band-search 0.04 --maxfev 300
-# and re-measured over both sets by `python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml`.
+# giving {k_v_per_m: 1841.3, integral_zero_rad_s: 17.702, zero_w_rad_s: 52.604, zero_damping: 0.073086,
+# pole_rad_s: 100.37, pole_w_rad_s: 211.87, pole_damping: 1.4334}; then refined from that section once more,
+# bounding what the 2-DOF loop leaves of the model's error in a slow sine (issue 19: with the model's
+# feedforward, e = S (1 - G/G_model) r; worst over the search set at 0.5 Hz 4.26 -> 3.9 % RMS), by
+#   nice -n 10 python3 tools/robust_search.py ipmc2 --start configs/hinf_ipmc2.yaml --order 0 --s-set 3 --band-search 0.04 --maxfev 300 --track-pct 3.9
+# (worst t_s 0.264 -> 0.259 s, nominal 0.144 -> 0.128 s, worst PO 7.3 -> 12.1 % over the default set:
+# docs/design.md), and re-measured over both sets by `python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml`.
 # One degree of freedom (prefilter_order 0): the search found feedback alone that meets the worst-case
 # targets (the loop applies the Bessel prefilter where prefilter_order > 0). The nominal-optimal
 # mixed-sensitivity H-infinity design is `controller: {type: hinf}` (configs/hinf_ipmc2_fast.yaml).
 controller:
   type: robust_structured
-  robust_structured: {k_v_per_m: 1841.3, integral_zero_rad_s: 17.702, zero_w_rad_s: 52.604, zero_damping: 0.073086, pole_rad_s: 100.37, pole_w_rad_s: 211.87, pole_damping: 1.4334, prefilter_order: 0}
+  robust_structured: {k_v_per_m: 2162.6, integral_zero_rad_s: 16.474, zero_w_rad_s: 51.999, zero_damping: 0.071696, pole_rad_s: 139.55, pole_w_rad_s: 148.5, pole_damping: 1.4417, prefilter_order: 0}
 reference: {kind: step, amplitude_mm: 1.0, start_s: 0.5}
 duration_s: 15
 backend: {driver: nidaq}

@@ -8,7 +8,7 @@ feedback: ieap
 # the H-infinity slot's robust default, the same controller as configs/hinf_ipmc2.yaml
 controller:
   type: robust_structured
-  robust_structured: {k_v_per_m: 1841.3, integral_zero_rad_s: 17.702, zero_w_rad_s: 52.604, zero_damping: 0.073086, pole_rad_s: 100.37, pole_w_rad_s: 211.87, pole_damping: 1.4334, prefilter_order: 0}
+  robust_structured: {k_v_per_m: 2162.6, integral_zero_rad_s: 16.474, zero_w_rad_s: 51.999, zero_damping: 0.071696, pole_rad_s: 139.55, pole_w_rad_s: 148.5, pole_damping: 1.4417, prefilter_order: 0}
 # On a strip that relaxes back under a held voltage (the observer holds the tip only where its model
 # does): `ieap-rt identify relax RUN.h5` on an open-loop step held for several tau prints the keys,
 # e.g. estimator: {kind: observer, back_relaxation_fraction: 0.2, back_relaxation_tau_s: 10} (docs/observer.md).

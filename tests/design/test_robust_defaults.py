@@ -24,7 +24,7 @@ from ieap_rt.design.interconnect import Plants, interconnect, step
 from ieap_rt.experiment_config import load_experiment
 from ieap_rt.materials import load as load_material
 from ieap_rt.metrics import settling_times
-from ieap_rt.models import NOMINAL, perturbed_actuation_tf
+from ieap_rt.models import NOMINAL, Perturbation, perturbed_actuation_tf
 from ieap_rt.uncertainty import DEFAULT_SET
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -96,3 +96,26 @@ def test_the_fast_option_shows_its_fragility() -> None:
     # ... and not robust: some plant of the default set is unstable or misses the worst-case t_s
     assert not (r["stable"].all() and r["ts"].max() <= 0.30)
     assert nominal_fast < _designed("hinf_ipmc2")[1].evaluation.linear.metrics.ts_s
+
+
+def test_ipmc2_feedback_bounds_what_the_feedforward_leaves_of_a_slow_sine() -> None:
+    """configs/hinf_ipmc2.yaml's search bounded, over the set, the steady-state error the 2-DOF loop
+    leaves of a 0.5 Hz sine with the model's feedforward: e = S_p (1 - G_p/G) r (issue 19), RMS in %
+    of the amplitude |e/r| / sqrt(2) <= 3.9 % (4.26 % before that bound). Measured here on python-
+    control's ZOH of each plant and the designed discrete controller at z = exp(j w T)."""
+    cfg, res = _designed("hinf_ipmc2")
+    art, m = res.artifact, load_material(cfg.material)
+    dt = art.dt_s
+    z = np.exp(1j * 2 * np.pi * 0.5 * dt)
+    K = complex(ct.ss(art.A, art.B, art.C, art.D, dt)(z))
+    G = np.array([complex(ct.c2d(ct.ss(perturbed_actuation_tf(m, p)), dt, "zoh")(z))
+                  for p in [NOMINAL, *DEFAULT.plants()]])
+    e_pct = 100 * np.abs((1 - G / G[0]) / (1 + G * K)) / np.sqrt(2)
+    assert e_pct[0] < 1e-9  # the model itself: the feedforward leaves nothing
+    assert e_pct.max() <= 3.95, e_pct.max()
+    # the rig profile's plant (drivers/sim.py RIG: freq 0.9 gain 1.2 damping 0.7 slow_pole 0.8): what the
+    # quick and paper campaigns' 0.5 Hz cell has besides the laser's 1.53 % floor (below 2.94 % together)
+    g = complex(ct.c2d(ct.ss(perturbed_actuation_tf(m, Perturbation(freq=0.9, gain=1.2, damping=0.7, slow_pole=0.8))),
+                       dt, "zoh")(z))
+    e_rig = 100 * abs((1 - g / G[0]) / (1 + g * K)) / np.sqrt(2)
+    assert np.hypot(e_rig, 1.53) < 2.94, e_rig
