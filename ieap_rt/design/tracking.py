@@ -150,7 +150,8 @@ def tracking_lines(rep: TrackingReport, u_max_v: float) -> list[str]:
     lines = [(f"  tracking      1 mm sines, RMS error over the last period, nominal / worst over the {rep.n_plants} "
               f"plants (with the nominal model), |u| <= {u_max_v:g} V:")]
     for s in rep.sines:
-        sat = f"; saturates on {s.ff_saturating_plants} plants" if s.ff_saturating_plants else ""
+        n_sat = s.ff_saturating_plants
+        sat = f"; saturates on {n_sat} plant{'s' if n_sat != 1 else ''}" if n_sat else ""
         lines.append(
             f"    {s.frequency_hz:.3g} Hz  feedback only {s.nominal_fb_pct:.2f} / {s.worst_fb_pct:.2f} % "
             f"({s.worst_fb_plant.describe()}); with feedforward {s.nominal_ff_pct:.2f} / {s.worst_ff_pct:.2f} % "
