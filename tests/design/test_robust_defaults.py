@@ -98,24 +98,59 @@ def test_the_fast_option_shows_its_fragility() -> None:
     assert nominal_fast < _designed("hinf_ipmc2")[1].evaluation.linear.metrics.ts_s
 
 
+
 def test_ipmc2_feedback_bounds_what_the_feedforward_leaves_of_a_slow_sine() -> None:
     """configs/hinf_ipmc2.yaml's search bounded, over the set, the steady-state error the 2-DOF loop
     leaves of a 0.5 Hz sine with the model's feedforward: e = S_p (1 - G_p/G) r (issue 19), RMS in %
     of the amplitude |e/r| / sqrt(2) <= 3.9 % (4.26 % before that bound). Measured here on python-
-    control's ZOH of each plant and the designed discrete controller at z = exp(j w T)."""
+    control's ZOH of each plant and the designed discrete controller at z = exp(j w T); and the
+    formula checked against the loop itself: the model's feedforward table of a 1 mm 0.5 Hz sine and
+    the controller, on the rig profile's plant (drivers/sim.py ``RIG``, one vertex of the set),
+    interconnected by python-control (tests/loop_truth.py) and run by scipy's dlsim."""
+    from scipy.signal import dlsim
+
+    from ieap_rt.drivers.sim import RIG
+    from ieap_rt.design.feedforward import FeedforwardConfig, design_table
+    from ieap_rt.references import ReferenceConfig, build_reference
+    from loop_truth import pc_loop
+
     cfg, res = _designed("hinf_ipmc2")
     art, m = res.artifact, load_material(cfg.material)
     dt = art.dt_s
-    z = np.exp(1j * 2 * np.pi * 0.5 * dt)
-    K = complex(ct.ss(art.A, art.B, art.C, art.D, dt)(z))
-    G = np.array([complex(ct.c2d(ct.ss(perturbed_actuation_tf(m, p)), dt, "zoh")(z))
-                  for p in [NOMINAL, *DEFAULT.plants()]])
-    e_pct = 100 * np.abs((1 - G / G[0]) / (1 + G * K)) / np.sqrt(2)
-    assert e_pct[0] < 1e-9  # the model itself: the feedforward leaves nothing
-    assert e_pct.max() <= 3.95, e_pct.max()
-    # the rig profile's plant (drivers/sim.py RIG: freq 0.9 gain 1.2 damping 0.7 slow_pole 0.8): what the
-    # quick and paper campaigns' 0.5 Hz cell has besides the laser's 1.53 % floor (below 2.94 % together)
-    g = complex(ct.c2d(ct.ss(perturbed_actuation_tf(m, Perturbation(freq=0.9, gain=1.2, damping=0.7, slow_pole=0.8))),
-                       dt, "zoh")(z))
-    e_rig = 100 * abs((1 - g / G[0]) / (1 + g * K)) / np.sqrt(2)
-    assert np.hypot(e_rig, 1.53) < 2.94, e_rig
+    f_hz = 0.5
+    z = np.exp(1j * 2 * np.pi * f_hz * dt)
+    ctrl = ct.ss(art.A, art.B, art.C, art.D, dt)
+    K = complex(ctrl(z))
+
+    def zoh(p):
+        return ct.c2d(ct.ss(perturbed_actuation_tf(m, p)), dt, "zoh")
+
+    def rms_pct(g: complex, g0: complex) -> float:
+        return float(100 * abs((1 - g / g0) / (1 + g * K)) / np.sqrt(2))
+
+    G0 = complex(zoh(NOMINAL)(z))
+    worst = max(rms_pct(complex(zoh(p)(z)), G0) for p in DEFAULT.plants())
+    assert 3.5 < worst <= 3.95, worst
+
+    mm = RIG["*"]["mismatch"]
+    rig = zoh(Perturbation(freq=mm.freq, gain=mm.gain, damping=mm.damping, slow_pole=mm.slow_pole))
+    closed_form = rms_pct(complex(rig(z)), G0)
+    n = int(round(12.0 / dt))
+    ref = build_reference(ReferenceConfig(kind="sine", amplitude_mm=1.0, frequency_hz=f_hz, start_s=0.0), 1.0 / dt, n)
+    d = design_table(perturbed_actuation_tf(m, NOMINAL, reduced=True), ref, dt, FeedforwardConfig(), cfg.u_max_v)
+
+    def table(head, cyc):
+        head, cyc = np.asarray(head, float), np.asarray(cyc, float)
+        return np.concatenate([head, np.tile(cyc, -(-(n - head.size) // cyc.size))])[:n]
+
+    r, rs, uff = table(d.ref_head, d.ref_cycle), table(d.shaped_head, d.shaped_cycle), table(d.ff_head, d.ff_cycle)
+    loop = pc_loop(rig, ctrl, dt, outputs=("y",))
+    _, y, _ = dlsim((np.asarray(loop.A), np.asarray(loop.B), np.asarray(loop.C), np.asarray(loop.D), dt),
+                    np.column_stack([rs, uff]))
+    period = int(round(1.0 / (f_hz * dt)))
+    e = (r - y[:, 0])[n - 2 * period:]  # the last two periods: the loop's slowest mode is ~0.16 s
+    simulated = float(100 * np.sqrt(np.mean(e * e)) / 1e-3)
+    assert simulated == pytest.approx(closed_form, rel=0.02), (simulated, closed_form)
+    # what the campaigns' 0.5 Hz cell holds besides the laser's floor (10 um noise, 40 um steps: 1.53 %
+    # of 1 mm), against the paper's 2.94 % (Table 4, H-inf, laser, #2); 3.01 % before the bound
+    assert np.hypot(simulated, 1.53) < 2.94, simulated
