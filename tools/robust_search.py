@@ -121,11 +121,17 @@ def freq_figures(K: ct.StateSpace, plants: Plants) -> dict[str, float]:
     S = 1.0 / (1.0 + plants.G * Kw[None, :])
     ks2 = np.abs(Kw * S[0]) ** 2
     noise = SIGMA_M * math.sqrt(float(np.trapezoid(ks2, plants.w)) / plants.w[-1])
-    Kt = complex(freqresp(K, np.array([plants.w_track]))[0])
-    Gt = plants.G_track
-    track = 100 * np.abs((1 - Gt / Gt[0]) / (1 + Gt * Kt)) / math.sqrt(2)
     return {"S_nom": float(np.abs(S[0]).max()), "S_set": float(np.abs(S).max()), "noise_v": noise,
-            "track_pct": float(track.max())}
+            "track_pct": track_pct(K, plants)}
+
+
+def track_pct(K: ct.StateSpace | DiscreteSS, plants: Plants) -> float:
+    """Worst over the plants of |S_i (1 - G_i/G)| / sqrt(2) [% of the amplitude] at ``plants.w_track``:
+    the steady-state RMS error of a sine that the model's feedforward and K leave (G: the nominal)."""
+    w = np.array([plants.w_track])
+    Kt = complex((dfreqresp(K, w) if isinstance(K, DiscreteSS) else freqresp(K, w))[0])
+    Gt = plants.G_track
+    return float(np.max(100 * np.abs((1 - Gt / Gt[0]) / (1 + Gt * Kt)) / math.sqrt(2)))
 
 
 def _ss_or_none(F: ct.TransferFunction | None) -> ct.StateSpace | None:
@@ -144,6 +150,17 @@ def margins_over(K: ct.StateSpace | DiscreteSS, plants: Plants, dt_s: float = 1e
     return float(np.min(gm)), float(np.min(pm))
 
 
+def _positive(text: str) -> float:
+    """argparse type: a positive finite number."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("material", choices=["cpc1", "ipmc2", "ipmc3"])
@@ -159,8 +176,8 @@ def main() -> int:
     ap.add_argument("--search-random", type=int, default=30, help="random plants of the search set")
     ap.add_argument("--band-search", type=float, default=0.05, help="settling band of the search (the figures: 0.05)")
     ap.add_argument("--start", metavar="CONFIG", help="refine this config's robust_structured section (no random draws)")
-    ap.add_argument("--track-hz", type=float, default=0.5, help="frequency of the tracking bound [Hz]")
-    ap.add_argument("--track-pct", type=float, default=None,
+    ap.add_argument("--track-hz", type=_positive, default=0.5, help="frequency of the tracking bound [Hz]")
+    ap.add_argument("--track-pct", type=_positive, default=None,
                     help="bound on the worst steady-state RMS error [%% of amplitude] of a --track-hz sine with the "
                          "model's feedforward over the search set (default: no bound)")
     a = ap.parse_args()
@@ -183,8 +200,7 @@ def main() -> int:
             pl = Plants(mat, uset, w, a.track_hz)
             r = step_batch(K, F, pl, 1e-4, T_s, L_aw=L_aw)
             gm, pm = margins_over(K, pl)
-            track = (f", worst {a.track_hz:g} Hz error with feedforward {freq_figures(K, pl)['track_pct']:.2f} %"
-                     if art is None else "")
+            track = f", worst {a.track_hz:g} Hz error with feedforward {track_pct(K, pl):.2f} %"
             print(f"{name:8s} set at 10 kHz ({r['ts'].size} plants with the nominal): stable {r['stable'].mean():.3f}, "
                   f"t_s nominal {r['ts'][0]:.3f} worst {r['ts'].max():.3f} s, PO nominal {r['po'][0]:.2f} "
                   f"worst {r['po'].max():.2f} %, nominal peak |u| {r['upk'][0]:.2f} V, worst GM {gm:.2f} dB, "
