@@ -9,12 +9,11 @@ feedback: laser
 # then refined (its worst plant crept along the 5 % band's edge) by
 #   nice -n 10 python3 tools/robust_search.py ipmc2 --start configs/hinf_ipmc2.yaml --order 0 --s-set 3 --band-search 0.04 --maxfev 300
 # giving {k_v_per_m: 1841.3, integral_zero_rad_s: 17.702, zero_w_rad_s: 52.604, zero_damping: 0.073086,
-# pole_rad_s: 100.37, pole_w_rad_s: 211.87, pole_damping: 1.4334}; then refined from that section once more,
-# bounding what the 2-DOF loop leaves of the model's error in a slow sine (issue 19: with the model's
-# feedforward, e = S (1 - G/G_model) r; worst over the search set at 0.5 Hz 4.26 -> 3.9 % RMS), by
+# pole_rad_s: 100.37, pole_w_rad_s: 211.87, pole_damping: 1.4334}; then, with that section in this file,
+# refined once more under a bound on what the 2-DOF loop leaves of a slow sine with the model's
+# feedforward (worst over the search set of |S (1 - G_p/G)| / sqrt(2) at 0.5 Hz <= 3.9 %; docs/design.md) by
 #   nice -n 10 python3 tools/robust_search.py ipmc2 --start configs/hinf_ipmc2.yaml --order 0 --s-set 3 --band-search 0.04 --maxfev 300 --track-pct 3.9
-# (worst t_s 0.264 -> 0.259 s, nominal 0.144 -> 0.128 s, worst PO 7.3 -> 12.1 % over the default set:
-# docs/design.md), and re-measured over both sets by `python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml`.
+# (the figures before and after: docs/design.md), and re-measured over both sets by `python3 tools/robust_search.py ipmc2 --check configs/hinf_ipmc2.yaml`.
 # One degree of freedom (prefilter_order 0): the search found feedback alone that meets the worst-case
 # targets (the loop applies the Bessel prefilter where prefilter_order > 0). The nominal-optimal
 # mixed-sensitivity H-infinity design is `controller: {type: hinf}` (configs/hinf_ipmc2_fast.yaml).
