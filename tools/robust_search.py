@@ -56,7 +56,7 @@ from ieap_rt.design.interconnect import interconnect, step
 from ieap_rt.design.simulate import margins_batch
 from ieap_rt.design.controllers.robust_structured import KIND as STRUCTURED
 from ieap_rt.design.controllers.robust_structured import feedback_tf, prefilter_tf
-from ieap_rt.errors import DesignError
+from ieap_rt.errors import ConfigError, DesignError
 from ieap_rt.metrics import settling_times
 from ieap_rt.experiment_config import load_experiment
 from ieap_rt.models import load_material
@@ -176,11 +176,13 @@ def main() -> int:
     ap.add_argument("--search-random", type=int, default=30, help="random plants of the search set")
     ap.add_argument("--band-search", type=float, default=0.05, help="settling band of the search (the figures: 0.05)")
     ap.add_argument("--start", metavar="CONFIG", help="refine this config's robust_structured section (no random draws)")
-    ap.add_argument("--track-hz", type=_positive, default=0.5, help="frequency of the tracking bound [Hz]")
+    ap.add_argument("--track-hz", type=_positive, default=0.5, help="frequency of the tracking bound [Hz], below 5000")
     ap.add_argument("--track-pct", type=_positive, default=None,
                     help="bound on the worst steady-state RMS error [%% of amplitude] of a --track-hz sine with the "
                          "model's feedforward over the search set (default: no bound)")
     a = ap.parse_args()
+    if not a.track_hz < 0.5e4:  # the loop's Nyquist frequency: above it the responses alias (or are 0/0 far above)
+        ap.error(f"argument --track-hz: must be below the 10 kHz loop's Nyquist frequency, 5000 Hz; got {a.track_hz:g}")
     mat = a.material
     c = actuation_constants(load_material(mat))
     ws, wn = -c.slow_pole_rad_s, 2 * math.pi * load_material(mat).natural_frequency_hz
@@ -298,4 +300,8 @@ def _finish(a: argparse.Namespace, cost_value: float, x: np.ndarray, gain_ref: f
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except (ConfigError, DesignError) as exc:  # a config that does not load or design: one line, as the CLI says it
+        print(f"robust_search.py: {exc}", file=sys.stderr)
+        sys.exit(2)
